@@ -1,0 +1,25 @@
+"""Small helpers shared by the modules (not public API)."""
+
+from __future__ import annotations
+
+import difflib
+import resource
+import sys
+from collections.abc import Iterable
+
+__all__ = ["did_you_mean", "peak_rss_mb"]
+
+
+def did_you_mean(name: str, choices: Iterable[str]) -> str:
+    """Return ``" (did you mean 'x'?)"`` for the closest choice, with the full list."""
+    options = sorted(choices)
+    close = difflib.get_close_matches(name, options, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"{hint}; choices: {', '.join(options)}"
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far [MiB]."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # Linux reports KiB, macOS bytes.
+    return peak / 1024.0 if sys.platform != "darwin" else peak / 2**20

@@ -1,0 +1,105 @@
+"""Lifted (sparse, stage-ordered) QP: states as variables, limits as bounds.
+
+Stage ``k = 0..N`` holds ``z_k = [x_e(k) (8), theta(k), v(k), d(k), theta_dot(k), a_x(k)]``
+(13 variables); the vector is ``[z_0, z_1, ..., z_N]``. Constraints:
+
+* ``x_e(0) = 0`` and ``theta(0) = v(0) = d(0) = 0`` (simulator at rest);
+* ``x_e(k+1) = A^d x_e(k) + B^d (u_s(k) - u_a(k))`` (error dynamics, Eq. 12);
+* ``theta(k+1) = theta(k) + dt theta_dot(k)``, ``v(k+1) = v(k) + dt a_x(k)``,
+  ``d(k+1) = d(k) + dt v(k) + dt^2/2 a_x(k)`` (Eq. 14 recursions);
+* every limit as a simple bound.
+
+Cost ``J = sum_k e_k^T Q e_k + u_k^T R u_k`` with
+``e_k = C^d x_e(k) + D^d (u_s(k) - u_a(k))``, written ``1/2 x^T P x + q^T x + constant``.
+Nonzeros are O(N); the KKT system is block-banded, which is what sparse and
+multistage solvers exploit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from ..problem import WashoutProblem
+
+__all__ = ["LiftedQP", "lifted_form", "STAGE_SIZE", "N_STATES"]
+
+N_STATES = 11
+"""States per stage: 8 vestibular error states and theta, v, d."""
+STAGE_SIZE = 13
+"""Variables per stage: the states and the two inputs."""
+
+
+@dataclass(frozen=True, eq=False)
+class LiftedQP:
+    """The lifted washout QP ``min 1/2 x'Px + q'x  s.t.  Ax = b, lb <= x <= ub``."""
+
+    P: sp.csc_matrix
+    q: NDArray[np.float64]
+    constant: float
+    A: sp.csc_matrix
+    b: NDArray[np.float64]
+    lb: NDArray[np.float64]
+    ub: NDArray[np.float64]
+    n_samples: int
+
+    form = "lifted"
+
+    @property
+    def n_var(self) -> int:
+        """Number of decision variables."""
+        return STAGE_SIZE * self.n_samples
+
+    def to_inputs(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Simulator input ``u_s`` (N+1, 2) from the solution vector."""
+        return np.asarray(x, dtype=float).reshape(self.n_samples, STAGE_SIZE)[:, N_STATES:].copy()
+
+    def objective(self, x: NDArray[np.float64]) -> float:
+        """QP objective including the constant (equals J on feasible points)."""
+        return float(0.5 * x @ (self.P @ x) + self.q @ x + self.constant)
+
+
+def lifted_form(problem: WashoutProblem) -> LiftedQP:
+    """Build the lifted QP in O(N) time and memory."""
+    n, dt = problem.n, problem.dt
+    Ad, Bd, Cd, Dd = problem.model.A, problem.model.B, problem.model.C, problem.model.D
+    Q = np.diag(problem.Q)
+    R = np.diag(problem.R)
+
+    # Stage cost: e = E z - D u_a, E = [C, 0, D].
+    E = np.zeros((2, STAGE_SIZE))
+    E[:, :8] = Cd
+    E[:, N_STATES:] = Dd
+    W = E.T @ Q @ E
+    W[N_STATES:, N_STATES:] += R
+    W = 2.0 * W
+    P = sp.kron(sp.eye(n), sp.csc_matrix(W), format="csc")
+    ua = problem.u_a
+    q = (-2.0 * (ua @ (E.T @ Q @ Dd).T)).reshape(-1)
+    constant = float(np.einsum("ki,ij,kj->", ua, Dd.T @ Q @ Dd, ua))
+
+    # Dynamics z_state(k+1) = Phi z_state(k) + Gamma u(k) + w(k).
+    Phi = np.zeros((N_STATES, N_STATES))
+    Phi[:8, :8] = Ad
+    Phi[8:, 8:] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, dt, 1.0]]
+    Gamma = np.zeros((N_STATES, 2))
+    Gamma[:8] = Bd
+    Gamma[8:] = [[dt, 0.0], [0.0, dt], [0.0, 0.5 * dt**2]]
+    select = np.hstack([np.eye(N_STATES), np.zeros((N_STATES, 2))])
+    step = np.hstack([Phi, Gamma])
+    A = (
+        sp.kron(sp.eye(n), sp.csc_matrix(select))
+        - sp.kron(sp.eye(n, k=-1), sp.csc_matrix(step))
+    ).tocsc()
+    A.eliminate_zeros()
+    b = np.zeros((n, N_STATES))
+    b[1:, :8] = -(ua[:-1] @ Bd.T)
+    lim = problem.limit_vector()  # theta_dot, a_x, theta, v, d
+    stage_ub = np.concatenate([np.full(8, np.inf), lim[[2, 3, 4]], lim[[0, 1]]])
+    ub = np.tile(stage_ub, n)
+    return LiftedQP(
+        P=P, q=q, constant=constant, A=A, b=b.reshape(-1), lb=-ub, ub=ub.copy(), n_samples=n
+    )

@@ -1,0 +1,240 @@
+"""Matrix-free QP (Cho et al., Sec. 3.2): FFT Toeplitz products, O(N) memory.
+
+The vector layout is the condensed form's (``x = [theta_dot(0), a_x(0), ...]``).
+
+* ``K`` and ``K^T``: each nonzero channel of the block Toeplitz ``K`` is a lower
+  triangular Toeplitz matrix ``T_pq`` (the paper's T_11, T_21, T_22); its
+  product is a linear convolution done with ``rfft`` of length >= 2(N+1) - 1,
+  the transpose a correlation with the conjugate spectrum.
+* ``H = 2 (K^T Q_e K + R_s)`` from those two.
+* ``M`` (theta, v) and ``L`` (d) by cumulative sums, O(N); the transposes by
+  reversed cumulative sums.
+* ``F = [I; -I; M; -M; L N; -L N]`` (Eq. 15) stacked from the above.
+
+Nothing of size N^2 is formed; the kernels' spectra take 3 (N+1) complex numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft as sfft
+from numpy.typing import NDArray
+from scipy.sparse.linalg import LinearOperator
+
+from ..problem import WashoutProblem
+
+__all__ = [
+    "OperatorQP",
+    "operator_form",
+    "ToeplitzFFT",
+    "cumsum_operator",
+    "displacement_operator",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class ToeplitzFFT:
+    """Products with a block lower-triangular Toeplitz matrix given by (n, p, q) kernels.
+
+    Parameters
+    ----------
+    h
+        Markov parameters ``h_0 .. h_{n-1}``, shape (n, 2, 2). Channels that are
+        identically zero are skipped.
+    workers
+        Passed to :mod:`scipy.fft`.
+    """
+
+    def __init__(self, h: FloatArray, *, workers: int | None = None) -> None:
+        self.n = int(h.shape[0])
+        self.nfft = sfft.next_fast_len(2 * self.n - 1, real=True)
+        self.workers = workers
+        self.channels: list[tuple[int, int]] = [
+            (p, q) for p in range(h.shape[1]) for q in range(h.shape[2]) if np.any(h[:, p, q])
+        ]
+        self.spectra = {
+            pq: sfft.rfft(h[:, pq[0], pq[1]], self.nfft, workers=workers) for pq in self.channels
+        }
+
+    def _apply(self, X: FloatArray, transpose: bool) -> FloatArray:
+        Y = np.zeros_like(X)
+        inputs: dict[int, NDArray[np.complex128]] = {}
+        acc: dict[int, NDArray[np.complex128]] = {}
+        for p, q in self.channels:
+            src, dst = (p, q) if transpose else (q, p)
+            if src not in inputs:
+                inputs[src] = sfft.rfft(X[:, src], self.nfft, workers=self.workers)
+            spec = np.conj(self.spectra[(p, q)]) if transpose else self.spectra[(p, q)]
+            term = spec * inputs[src]
+            acc[dst] = acc[dst] + term if dst in acc else term
+        for dst, spectrum in acc.items():
+            Y[:, dst] = sfft.irfft(spectrum, self.nfft, workers=self.workers)[: self.n]
+        return Y
+
+    def matvec(self, x: FloatArray) -> FloatArray:
+        """``K x`` for an interleaved vector of length 2n."""
+        return self._apply(np.asarray(x, dtype=float).reshape(self.n, 2), False).reshape(-1)
+
+    def rmatvec(self, y: FloatArray) -> FloatArray:
+        """``K^T y`` for an interleaved vector of length 2n."""
+        return self._apply(np.asarray(y, dtype=float).reshape(self.n, 2), True).reshape(-1)
+
+    def as_operator(self) -> LinearOperator:
+        """``K`` as a :class:`~scipy.sparse.linalg.LinearOperator`."""
+        size = 2 * self.n
+        return LinearOperator(
+            (size, size), matvec=self.matvec, rmatvec=self.rmatvec, dtype=np.float64
+        )
+
+
+def _cumsum_strict(x: FloatArray) -> FloatArray:
+    """``y(k) = sum_{j<k} x(j)`` along axis 0."""
+    y = np.zeros_like(x)
+    np.cumsum(x[:-1], axis=0, out=y[1:])
+    return y
+
+
+def _rcumsum_strict(y: FloatArray) -> FloatArray:
+    """Adjoint of :func:`_cumsum_strict`: ``x(j) = sum_{k>j} y(k)``."""
+    x = np.zeros_like(y)
+    x[:-1] = np.cumsum(y[:0:-1], axis=0)[::-1]
+    return x
+
+
+def cumsum_operator(n: int, dt: float) -> LinearOperator:
+    """``M`` on interleaved vectors: ``[theta(k), v(k)] = dt sum_{j<k} [theta_dot(j), a_x(j)]``."""
+
+    def matvec(x: FloatArray) -> FloatArray:
+        return (dt * _cumsum_strict(np.asarray(x, dtype=float).reshape(n, 2))).reshape(-1)
+
+    def rmatvec(y: FloatArray) -> FloatArray:
+        return (dt * _rcumsum_strict(np.asarray(y, dtype=float).reshape(n, 2))).reshape(-1)
+
+    return LinearOperator((2 * n, 2 * n), matvec=matvec, rmatvec=rmatvec, dtype=np.float64)
+
+
+def displacement_operator(n: int, dt: float) -> LinearOperator:
+    """``L`` on the a_x channel: ``d(k) = dt^2/2 sum_{j<k} (2(k-j)-1) a_x(j)``, O(n)."""
+
+    def matvec(a: FloatArray) -> FloatArray:
+        a = np.asarray(a, dtype=float).reshape(-1)
+        v = dt * _cumsum_strict(a)
+        return _cumsum_strict(dt * v + 0.5 * dt**2 * a)
+
+    def rmatvec(y: FloatArray) -> FloatArray:
+        w = _rcumsum_strict(np.asarray(y, dtype=float).reshape(-1))
+        return dt * _rcumsum_strict(dt * w) + 0.5 * dt**2 * w
+
+    return LinearOperator((n, n), matvec=matvec, rmatvec=rmatvec, dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class OperatorQP:
+    """The washout QP as operators: ``min 1/2 x'Hx + c'x + constant  s.t.  F x <= g``.
+
+    Attributes
+    ----------
+    K, H, M, L, F
+        :class:`~scipy.sparse.linalg.LinearOperator` (``L`` acts on the a_x channel).
+    toeplitz
+        The FFT product object behind ``K``.
+    c, constant
+        Linear term and constant of the cost.
+    lim
+        The five limits (theta_dot, a_x, theta, v, d); ``g`` is built from them.
+    Qe, Rs
+        Weight vectors of length 2(N+1).
+    """
+
+    K: LinearOperator
+    H: LinearOperator
+    M: LinearOperator
+    L: LinearOperator
+    F: LinearOperator
+    toeplitz: ToeplitzFFT
+    c: FloatArray
+    constant: float
+    lim: FloatArray
+    Qe: FloatArray
+    Rs: FloatArray
+    u_a: FloatArray
+    n_samples: int
+    dt: float
+
+    form = "operator"
+
+    @property
+    def n_var(self) -> int:
+        """Number of decision variables."""
+        return 2 * self.n_samples
+
+    @property
+    def g(self) -> FloatArray:
+        """Right-hand side of ``F x <= g`` (Eq. 15), length 10 (N+1)."""
+        n, lim = self.n_samples, self.lim
+        g1 = np.tile(lim[[0, 1]], n)
+        g2 = np.tile(lim[[2, 3]], n)
+        g3 = np.full(n, lim[4])
+        return np.concatenate([g1, g1, g2, g2, g3, g3])
+
+    @property
+    def lb(self) -> FloatArray:
+        """Lower bounds on x (the ``-I`` rows of F)."""
+        return -np.tile(self.lim[[0, 1]], self.n_samples)
+
+    @property
+    def ub(self) -> FloatArray:
+        """Upper bounds on x (the ``I`` rows of F)."""
+        return np.tile(self.lim[[0, 1]], self.n_samples)
+
+    def to_inputs(self, x: FloatArray) -> FloatArray:
+        """Simulator input ``u_s`` (N+1, 2) from the solution vector."""
+        return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
+
+    def objective(self, x: FloatArray) -> float:
+        """QP objective including the constant (equals J)."""
+        return float(0.5 * x @ self.H.matvec(x) + self.c @ x + self.constant)
+
+
+def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> OperatorQP:
+    """Build the matrix-free QP in O(N log N) time and O(N) memory."""
+    n, dt = problem.n, problem.dt
+    T = ToeplitzFFT(problem.model.markov_parameters(n), workers=workers)
+    K = T.as_operator()
+    Qe = np.tile(problem.Q, n)
+    Rs = np.tile(problem.R, n)
+
+    def h_matvec(x: FloatArray) -> FloatArray:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        return 2.0 * (T.rmatvec(Qe * T.matvec(x)) + Rs * x)
+
+    size = 2 * n
+    H = LinearOperator((size, size), matvec=h_matvec, rmatvec=h_matvec, dtype=np.float64)
+    ua = problem.u_a.reshape(-1)
+    QKua = Qe * T.matvec(ua)
+    c = -2.0 * T.rmatvec(QKua)
+    constant = float(T.matvec(ua) @ QKua)
+    M = cumsum_operator(n, dt)
+    L = displacement_operator(n, dt)
+
+    def f_matvec(x: FloatArray) -> FloatArray:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        mx = M.matvec(x)
+        lx = L.matvec(x[1::2])
+        return np.concatenate([x, -x, mx, -mx, lx, -lx])
+
+    def f_rmatvec(y: FloatArray) -> FloatArray:
+        y = np.asarray(y, dtype=float).reshape(-1)
+        s = 2 * n
+        out = y[:s] - y[s : 2 * s] + M.rmatvec(y[2 * s : 3 * s] - y[3 * s : 4 * s])
+        out[1::2] += L.rmatvec(y[4 * s : 4 * s + n] - y[4 * s + n :])
+        return out
+
+    F = LinearOperator((10 * n, size), matvec=f_matvec, rmatvec=f_rmatvec, dtype=np.float64)
+    return OperatorQP(
+        K=K, H=H, M=M, L=L, F=F, toeplitz=T, c=c, constant=constant,
+        lim=problem.limit_vector(), Qe=Qe, Rs=Rs, u_a=ua, n_samples=n, dt=dt,
+    )

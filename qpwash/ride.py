@@ -1,0 +1,247 @@
+"""The real motion ``u_a``: builtin rides, seeded random rides and CSV files.
+
+A :class:`Ride` holds the pitch rate [rad/s] and the surge acceleration
+[m/s^2] sampled at ``t_k = k dt``, ``k = 0..N``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import RideError
+
+__all__ = [
+    "Ride",
+    "BUILTIN_RIDES",
+    "builtin_ride",
+    "random_ride",
+    "ride_from_csv",
+    "n_samples",
+]
+
+MIN_SAMPLES = 3
+"""Smallest accepted ride: N >= 2, i.e. three samples."""
+
+
+@dataclass(frozen=True, eq=False)
+class Ride:
+    """A sampled ride ``u_a``.
+
+    Parameters
+    ----------
+    dt
+        Sample period [s], finite and > 0.
+    theta_dot
+        Pitch rate at ``t_k = k dt`` [rad/s], shape (N+1,).
+    a_x
+        Surge (linear) acceleration at ``t_k`` [m/s^2], shape (N+1,).
+    name
+        Label used in reports.
+    """
+
+    dt: float
+    theta_dot: NDArray[np.float64]
+    a_x: NDArray[np.float64]
+    name: str = "ride"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0):
+            raise RideError(f"dt must be finite and > 0, got {self.dt!r}")
+        thd = np.asarray(self.theta_dot, dtype=float)
+        acc = np.asarray(self.a_x, dtype=float)
+        if thd.ndim != 1 or acc.ndim != 1 or thd.shape != acc.shape:
+            raise RideError(
+                f"theta_dot and a_x must be 1-D of equal length, got shapes {thd.shape} and {acc.shape}"
+            )
+        if thd.size < MIN_SAMPLES:
+            raise RideError(f"a ride needs at least {MIN_SAMPLES} samples (N >= 2), got {thd.size}")
+        for label, arr in (("theta_dot", thd), ("a_x", acc)):
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise RideError(f"{label} has a non-finite sample at k = {bad[0]} ({arr[bad[0]]})")
+        thd.setflags(write=False)
+        acc.setflags(write=False)
+        object.__setattr__(self, "dt", float(self.dt))
+        object.__setattr__(self, "theta_dot", thd)
+        object.__setattr__(self, "a_x", acc)
+
+    @property
+    def N(self) -> int:
+        """Index of the last sample (the ride has ``N + 1`` samples)."""
+        return int(self.theta_dot.size - 1)
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Sample times ``k dt`` [s]."""
+        return np.arange(self.N + 1) * self.dt
+
+    @property
+    def u(self) -> NDArray[np.float64]:
+        """Input as an (N+1, 2) array with columns ``theta_dot``, ``a_x``."""
+        return np.column_stack([self.theta_dot, self.a_x])
+
+
+def n_samples(duration: float, dt: float) -> int:
+    """Return ``N = round(duration / dt)``, checking that N >= 2."""
+    if not (math.isfinite(duration) and duration > 0):
+        raise RideError(f"duration must be finite and > 0, got {duration}")
+    N = round(duration / dt)
+    if N + 1 < MIN_SAMPLES:
+        raise RideError(
+            f"duration {duration} s is too short for dt = {dt} s: it gives N = {N}, need N >= 2"
+        )
+    return N
+
+
+def _doublet(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    up = (t >= 1) & (t < 2)
+    down = (t >= 2) & (t < 3)
+    return np.where(up, 3 * np.sin(np.pi * (t - 1)), 0.0) + np.where(
+        down, -3 * np.sin(np.pi * (t - 2)), 0.0
+    )
+
+
+def _ramp(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.minimum(t / 3.0, 1.0)
+
+
+_BUILTINS: dict[str, Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]] = {
+    "doublet-pitch": lambda t: (_doublet(t), np.zeros_like(t)),
+    "surge-ramp": lambda t: (np.zeros_like(t), _ramp(t)),
+    "pitch-surge": lambda t: (_doublet(t), _ramp(t)),
+}
+BUILTIN_RIDES = (*_BUILTINS, "random")
+"""Names accepted by :func:`builtin_ride` (``random`` takes extra options)."""
+
+
+def builtin_ride(name: str, duration: float, dt: float) -> Ride:
+    """Sample one of the paper's rides (Figs. 3-5) over ``[0, duration]``.
+
+    * ``doublet-pitch``: ``theta_dot = 3 sin(pi (t-1))`` on [1, 2), ``-3 sin(pi (t-2))``
+      on [2, 3), else 0; ``a_x = 0``.
+    * ``surge-ramp``: ``a_x = min(t/3, 1)``; ``theta_dot = 0``.
+    * ``pitch-surge``: both at once.
+    """
+    if name not in _BUILTINS:
+        from ._util import did_you_mean
+
+        raise RideError(f"unknown builtin ride {name!r}{did_you_mean(name, BUILTIN_RIDES)}")
+    N = n_samples(duration, dt)
+    t = np.arange(N + 1) * dt
+    thd, acc = _BUILTINS[name](t)
+    return Ride(dt, thd, acc, name=name)
+
+
+def random_ride(
+    duration: float,
+    dt: float,
+    *,
+    seed: int = 0,
+    theta_dot_rms: float = 0.5,
+    a_x_rms: float = 0.5,
+    bandwidth_hz: float = 0.5,
+) -> Ride:
+    """A seeded random ride: white noise through a 2nd-order Butterworth low-pass.
+
+    Each channel is scaled to the requested RMS value, so with the defaults
+    the ride regularly exceeds the Eclipse-II limits. Memory is O(N).
+
+    Parameters
+    ----------
+    duration
+        Ride length [s].
+    dt
+        Sample period [s].
+    seed
+        Seed of :func:`numpy.random.default_rng`.
+    theta_dot_rms, a_x_rms
+        RMS of the pitch rate [rad/s] and of the surge acceleration [m/s^2], >= 0.
+    bandwidth_hz
+        Cut-off frequency of the low-pass filter [Hz], below the Nyquist frequency.
+    """
+    from scipy import signal
+
+    N = n_samples(duration, dt)
+    nyquist = 0.5 / dt
+    if not (math.isfinite(bandwidth_hz) and 0 < bandwidth_hz < nyquist):
+        raise RideError(f"bandwidth_hz must be in (0, {nyquist}) Hz for dt = {dt}, got {bandwidth_hz}")
+    for label, rms in (("theta_dot_rms", theta_dot_rms), ("a_x_rms", a_x_rms)):
+        if not (math.isfinite(rms) and rms >= 0):
+            raise RideError(f"{label} must be finite and >= 0, got {rms}")
+    rng = np.random.default_rng(seed)
+    sos = signal.butter(2, bandwidth_hz, fs=1.0 / dt, output="sos")
+    channels = []
+    for rms in (theta_dot_rms, a_x_rms):
+        x = signal.sosfilt(sos, rng.standard_normal(N + 1))
+        std = float(np.std(x))
+        channels.append(x * (rms / std) if std > 0 else x)
+    return Ride(dt, channels[0], channels[1], name=f"random-{seed}")
+
+
+def ride_from_csv(path: str | Path, dt: float) -> Ride:
+    """Read a ride from a CSV file with header ``t,theta_dot,a_x``.
+
+    ``t`` must start at 0 and advance by exactly ``dt`` (relative tolerance 1e-6).
+    Errors name the file and the line (the header is line 1).
+    """
+    import pandas as pd
+
+    path = Path(path)
+    try:
+        frame = pd.read_csv(path, skipinitialspace=True)
+    except FileNotFoundError:
+        raise RideError(f"{path}: ride file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RideError(f"{path}: cannot read ride file ({exc})") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else "empty file"
+        raise RideError(f"{path}: malformed CSV ({msg})") from None
+    frame.columns = [str(c).strip() for c in frame.columns]
+    for column in ("t", "theta_dot", "a_x"):
+        if column not in frame.columns:
+            raise RideError(
+                f"{path}: missing column {column!r} (header must be t,theta_dot,a_x; "
+                f"found {','.join(frame.columns)})"
+            )
+    values = {}
+    for column in ("t", "theta_dot", "a_x"):
+        col = pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
+        raw = frame[column].to_numpy()
+        nonnumeric = np.flatnonzero(np.isnan(col) & ~pd.isna(raw))
+        if nonnumeric.size:
+            i = nonnumeric[0]
+            raise RideError(f"{path}:{i + 2}: column {column!r} is not a number ({raw[i]!r})")
+        bad = np.flatnonzero(~np.isfinite(col))
+        if bad.size:
+            i = bad[0]
+            raise RideError(f"{path}:{i + 2}: column {column!r} has a NaN or inf sample")
+        values[column] = col
+    t = values["t"]
+    if t.size < MIN_SAMPLES:
+        raise RideError(f"{path}: a ride needs at least {MIN_SAMPLES} samples, got {t.size}")
+    if abs(t[0]) > 1e-9 * dt:
+        raise RideError(f"{path}:2: t must start at 0, got {t[0]}")
+    steps = np.diff(t)
+    nonmono = np.flatnonzero(steps <= 0)
+    if nonmono.size:
+        i = nonmono[0] + 1
+        raise RideError(f"{path}:{i + 2}: t is not increasing ({t[i - 1]} then {t[i]})")
+    tol = 1e-6 * dt
+    k = np.arange(t.size)
+    off = np.flatnonzero(np.abs(t - k * dt) > tol * np.maximum(1.0, k))
+    if off.size:
+        if np.all(np.abs(steps - steps[0]) <= 1e-6 * steps[0]):
+            raise RideError(
+                f"{path}: the step of t is {steps[0]:g} s but the scenario's dt is {dt:g} s"
+            )
+        i = off[0]
+        raise RideError(
+            f"{path}:{i + 2}: t is not uniform with step dt = {dt:g} s (t = {t[i]}, expected {k[i] * dt})"
+        )
+    return Ride(dt, values["theta_dot"], values["a_x"], name=path.stem)

@@ -1,0 +1,287 @@
+"""Scenario files: one washout problem described in TOML.
+
+.. code-block:: toml
+
+    dt = 0.01                       # sample period [s]
+
+    [trajectory]                    # the real motion u_a
+    builtin = "doublet-pitch"       # or "surge-ramp", "pitch-surge", "random"
+    duration = 4.0                  # [s]
+    # csv = "ride.csv"              # instead of builtin: header t,theta_dot,a_x
+
+    [vestibular]
+    preset = "telban-cardullo"      # or "reid-nahon"; any parameter may be overridden
+
+    [simulator]
+    preset = "eclipse-ii"           # any limit may be overridden, inf allowed
+
+    [weights]
+    Q = [1.0, 1.0]                  # weight on the sensation error [q_hat, a_hat]
+    R = [1e-4, 1e-4]                # weight on the simulator input [theta_dot, a_x]
+
+Relative paths are relative to the scenario file. Every error names the file
+and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._util import did_you_mean
+from .errors import InputError, ScenarioError
+from .ride import Ride, builtin_ride, random_ride, ride_from_csv
+from .simulator import SimulatorLimits, simulator_preset
+from .vestibular import VestibularModel, vestibular_preset
+
+__all__ = ["Scenario", "load_scenario", "scenario_from_dict"]
+
+_VESTIBULAR_KEYS = tuple(f.name for f in dataclasses.fields(VestibularModel))
+_SIMULATOR_KEYS = tuple(f.name for f in dataclasses.fields(SimulatorLimits))
+_RANDOM_KEYS = ("seed", "theta_dot_rms", "a_x_rms", "bandwidth_hz")
+_SCHEMA: dict[str, tuple[str, ...]] = {
+    "": ("dt", "name", "trajectory", "vestibular", "simulator", "weights", "lqr", "classical"),
+    "trajectory": ("builtin", "csv", "duration", *_RANDOM_KEYS),
+    "vestibular": ("preset", *_VESTIBULAR_KEYS),
+    "simulator": ("preset", *_SIMULATOR_KEYS),
+    "weights": ("Q", "R"),
+}
+_BASELINE_SECTIONS = ("lqr", "classical")
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated washout problem in physical terms (SI units).
+
+    Parameters
+    ----------
+    ride
+        The real motion ``u_a`` (carries ``dt``).
+    vestibular
+        Vestibular model parameters.
+    limits
+        Simulator limits and head offset.
+    Q
+        Diagonal weight on the sensation error ``[q_hat, a_hat]``, >= 0.
+    R
+        Diagonal weight on the simulator input ``[theta_dot, a_x]``, >= 0.
+    name
+        Label used in reports.
+    baselines
+        Raw ``[lqr]`` and ``[classical]`` tables, validated by the baselines.
+    """
+
+    ride: Ride
+    vestibular: VestibularModel
+    limits: SimulatorLimits
+    Q: NDArray[np.float64] = field(default_factory=lambda: np.ones(2))
+    R: NDArray[np.float64] = field(default_factory=lambda: np.full(2, 1e-4))
+    name: str = "scenario"
+    baselines: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for label in ("Q", "R"):
+            w = np.asarray(getattr(self, label), dtype=float)
+            if w.shape != (2,):
+                raise ScenarioError(f"weights {label} must have 2 entries, got shape {w.shape}")
+            if not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise ScenarioError(f"weights {label} must be finite and >= 0, got {w.tolist()}")
+            w.setflags(write=False)
+            object.__setattr__(self, label, w)
+
+    @property
+    def dt(self) -> float:
+        """Sample period [s]."""
+        return self.ride.dt
+
+    @property
+    def N(self) -> int:
+        """Index of the last sample."""
+        return self.ride.N
+
+    def with_ride(self, ride: Ride) -> Scenario:
+        """Return a copy of the scenario with another ride."""
+        return dataclasses.replace(self, ride=ride)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file.
+
+    Raises
+    ------
+    ScenarioError
+        With a one-line message naming the file and the key or line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: scenario file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read scenario file ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+    return scenario_from_dict(data, base_dir=path.parent, source=str(path), default_name=path.stem)
+
+
+def _number(value: Any, where: str, *, allow_inf: bool = False) -> float:
+    if isinstance(value, str) and allow_inf and value.strip().lower() in ("inf", "+inf", "infinity"):
+        return math.inf
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise ScenarioError(f"{where}: expected a finite number, got {value}")
+    return value
+
+
+def _check_keys(table: Mapping[str, Any], section: str, where: str) -> None:
+    allowed = _SCHEMA[section]
+    for key in table:
+        if key not in allowed:
+            label = f"[{section}] " if section else ""
+            raise ScenarioError(f"{where}: unknown key {label}{key!r}{did_you_mean(key, allowed)}")
+
+
+def _table(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"{where}: [{key}] must be a table, got {type(value).__name__}")
+    _check_keys(value, key, where)
+    return value
+
+
+def scenario_from_dict(
+    data: Mapping[str, Any],
+    *,
+    base_dir: str | Path = ".",
+    source: str = "<scenario>",
+    default_name: str = "scenario",
+) -> Scenario:
+    """Validate a parsed scenario mapping (the TOML content) into a :class:`Scenario`."""
+    where = source
+    _check_keys(data, "", where)
+    if "dt" not in data:
+        raise ScenarioError(f"{where}: missing key 'dt' (sample period in s)")
+    dt = _number(data["dt"], f"{where}: dt")
+    if dt <= 0:
+        raise ScenarioError(f"{where}: dt must be > 0, got {dt}")
+    name = data.get("name", default_name)
+    if not isinstance(name, str):
+        raise ScenarioError(f"{where}: name must be a string, got {name!r}")
+
+    ride = _ride(_table(data, "trajectory", where), dt, Path(base_dir), where)
+    vestibular = _vestibular(_table(data, "vestibular", where), where)
+    limits = _simulator(_table(data, "simulator", where), where)
+    weights = _table(data, "weights", where)
+    Q = _weight(weights.get("Q", [1.0, 1.0]), f"{where}: [weights] Q")
+    R = _weight(weights.get("R", [1e-4, 1e-4]), f"{where}: [weights] R")
+    baselines: dict[str, Mapping[str, Any]] = {}
+    for section in _BASELINE_SECTIONS:
+        if section in data:
+            if not isinstance(data[section], Mapping):
+                raise ScenarioError(f"{where}: [{section}] must be a table")
+            baselines[section] = dict(data[section])
+    return Scenario(
+        ride=ride, vestibular=vestibular, limits=limits, Q=Q, R=R, name=name, baselines=baselines
+    )
+
+
+def _weight(value: Any, where: str) -> NDArray[np.float64]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise ScenarioError(f"{where}: expected a list of 2 numbers, got {value!r}")
+    w = np.array([_number(v, where) for v in value])
+    if np.any(w < 0):
+        raise ScenarioError(f"{where}: weights must be >= 0, got {w.tolist()}")
+    return w
+
+
+def _ride(table: Mapping[str, Any], dt: float, base_dir: Path, where: str) -> Ride:
+    has_csv, has_builtin = "csv" in table, "builtin" in table
+    if has_csv == has_builtin:
+        raise ScenarioError(f"{where}: [trajectory] needs exactly one of 'builtin' or 'csv'")
+    try:
+        if has_csv:
+            for key in ("duration", *_RANDOM_KEYS):
+                if key in table:
+                    raise ScenarioError(
+                        f"{where}: [trajectory] {key!r} is not allowed with 'csv' "
+                        "(the file gives the samples)"
+                    )
+            csv = table["csv"]
+            if not isinstance(csv, str):
+                raise ScenarioError(f"{where}: [trajectory] csv: expected a path string, got {csv!r}")
+            csv_path = Path(csv)
+            return ride_from_csv(csv_path if csv_path.is_absolute() else base_dir / csv_path, dt)
+        builtin = table["builtin"]
+        if not isinstance(builtin, str):
+            raise ScenarioError(f"{where}: [trajectory] builtin: expected a string, got {builtin!r}")
+        if "duration" not in table:
+            raise ScenarioError(f"{where}: [trajectory] missing key 'duration' (s)")
+        duration = _number(table["duration"], f"{where}: [trajectory] duration")
+        if builtin == "random":
+            options: dict[str, Any] = {}
+            for key in _RANDOM_KEYS:
+                if key in table:
+                    if key == "seed":
+                        seed = table[key]
+                        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+                            raise ScenarioError(
+                                f"{where}: [trajectory] seed: expected an integer >= 0, got {seed!r}"
+                            )
+                        options[key] = seed
+                    else:
+                        options[key] = _number(table[key], f"{where}: [trajectory] {key}")
+            return random_ride(duration, dt, **options)
+        for key in _RANDOM_KEYS:
+            if key in table:
+                raise ScenarioError(f"{where}: [trajectory] {key!r} applies only to builtin 'random'")
+        return builtin_ride(builtin, duration, dt)
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError(f"{where}: [trajectory] {exc}") from None
+
+
+def _vestibular(table: Mapping[str, Any], where: str) -> VestibularModel:
+    preset = table.get("preset", "telban-cardullo")
+    if not isinstance(preset, str):
+        raise ScenarioError(f"{where}: [vestibular] preset: expected a string, got {preset!r}")
+    try:
+        base = vestibular_preset(preset)
+        overrides = {
+            k: _number(v, f"{where}: [vestibular] {k}") for k, v in table.items() if k != "preset"
+        }
+        return dataclasses.replace(base, **overrides)
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError(f"{where}: [vestibular] {exc}") from None
+
+
+def _simulator(table: Mapping[str, Any], where: str) -> SimulatorLimits:
+    preset = table.get("preset", "eclipse-ii")
+    if not isinstance(preset, str):
+        raise ScenarioError(f"{where}: [simulator] preset: expected a string, got {preset!r}")
+    try:
+        base = simulator_preset(preset)
+        overrides = {
+            k: _number(v, f"{where}: [simulator] {k}", allow_inf=k != "head_offset")
+            for k, v in table.items()
+            if k != "preset"
+        }
+        return dataclasses.replace(base, **overrides)
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError(f"{where}: [simulator] {exc}") from None

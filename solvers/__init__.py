@@ -1,0 +1,1 @@
+"""Solver backends (installed as qpwash.solvers)."""
