@@ -13,7 +13,8 @@ __all__ = ["did_you_mean", "peak_rss_mb"]
 def did_you_mean(name: str, choices: Iterable[str]) -> str:
     """Return ``" (did you mean 'x'?)"`` for the closest choice, with the full list."""
     options = sorted(choices)
-    close = difflib.get_close_matches(name, options, n=1)
+    close = [o for o in options if o.startswith(name) or name.startswith(o)]
+    close = close or difflib.get_close_matches(name, options, n=1, cutoff=0.5)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     return f"{hint}; choices: {', '.join(options)}"
 

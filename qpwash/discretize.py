@@ -20,7 +20,7 @@ from scipy import signal
 from .errors import ModelError
 from .vestibular import VestibularModel
 
-__all__ = ["DiscreteModel", "discretize", "CHANNEL_STATES"]
+__all__ = ["CHANNEL_STATES", "DiscreteModel", "discretize"]
 
 CHANNEL_STATES: dict[tuple[int, int], slice] = {
     (0, 0): slice(0, 3),  # q_hat from theta_dot: SCC
@@ -101,6 +101,4 @@ def discretize(model: VestibularModel, dt: float, head_offset: float = 0.0) -> D
         raise ModelError(f"dt must be finite and > 0, got {dt}")
     A, B, C, D = model.state_space(head_offset)
     Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, C, D), dt, method="zoh")
-    return DiscreteModel(
-        A=np.asarray(Ad), B=np.asarray(Bd), C=np.asarray(Cd), D=np.asarray(Dd), dt=float(dt)
-    )
+    return DiscreteModel(A=np.asarray(Ad), B=np.asarray(Bd), C=np.asarray(Cd), D=np.asarray(Dd), dt=float(dt))

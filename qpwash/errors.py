@@ -9,14 +9,14 @@ and where (file, line or key); the CLI prints them as one line.
 from __future__ import annotations
 
 __all__ = [
-    "QpwashError",
-    "InputError",
-    "ScenarioError",
-    "RideError",
-    "ModelError",
-    "SolverNotFound",
     "FormError",
+    "InputError",
+    "ModelError",
+    "QpwashError",
+    "RideError",
+    "ScenarioError",
     "SolverError",
+    "SolverNotFound",
 ]
 
 

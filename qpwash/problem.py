@@ -23,7 +23,7 @@ from .discretize import DiscreteModel, discretize
 from .scenario import Scenario
 from .simulator import LIMIT_NAMES, SimulatorLimits
 
-__all__ = ["WashoutProblem", "build_problem", "FORMS"]
+__all__ = ["FORMS", "WashoutProblem", "build_problem"]
 
 FORMS = ("condensed", "lifted", "operator")
 """QP forms of one washout problem."""

@@ -17,12 +17,12 @@ from numpy.typing import NDArray
 from .errors import RideError
 
 __all__ = [
-    "Ride",
     "BUILTIN_RIDES",
+    "Ride",
     "builtin_ride",
+    "n_samples",
     "random_ride",
     "ride_from_csv",
-    "n_samples",
 ]
 
 MIN_SAMPLES = 3
@@ -79,7 +79,7 @@ class Ride:
     @property
     def t(self) -> NDArray[np.float64]:
         """Sample times ``k dt`` [s]."""
-        return np.arange(self.N + 1) * self.dt
+        return np.arange(self.N + 1, dtype=np.float64) * self.dt
 
     @property
     def u(self) -> NDArray[np.float64]:
@@ -93,18 +93,14 @@ def n_samples(duration: float, dt: float) -> int:
         raise RideError(f"duration must be finite and > 0, got {duration}")
     N = round(duration / dt)
     if N + 1 < MIN_SAMPLES:
-        raise RideError(
-            f"duration {duration} s is too short for dt = {dt} s: it gives N = {N}, need N >= 2"
-        )
+        raise RideError(f"duration {duration} s is too short for dt = {dt} s: it gives N = {N}, need N >= 2")
     return N
 
 
 def _doublet(t: NDArray[np.float64]) -> NDArray[np.float64]:
     up = (t >= 1) & (t < 2)
     down = (t >= 2) & (t < 3)
-    return np.where(up, 3 * np.sin(np.pi * (t - 1)), 0.0) + np.where(
-        down, -3 * np.sin(np.pi * (t - 2)), 0.0
-    )
+    return np.where(up, 3 * np.sin(np.pi * (t - 1)), 0.0) + np.where(down, -3 * np.sin(np.pi * (t - 2)), 0.0)
 
 
 def _ramp(t: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -133,7 +129,7 @@ def builtin_ride(name: str, duration: float, dt: float) -> Ride:
 
         raise RideError(f"unknown builtin ride {name!r}{did_you_mean(name, BUILTIN_RIDES)}")
     N = n_samples(duration, dt)
-    t = np.arange(N + 1) * dt
+    t = np.arange(N + 1, dtype=np.float64) * dt
     thd, acc = _BUILTINS[name](t)
     return Ride(dt, thd, acc, name=name)
 
@@ -237,9 +233,7 @@ def ride_from_csv(path: str | Path, dt: float) -> Ride:
     off = np.flatnonzero(np.abs(t - k * dt) > tol * np.maximum(1.0, k))
     if off.size:
         if np.all(np.abs(steps - steps[0]) <= 1e-6 * steps[0]):
-            raise RideError(
-                f"{path}: the step of t is {steps[0]:g} s but the scenario's dt is {dt:g} s"
-            )
+            raise RideError(f"{path}: the step of t is {steps[0]:g} s but the scenario's dt is {dt:g} s")
         i = off[0]
         raise RideError(
             f"{path}:{i + 2}: t is not uniform with step dt = {dt:g} s (t = {t[i]}, expected {k[i] * dt})"

@@ -192,9 +192,7 @@ def scenario_from_dict(
             if not isinstance(data[section], Mapping):
                 raise ScenarioError(f"{where}: [{section}] must be a table")
             baselines[section] = dict(data[section])
-    return Scenario(
-        ride=ride, vestibular=vestibular, limits=limits, Q=Q, R=R, name=name, baselines=baselines
-    )
+    return Scenario(ride=ride, vestibular=vestibular, limits=limits, Q=Q, R=R, name=name, baselines=baselines)
 
 
 def _weight(value: Any, where: str) -> NDArray[np.float64]:
@@ -259,9 +257,7 @@ def _vestibular(table: Mapping[str, Any], where: str) -> VestibularModel:
         raise ScenarioError(f"{where}: [vestibular] preset: expected a string, got {preset!r}")
     try:
         base = vestibular_preset(preset)
-        overrides = {
-            k: _number(v, f"{where}: [vestibular] {k}") for k, v in table.items() if k != "preset"
-        }
+        overrides = {k: _number(v, f"{where}: [vestibular] {k}") for k, v in table.items() if k != "preset"}
         return dataclasses.replace(base, **overrides)
     except ScenarioError:
         raise

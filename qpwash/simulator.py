@@ -24,10 +24,10 @@ from .errors import ModelError
 
 __all__ = [
     "LIMIT_NAMES",
-    "SimulatorLimits",
     "SIMULATOR_PRESETS",
-    "simulator_preset",
+    "SimulatorLimits",
     "platform_states",
+    "simulator_preset",
 ]
 
 LIMIT_NAMES = ("theta_dot", "a_x", "theta", "v", "d")
@@ -96,7 +96,11 @@ class SimulatorLimits:
 SIMULATOR_PRESETS: dict[str, SimulatorLimits] = {
     # Eclipse-II working sample (Cho et al., Sec. 4.2); the paper gives no head offset.
     "eclipse-ii": SimulatorLimits(
-        theta_dot_max=2.0, a_max=0.98, theta_max=math.inf, v_max=0.2, d_max=0.0372,
+        theta_dot_max=2.0,
+        a_max=0.98,
+        theta_max=math.inf,
+        v_max=0.2,
+        d_max=0.0372,
         head_offset=0.0,
     ),
 }

@@ -15,11 +15,21 @@ from numpy.typing import NDArray
 from .problem import WashoutProblem
 from .simulator import LIMIT_NAMES, platform_states
 
-__all__ = ["Trajectory", "evaluate", "CSV_COLUMNS"]
+__all__ = ["CSV_COLUMNS", "Trajectory", "evaluate"]
 
 CSV_COLUMNS = (
-    "t", "theta_dot_a", "a_x_a", "theta_dot_s", "a_x_s", "theta_s", "v_s", "d_s",
-    "q_hat_a", "a_hat_a", "q_hat_s", "a_hat_s",
+    "t",
+    "theta_dot_a",
+    "a_x_a",
+    "theta_dot_s",
+    "a_x_s",
+    "theta_s",
+    "v_s",
+    "d_s",
+    "q_hat_a",
+    "a_hat_a",
+    "q_hat_s",
+    "a_hat_s",
 )
 """Columns of ``qpwash solve``'s CSV output, in order (SI units)."""
 
@@ -109,6 +119,15 @@ def evaluate(problem: WashoutProblem, u_s: NDArray[np.float64]) -> Trajectory:
         violation[name] = excess
         relative[name] = excess / limit if np.isfinite(limit) else 0.0
     return Trajectory(
-        t=np.arange(problem.n) * dt, u_a=problem.u_a, u_s=u_s, theta=theta, v=v, d=d,
-        y_a=y_a, y_s=y_s, cost=cost, violation=violation, relative_violation=relative,
+        t=np.arange(problem.n, dtype=np.float64) * dt,
+        u_a=problem.u_a,
+        u_s=u_s,
+        theta=theta,
+        v=v,
+        d=d,
+        y_a=y_a,
+        y_s=y_s,
+        cost=cost,
+        violation=violation,
+        relative_violation=relative,
     )

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from .errors import ModelError
 
-__all__ = ["GRAVITY", "VestibularModel", "VESTIBULAR_PRESETS", "vestibular_preset"]
+__all__ = ["GRAVITY", "VESTIBULAR_PRESETS", "VestibularModel", "vestibular_preset"]
 
 GRAVITY = 9.81
 """Gravitational acceleration used by the tilt-coordination term [m/s^2]."""
@@ -75,9 +75,7 @@ class VestibularModel:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ModelError(
-                    f"vestibular parameter {f.name!r} must be a number, got {value!r}"
-                )
+                raise ModelError(f"vestibular parameter {f.name!r} must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise ModelError(f"vestibular parameter {f.name!r} must be finite, got {value}")
             minimum_ok = value >= 0 if f.name == "tau_L" else value > 0
@@ -106,8 +104,12 @@ class VestibularModel:
         ``G_0 = K oto_tau_a / (oto_tau_L oto_tau_s)``, ``A_0 = 1/oto_tau_a``,
         ``B_0 = 1/oto_tau_L`` and ``B_1 = 1/oto_tau_s``.
         """
-        for name, value in (("K", K), ("oto_tau_a", oto_tau_a), ("oto_tau_L", oto_tau_L),
-                            ("oto_tau_s", oto_tau_s)):
+        for name, value in (
+            ("K", K),
+            ("oto_tau_a", oto_tau_a),
+            ("oto_tau_L", oto_tau_L),
+            ("oto_tau_s", oto_tau_s),
+        ):
             if not (math.isfinite(value) and value > 0):
                 raise ModelError(f"otolith parameter {name!r} must be finite and > 0, got {value}")
         return cls(
@@ -139,9 +141,7 @@ class VestibularModel:
         s = np.asarray(s, dtype=complex)
         return np.asarray(self.G_0 * (s + self.A_0) / ((s + self.B_0) * (s + self.B_1)))
 
-    def transfer_matrix(
-        self, s: complex, head_offset: float = 0.0
-    ) -> NDArray[np.complex128]:
+    def transfer_matrix(self, s: complex, head_offset: float = 0.0) -> NDArray[np.complex128]:
         """Evaluate the 2x2 transfer matrix from ``[theta_dot, a_x]`` to ``[q_hat, a_hat]``.
 
         This is Eq. 1 and Eq. 6 evaluated directly (not through the state space),
@@ -217,13 +217,27 @@ class VestibularModel:
 VESTIBULAR_PRESETS: dict[str, VestibularModel] = {
     # Telban & Cardullo SCC; revised (Hosman-type) otolith K=0.4, 10 s, 5 s, 0.016 s.
     "telban-cardullo": VestibularModel(
-        tau_a=80.0, tau_1=5.73, tau_2=0.005, tau_L=0.06, G_s=5.73,
-        G_0=50.0, A_0=0.1, B_0=0.2, B_1=62.5,
+        tau_a=80.0,
+        tau_1=5.73,
+        tau_2=0.005,
+        tau_L=0.06,
+        G_s=5.73,
+        G_0=50.0,
+        A_0=0.1,
+        B_0=0.2,
+        B_1=62.5,
     ),
     # Reid & Nahon pitch SCC (after Zacharias) and Young & Meiry otolith.
     "reid-nahon": VestibularModel.from_otolith_time_constants(
-        tau_a=30.0, tau_1=5.3, tau_2=0.1, tau_L=0.0, G_s=5.3,
-        K=0.4, oto_tau_a=13.2, oto_tau_L=5.33, oto_tau_s=0.66,
+        tau_a=30.0,
+        tau_1=5.3,
+        tau_2=0.1,
+        tau_L=0.0,
+        G_s=5.3,
+        K=0.4,
+        oto_tau_a=13.2,
+        oto_tau_L=5.33,
+        oto_tau_s=0.66,
     ),
 }
 """Named vestibular parameter sets; sources in ``shared/reference/vestibular_lqr.md``."""

@@ -14,8 +14,6 @@ Every form maps its solution vector back to the simulator input with
 
 from __future__ import annotations
 
-from typing import Union
-
 from ..problem import WashoutProblem
 from .condensed import CondensedQP, condensed_form
 from .lifted import LiftedQP, lifted_form
@@ -32,7 +30,7 @@ __all__ = [
     "operator_form",
 ]
 
-QPForm = Union[CondensedQP, LiftedQP, OperatorQP]
+QPForm = CondensedQP | LiftedQP | OperatorQP
 
 
 def build_form(problem: WashoutProblem, form: str, *, dense: bool = False) -> QPForm:

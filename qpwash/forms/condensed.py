@@ -17,6 +17,7 @@ lower triangular (the paper's L is indexed one step ahead).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 import scipy.linalg as sla
@@ -25,9 +26,9 @@ from numpy.typing import NDArray
 
 from ..problem import WashoutProblem
 
-__all__ = ["CondensedQP", "condensed_form", "toeplitz_K", "kinematic_M", "kinematic_L"]
+__all__ = ["CondensedQP", "condensed_form", "kinematic_L", "kinematic_M", "toeplitz_K"]
 
-Matrix = NDArray[np.float64] | sp.csc_matrix
+Matrix: TypeAlias = NDArray[np.float64] | sp.csc_matrix
 
 
 def toeplitz_K(h: NDArray[np.float64]) -> NDArray[np.float64]:

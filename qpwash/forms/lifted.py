@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from ..problem import WashoutProblem
 
-__all__ = ["LiftedQP", "lifted_form", "STAGE_SIZE", "N_STATES"]
+__all__ = ["N_STATES", "STAGE_SIZE", "LiftedQP", "lifted_form"]
 
 N_STATES = 11
 """States per stage: 8 vestibular error states and theta, v, d."""
@@ -90,16 +90,11 @@ def lifted_form(problem: WashoutProblem) -> LiftedQP:
     Gamma[8:] = [[dt, 0.0], [0.0, dt], [0.0, 0.5 * dt**2]]
     select = np.hstack([np.eye(N_STATES), np.zeros((N_STATES, 2))])
     step = np.hstack([Phi, Gamma])
-    A = (
-        sp.kron(sp.eye(n), sp.csc_matrix(select))
-        - sp.kron(sp.eye(n, k=-1), sp.csc_matrix(step))
-    ).tocsc()
+    A = (sp.kron(sp.eye(n), sp.csc_matrix(select)) - sp.kron(sp.eye(n, k=-1), sp.csc_matrix(step))).tocsc()
     A.eliminate_zeros()
     b = np.zeros((n, N_STATES))
     b[1:, :8] = -(ua[:-1] @ Bd.T)
     lim = problem.limit_vector()  # theta_dot, a_x, theta, v, d
     stage_ub = np.concatenate([np.full(8, np.inf), lim[[2, 3, 4]], lim[[0, 1]]])
     ub = np.tile(stage_ub, n)
-    return LiftedQP(
-        P=P, q=q, constant=constant, A=A, b=b.reshape(-1), lb=-ub, ub=ub.copy(), n_samples=n
-    )
+    return LiftedQP(P=P, q=q, constant=constant, A=A, b=b.reshape(-1), lb=-ub, ub=ub.copy(), n_samples=n)

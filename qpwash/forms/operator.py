@@ -27,10 +27,10 @@ from ..problem import WashoutProblem
 
 __all__ = [
     "OperatorQP",
-    "operator_form",
     "ToeplitzFFT",
     "cumsum_operator",
     "displacement_operator",
+    "operator_form",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -55,9 +55,7 @@ class ToeplitzFFT:
         self.channels: list[tuple[int, int]] = [
             (p, q) for p in range(h.shape[1]) for q in range(h.shape[2]) if np.any(h[:, p, q])
         ]
-        self.spectra = {
-            pq: sfft.rfft(h[:, pq[0], pq[1]], self.nfft, workers=workers) for pq in self.channels
-        }
+        self.spectra = {pq: sfft.rfft(h[:, pq[0], pq[1]], self.nfft, workers=workers) for pq in self.channels}
 
     def _apply(self, X: FloatArray, transpose: bool) -> FloatArray:
         Y = np.zeros_like(X)
@@ -85,9 +83,7 @@ class ToeplitzFFT:
     def as_operator(self) -> LinearOperator:
         """``K`` as a :class:`~scipy.sparse.linalg.LinearOperator`."""
         size = 2 * self.n
-        return LinearOperator(
-            (size, size), matvec=self.matvec, rmatvec=self.rmatvec, dtype=np.float64
-        )
+        return LinearOperator((size, size), matvec=self.matvec, rmatvec=self.rmatvec, dtype=np.float64)
 
 
 def _cumsum_strict(x: FloatArray) -> FloatArray:
@@ -235,6 +231,18 @@ def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> Ope
 
     F = LinearOperator((10 * n, size), matvec=f_matvec, rmatvec=f_rmatvec, dtype=np.float64)
     return OperatorQP(
-        K=K, H=H, M=M, L=L, F=F, toeplitz=T, c=c, constant=constant,
-        lim=problem.limit_vector(), Qe=Qe, Rs=Rs, u_a=ua, n_samples=n, dt=dt,
+        K=K,
+        H=H,
+        M=M,
+        L=L,
+        F=F,
+        toeplitz=T,
+        c=c,
+        constant=constant,
+        lim=problem.limit_vector(),
+        Qe=Qe,
+        Rs=Rs,
+        u_a=ua,
+        n_samples=n,
+        dt=dt,
     )

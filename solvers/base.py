@@ -1,0 +1,160 @@
+"""Vocabulary shared by all backends: statuses, accuracy profiles, results.
+
+One status vocabulary (:class:`Status`) is used everywhere; each adapter maps
+its backend's own codes onto it and keeps the native code next to it.
+Accuracy profiles follow qpbenchmark (absolute tolerance, zero relative
+tolerance, a time limit) and are mapped onto each backend's option names by
+its adapter; a backend's other defaults are never changed.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qpwash.errors import InputError
+
+__all__ = [
+    "FORM_KINDS",
+    "PROFILES",
+    "AccuracyProfile",
+    "Backend",
+    "BackendResult",
+    "Status",
+    "get_profile",
+]
+
+
+class Status(enum.StrEnum):
+    """Outcome of one solve, shared by every backend."""
+
+    OPTIMAL = "optimal"
+    INACCURATE = "inaccurate"
+    MAX_ITER = "max_iter"
+    TIME_LIMIT = "time_limit"
+    INFEASIBLE = "infeasible"
+    ERROR = "error"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+FORM_KINDS = ("condensed-dense", "condensed-sparse", "lifted", "operator")
+"""The concrete QP forms a backend may accept."""
+
+
+@dataclass(frozen=True)
+class AccuracyProfile:
+    """Requested accuracy of a solve.
+
+    Parameters
+    ----------
+    name
+        ``low``, ``mid`` or ``high``.
+    eps_abs
+        Absolute tolerance on the primal residual, dual residual and duality gap.
+    eps_rel
+        Relative tolerance (0, as in qpbenchmark).
+    time_limit_s
+        Wall-clock limit passed to backends that support one [s].
+    """
+
+    name: str
+    eps_abs: float
+    eps_rel: float = 0.0
+    time_limit_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        if not (self.eps_abs > 0 and math.isfinite(self.eps_abs)):
+            raise InputError(f"eps_abs must be finite and > 0, got {self.eps_abs}")
+        if not (self.eps_rel >= 0 and math.isfinite(self.eps_rel)):
+            raise InputError(f"eps_rel must be finite and >= 0, got {self.eps_rel}")
+        if not self.time_limit_s > 0:
+            raise InputError(f"time_limit_s must be > 0, got {self.time_limit_s}")
+
+    def with_time_limit(self, seconds: float) -> AccuracyProfile:
+        """Return a copy with another time limit."""
+        return AccuracyProfile(self.name, self.eps_abs, self.eps_rel, float(seconds))
+
+
+PROFILES: dict[str, AccuracyProfile] = {
+    "low": AccuracyProfile("low", 1e-3),
+    "mid": AccuracyProfile("mid", 1e-6),
+    "high": AccuracyProfile("high", 1e-9),
+}
+"""The three profiles of qpbenchmark (its ``low_accuracy``, ``mid_accuracy``, ``high_accuracy``)."""
+
+
+def get_profile(name: str) -> AccuracyProfile:
+    """Return the profile ``name`` or raise :class:`~qpwash.errors.InputError`."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        from qpwash._util import did_you_mean
+
+        raise InputError(f"unknown accuracy profile {name!r}{did_you_mean(name, PROFILES)}") from None
+
+
+@dataclass
+class BackendResult:
+    """What an adapter returns: the backend's answer, translated, not judged.
+
+    Multipliers follow qpsolvers' convention for
+    ``min 1/2 x'Px + q'x  s.t.  Gx <= h, Ax = b, lb <= x <= ub``:
+    ``z >= 0`` for ``G``, ``y`` free for ``A``, ``z_box`` negative on active
+    lower bounds and positive on active upper bounds.
+    """
+
+    x: NDArray[np.float64] | None
+    status: Status
+    native_status: str
+    iterations: int | None = None
+    setup_time_s: float = math.nan
+    solve_time_s: float = math.nan
+    y: NDArray[np.float64] | None = None
+    z: NDArray[np.float64] | None = None
+    z_box: NDArray[np.float64] | None = None
+    message: str = ""
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One registered solver backend.
+
+    Parameters
+    ----------
+    name
+        Name used on the command line (``--solver NAME``).
+    family
+        Adapter family (``qpsolvers``, ``cvxpy``, ``qpwash``).
+    forms
+        Concrete forms accepted, a subset of :data:`FORM_KINDS`.
+    installed
+        Whether the backend's package imports.
+    version
+        Version of the backend package, or ``""``.
+    install
+        Command that installs the backend.
+    solve
+        ``solve(form, profile) -> BackendResult``; ``form`` is a
+        :class:`~qpwash.forms.CondensedQP`, :class:`~qpwash.forms.LiftedQP` or
+        :class:`~qpwash.forms.OperatorQP`.
+    description
+        One line on the algorithm.
+    """
+
+    name: str
+    family: str
+    forms: tuple[str, ...]
+    installed: bool
+    version: str
+    install: str
+    solve: Callable[[Any, AccuracyProfile], BackendResult] | None
+    description: str = ""
