@@ -1,0 +1,1 @@
+"""Baseline washout methods: LQR optimal washout, classical washout, and sensation metrics."""
