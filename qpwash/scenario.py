@@ -192,6 +192,10 @@ def scenario_from_dict(
             if not isinstance(data[section], Mapping):
                 raise ScenarioError(f"{where}: [{section}] must be a table")
             baselines[section] = dict(data[section])
+    if baselines:  # validated by the baselines themselves (lazy: they import this module)
+        from .baselines.tables import check_baseline_tables
+
+        check_baseline_tables(baselines, Q, limits, where)
     return Scenario(ride=ride, vestibular=vestibular, limits=limits, Q=Q, R=R, name=name, baselines=baselines)
 
 

@@ -1,0 +1,104 @@
+"""``qpwash compare SCENARIO.toml -o DIR``: QP against the LQR and classical washout.
+
+Writes ``DIR/qp.csv``, ``DIR/lqr.csv``, ``DIR/classical.csv`` (the columns of
+``qpwash solve``), ``DIR/summary.json`` (metrics per method, tuning trials,
+ratios of J) and ``DIR/compare.png`` (the four panels of Cho et al., Figs. 3-5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..trajectory import Trajectory
+
+__all__ = ["OUTPUT_FILES", "register"]
+
+OUTPUT_FILES = ("qp.csv", "lqr.csv", "classical.csv", "summary.json", "compare.png")
+"""What ``qpwash compare`` writes into DIR."""
+
+
+def _write_csv(path: Path, trajectory: Trajectory) -> None:
+    import numpy as np
+    import pandas as pd
+
+    from ..cli import write_atomic
+    from ..trajectory import CSV_COLUMNS
+
+    frame = pd.DataFrame({name: np.asarray(col) for name, col in trajectory.columns().items()})
+    frame = frame[list(CSV_COLUMNS)]
+    write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.15g"))
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from ..cli import EXIT_FAILED, UsageError, write_atomic, write_json
+    from ..scenario import load_scenario
+    from ..solvers import get_backend, get_profile, resolve_form
+    from .compare import compare
+    from .figure import comparison_figure
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"-o/--output {str(out)!r} exists and is not a directory")
+    # Validate everything before any work or any write.
+    resolve_form(get_backend(args.solver), args.form)
+    get_profile(args.accuracy)
+    scenario = load_scenario(args.scenario)
+
+    result = compare(scenario, solver=args.solver, form=args.form, accuracy=args.accuracy)
+    summary = result.summary()
+    summary["scenario"] = str(args.scenario)
+    out.mkdir(parents=True, exist_ok=True)
+    trajectories = result.trajectories()
+    for name, trajectory in trajectories.items():
+        _write_csv(out / f"{name}.csv", trajectory)
+    write_json(out / "summary.json", summary)
+    title = f"{scenario.name}: real motion, QP ({args.solver}), tuned LQR and classical washout"
+    write_atomic(
+        out / "compare.png",
+        lambda tmp: comparison_figure(trajectories, scenario.limits, tmp, title=title),
+    )
+    methods: dict[str, Any] = summary["methods"]
+    for name in ("qp", "lqr", "classical"):
+        m = methods[name]["metrics"]
+        if m is None:
+            continue
+        trials = {"lqr": summary["tuning_trials"]["lqr"], "classical": summary["tuning_trials"]["classical"]}
+        extra = f", {trials[name]} tuning trials" if name in trials else f", status {methods[name]['status']}"
+        print(f"{name:<9} J = {m['cost']:.6g}, max relative violation {m['max_violation_rel']:.1e}{extra}")
+    if result.qp.trajectory is None:
+        print(
+            f"qpwash: error: {args.solver} returned no solution ({result.qp.native_status}); "
+            f"wrote the baselines only to {out}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    ratios = summary["ratios"]
+    print(f"J_lqr/J_qp = {ratios['J_lqr/J_qp']:.4g}, J_classical/J_qp = {ratios['J_classical/J_qp']:.4g}")
+    print(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add the ``compare`` subcommand to the ``qpwash`` subparsers."""
+    p = sub.add_parser(
+        "compare",
+        help="QP against the tuned LQR and classical washout on one scenario (Figs. 3-5)",
+        description=(
+            "Run the QP washout, the LQR optimal washout (Telban & Cardullo structure) and the "
+            "classical washout (Reid & Nahon structure) on the ride of SCENARIO.toml. The LQR "
+            "weights and the classical gains are tuned by a deterministic bisection until every "
+            "limit holds; every method is judged by the same simulation (same J). Writes "
+            "DIR/qp.csv, DIR/lqr.csv, DIR/classical.csv (the columns of qpwash solve), "
+            "DIR/summary.json (J, RMSE, peak error and correlation per sensed channel, workspace "
+            "use, violations, tuning trials, J ratios) and DIR/compare.png (four panels)."
+        ),
+    )
+    p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file; [lqr] and [classical] optional")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory (created)")
+    p.add_argument("--solver", default="piqp", metavar="NAME", help="QP backend (default piqp)")
+    p.add_argument("--form", default="lifted", metavar="FORM", help="QP form (default lifted)")
+    p.add_argument("--accuracy", default="high", metavar="PROFILE", help="QP accuracy profile (default high)")
+    p.set_defaults(func=_cmd_compare)

@@ -1,0 +1,90 @@
+"""The four-panel comparison figure of Cho et al., Figs. 3-5.
+
+(a) angular velocity ``theta_dot`` [rad/s], (b) linear acceleration ``a_x``
+[m/s^2], (c) sensed angular velocity ``q_hat`` [rad/s], (d) sensed specific
+force ``a_hat`` [m/s^2]; the real motion against each method, with the
+simulator's limits dotted in (a) and (b). Drawn on an Agg canvas (no pyplot), from
+trajectories only (never from a QP vector).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+from ..simulator import SimulatorLimits
+from ..trajectory import Trajectory
+
+__all__ = ["LABELS", "comparison_figure"]
+
+LABELS = {"qp": "QP", "lqr": "LQR (tuned)", "classical": "classical (tuned)"}
+"""Legend label of each method."""
+
+_STYLE = {
+    "real": {"color": "black", "lw": 1.6, "ls": "-"},
+    "qp": {"color": "tab:red", "lw": 1.4, "ls": "-"},
+    "lqr": {"color": "tab:blue", "lw": 1.3, "ls": "--"},
+    "classical": {"color": "tab:green", "lw": 1.2, "ls": "-."},
+}
+
+
+def comparison_figure(
+    trajectories: Mapping[str, Trajectory],
+    limits: SimulatorLimits,
+    path: Path,
+    *,
+    title: str = "",
+) -> None:
+    """Write the four-panel PNG to ``path``.
+
+    Parameters
+    ----------
+    trajectories
+        Method name (keys of :data:`LABELS`) to trajectory; all on the same ride.
+    limits
+        The limits drawn in panels (a) and (b).
+    path
+        Output file (PNG).
+    title
+        Figure title.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if not trajectories:
+        raise ValueError("need at least one trajectory to plot")
+    first = next(iter(trajectories.values()))
+    t = first.t
+    panels = (
+        (
+            "(a) angular velocity",
+            "theta_dot [rad/s]",
+            lambda tr: tr.u_s[:, 0],
+            first.u_a[:, 0],
+            limits.theta_dot_max,
+        ),
+        ("(b) linear acceleration", "a_x [m/s$^2$]", lambda tr: tr.u_s[:, 1], first.u_a[:, 1], limits.a_max),
+        ("(c) sensed angular velocity", "q_hat [rad/s]", lambda tr: tr.y_s[:, 0], first.y_a[:, 0], math.inf),
+        ("(d) sensed specific force", "a_hat [m/s$^2$]", lambda tr: tr.y_s[:, 1], first.y_a[:, 1], math.inf),
+    )
+    fig = Figure(figsize=(11, 7.5))
+    FigureCanvasAgg(fig)  # no pyplot, no global backend state
+    axes = fig.subplots(2, 2, sharex=True)
+    for ax, (label, ylabel, pick, real, limit) in zip(axes.flat, panels, strict=True):
+        ax.plot(t, real, label="real motion", **_STYLE["real"])
+        for name, tr in trajectories.items():
+            ax.plot(t, pick(tr), label=LABELS.get(name, name), **_STYLE.get(name, {}))
+        if math.isfinite(limit):
+            for sign in (1, -1):
+                ax.axhline(sign * limit, color="grey", lw=0.8, ls=":")
+        ax.set_title(label, loc="left", fontsize=10)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120, format="png")
