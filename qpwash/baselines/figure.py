@@ -3,7 +3,8 @@
 (a) angular velocity ``theta_dot`` [rad/s], (b) linear acceleration ``a_x``
 [m/s^2], (c) sensed angular velocity ``q_hat`` [rad/s], (d) sensed specific
 force ``a_hat`` [m/s^2]; the real motion against each method, with the
-simulator's limits dotted in (a) and (b). Drawn on an Agg canvas (no pyplot), from
+simulator's limits dotted in (a) and (b) (named in the panel title instead
+when the curves stay below a quarter of the limit). Drawn on an Agg canvas (no pyplot), from
 trajectories only (never from a QP vector).
 """
 
@@ -12,6 +13,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from pathlib import Path
+
+import numpy as np
 
 from ..simulator import SimulatorLimits
 from ..trajectory import Trajectory
@@ -75,9 +78,14 @@ def comparison_figure(
         ax.plot(t, real, label="real motion", **_STYLE["real"])
         for name, tr in trajectories.items():
             ax.plot(t, pick(tr), label=LABELS.get(name, name), **_STYLE.get(name, {}))
-        if math.isfinite(limit):
+        peak = max(
+            float(np.max(np.abs(real))), *(float(np.max(np.abs(pick(tr)))) for tr in trajectories.values())
+        )
+        if math.isfinite(limit) and peak >= 0.25 * limit:
             for sign in (1, -1):
                 ax.axhline(sign * limit, color="grey", lw=0.8, ls=":")
+        elif math.isfinite(limit):  # a far-away limit would flatten the curves (cf. the paper's Fig. 4a)
+            label += f"  (limit +-{limit:g} off scale)"
         ax.set_title(label, loc="left", fontsize=10)
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
