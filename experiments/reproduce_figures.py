@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -33,7 +34,7 @@ from qpwash.simulator import platform_states
 from qpwash.trajectory import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "experiments" / "scenarios"
+SCENARIOS = Path("experiments") / "scenarios"  # relative: the script runs from ROOT
 FIGURES = {"doublet-pitch": "Fig. 3", "surge-ramp": "Fig. 4", "pitch-surge": "Fig. 5"}
 RANDOM = [("random-ride", None, None)] + [("random-ride", seed, 30.0) for seed in (1, 2, 3, 4, 5)]
 COMMAND = ".venv/bin/python experiments/reproduce_figures.py"
@@ -233,7 +234,7 @@ def run(out: Path, solver: str, form: str, accuracy: str) -> pd.DataFrame:
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, default=ROOT / "results" / "baselines", help="output folder")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default results/baselines)")
     p.add_argument("--solver", default="piqp")
     p.add_argument("--form", default="lifted")
     p.add_argument("--accuracy", default="high")
@@ -242,6 +243,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 if __name__ == "__main__":
     a = parse_args()
+    a.out = (a.out or ROOT / "results" / "baselines").resolve()
+    os.chdir(ROOT)  # paths in the outputs are relative to the repository root
     a.out.mkdir(parents=True, exist_ok=True)
     run(a.out, a.solver, a.form, a.accuracy)
     print(f"wrote {a.out / 'metrics.csv'} and {a.out / 'README.md'}")
