@@ -85,14 +85,15 @@ def comparison_figure(
             for sign in (1, -1):
                 ax.axhline(sign * limit, color="grey", lw=0.8, ls=":")
         elif math.isfinite(limit):  # a far-away limit would flatten the curves (cf. the paper's Fig. 4a)
-            label += f"  (limit +-{limit:g} off scale)"
+            label += f"  (limit ±{limit:g} off scale)"
         ax.set_title(label, loc="left", fontsize=10)
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("t [s]")
-    axes[0, 0].legend(loc="best", fontsize=8)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="upper center", ncol=len(names), fontsize=9, bbox_to_anchor=(0.5, 0.96))
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.945))
     fig.savefig(path, dpi=120, format="png")
