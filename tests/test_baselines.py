@@ -25,6 +25,7 @@ from qpwash.problem import build_problem
 from qpwash.scenario import load_scenario
 from qpwash.simulator import SimulatorLimits
 from qpwash.trajectory import CSV_COLUMNS, Trajectory, evaluate
+from qpwash.vestibular import GRAVITY
 
 from .conftest import make_scenario
 
@@ -202,6 +203,19 @@ def test_classical_tilt_coordination_is_rate_limited() -> None:
     assert traj.max_violation_rel <= TOL
     slow = classical_washout(scenario, ClassicalParameters(tilt_rate_max=0.01))
     assert np.max(np.abs(slow.trajectory.u_s[:, 0])) <= 0.01 * (1 + 1e-12)
+
+
+def test_classical_tilt_channel_against_lsim() -> None:
+    # Without a rate limit the platform angle is the low-passed specific force over g,
+    # sample for sample (the tracker aims at the next, causal, sample).
+    scenario = load_scenario(SCENARIOS / "surge-ramp.toml")
+    params = ClassicalParameters(tilt_rate_max=math.inf)
+    result = classical_washout(scenario, params)
+    assert result.kappa_theta == 1.0
+    t, acc = scenario.ride.t, scenario.ride.a_x
+    w, z = params.omega_lp, params.zeta_lp
+    _, f_lp, _ = signal.lsim(([w**2], [1.0, 2 * z * w, w**2]), acc, t, interp=False)
+    np.testing.assert_allclose(result.trajectory.theta, f_lp / GRAVITY, rtol=1e-7, atol=1e-12)
 
 
 # ---------------------------------------------------------------- metrics, hand-computed

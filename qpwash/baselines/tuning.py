@@ -15,7 +15,8 @@ recomputed by :func:`qpwash.trajectory.evaluate`, is at most ``tolerance``.
 2. If it is feasible, multiply ``g`` by ``factor`` until a trial is
    infeasible or ``g`` reaches ``max_gain`` (then stop there: the limits do
    not bind). If it is infeasible, divide by ``factor`` until a trial is
-   feasible; after ``max_decades`` divisions :class:`TuningError` is raised.
+   feasible; after ``max_decades`` divisions (or ``max_trials`` trials)
+   :class:`TuningError` is raised.
 3. Bisect geometrically, ``g = sqrt(lo hi)``, keeping ``lo`` feasible and
    ``hi`` infeasible, until ``hi / lo <= 1 + scale_rtol`` or ``max_trials``
    trials have been run.
@@ -126,7 +127,7 @@ def tune_gain(
     Raises
     ------
     TuningError
-        If no feasible gain is found within ``max_decades`` reductions.
+        If no feasible gain is found within ``max_decades`` reductions or ``max_trials`` trials.
     """
     unknown = [name for name in limits if name not in LIMIT_NAMES]
     if unknown:
@@ -160,6 +161,8 @@ def tune_gain(
             lo = (g, traj)
     else:
         for _ in range(max_decades):
+            if len(history) >= max_trials:
+                break
             g /= factor
             ok, traj = run(g)
             if ok:
