@@ -28,7 +28,7 @@ EXIT_USAGE = 2
 EXIT_FAILED = 1
 
 # Modules that add subcommands: each has register(subparsers) -> None.
-_EXTENSIONS: tuple[str, ...] = ("qpwash.baselines.cli",)
+_EXTENSIONS: tuple[str, ...] = ("qpwash.runner.cli", "qpwash.baselines.cli")
 
 
 class UsageError(QpwashError, ValueError):

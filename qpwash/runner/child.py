@@ -1,0 +1,152 @@
+"""The child process of one job: ``python -m qpwash.runner.child SPEC.json RESULT.json``.
+
+The child imports everything first, measures its memory baseline, then caps
+its address space at that baseline plus the job's memory limit
+(``RLIMIT_AS``), so that an allocation beyond the limit fails with
+``MemoryError`` instead of taking the machine down. It then touches
+``ready`` beside ``RESULT.json`` (the job's time limit starts there), runs the job and
+writes ``{"key": ..., "rows": [...]}`` to ``RESULT.json`` (atomically). A
+child that is killed, crashes or runs out of memory in native code writes
+nothing; :mod:`qpwash.runner.sandbox` records that outcome instead.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import resource
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ..pipeline import solve
+from ..simulator import LIMIT_NAMES
+from ..solvers import get_backend, get_profile
+from .env import cpu_model, lifetime_peak_rss, process_memory, versions
+from .grid import scenario_at
+from .jobs import Job, SolveJob, Table1Job, job_from_dict
+from .plugins import load_plugins
+from .table1 import measure_table1
+
+__all__ = ["failure_row", "main", "run_job", "solve_row"]
+
+_MEMORY_WORDS = ("MemoryError", "bad_alloc", "Cannot allocate memory", "out of memory")
+
+
+def is_memory_message(text: str) -> bool:
+    """Whether an error message says that memory ran out."""
+    return any(word in text for word in _MEMORY_WORDS)
+
+
+def failure_row(job: Job, status: str, native_status: str, event: str, message: str) -> dict[str, Any]:
+    """The row of a job that produced no measurement (an exception, a kill, a crash)."""
+    row: dict[str, Any] = {**job.identity(), "status": status, "native_status": native_status}
+    row.update({"runner_event": event, "message": message.replace("\n", " ")[:500]})
+    if isinstance(job, SolveJob):
+        row["backend_status"] = status
+    return row
+
+
+def solve_row(job: SolveJob) -> dict[str, Any]:
+    """Solve one job in this process and return its row (the tidy columns it owns)."""
+    scenario = scenario_at_job(job)
+    outcome = solve(scenario, job.solver, job.form, job.accuracy, time_limit_s=job.time_limit_s)
+    summary = outcome.summary()
+    violation = summary["violation"] or {}
+    row: dict[str, Any] = {**job.identity(), "dt": job.dt}
+    for key in ("status", "backend_status", "native_status", "cost", "max_violation_rel"):
+        row[key] = summary[key]
+    for name in LIMIT_NAMES:
+        row[f"violation_{name}"] = violation.get(name, math.nan) if violation else math.nan
+    for key in (
+        "primal_residual",
+        "dual_residual",
+        "duality_gap",
+        "iterations",
+        "build_time_s",
+        "setup_time_s",
+        "solve_time_s",
+        "n_var",
+        "n_con",
+        "nnz",
+        "message",
+    ):
+        row[key] = summary[key]
+    row["eps_abs"] = get_profile(job.accuracy).eps_abs
+    row["solver_version"] = get_backend(job.solver).version
+    row["runner_event"] = "memory_limit" if is_memory_message(str(summary["message"])) else ""
+    return row
+
+
+def scenario_at_job(job: Job) -> Any:
+    """The job's scenario with its ride rebuilt at the job's N."""
+    from .grid import ScenarioRef
+
+    ref = ScenarioRef(job.scenario, job.scenario_path, job.scenario_text, job.dt, job.csv_N)
+    return scenario_at(ref, job.N)
+
+
+def run_job(job: Job) -> list[dict[str, Any]]:
+    """Run ``job`` in this process; a Python exception becomes a failure row."""
+    try:
+        if isinstance(job, SolveJob):
+            return [solve_row(job)]
+        if isinstance(job, Table1Job):
+            return measure_table1(job, scenario_at_job(job))
+        raise TypeError(f"unknown job type {type(job).__name__}")  # pragma: no cover
+    except MemoryError as exc:
+        limit = f"memory limit of {job.memory_limit_gb:g} GB"
+        return [failure_row(job, "error", "memory_limit", "memory_limit", f"MemoryError: {limit} ({exc})")]
+    except Exception as exc:  # recorded as the row's status, never fatal to the grid
+        message = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        event = "memory_limit" if is_memory_message(message) else "exception"
+        return [failure_row(job, "error", "exception", event, message)]
+
+
+def _limit_memory(job: Job, vsize_mib: float) -> None:
+    _soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    want = int(vsize_mib * 2**20) + job.memory_limit_bytes
+    if hard != resource.RLIM_INFINITY:
+        want = min(want, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the job in ``argv[0]`` (a JSON spec) and write its rows to ``argv[1]``."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 2:
+        print("usage: python -m qpwash.runner.child SPEC.json RESULT.json", file=sys.stderr)
+        return 2
+    spec_path, result_path = Path(args[0]), Path(args[1])
+    job = job_from_dict(json.loads(spec_path.read_text(encoding="utf-8")))
+    load_plugins()
+    start = process_memory()
+    _limit_memory(job, start["vsize"])
+    (result_path.parent / "ready").touch()  # the job's time limit starts now
+    t0 = time.perf_counter()
+    rows = run_job(job)
+    elapsed = time.perf_counter() - t0
+    common = {
+        "peak_rss_mb": lifetime_peak_rss(),
+        "baseline_rss_mb": start["rss"],
+        "child_time_s": elapsed,
+        "cpu": cpu_model(),
+        "n_cpus": os.cpu_count() or 1,
+        "host": socket.gethostname(),
+        "versions": versions(),
+    }
+    for row in rows:
+        for key, value in common.items():
+            row.setdefault(key, value)
+    text = json.dumps({"key": job.key, "rows": rows})
+    tmp = result_path.with_name(result_path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, result_path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

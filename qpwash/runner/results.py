@@ -1,0 +1,249 @@
+"""The tidy results table: one row per run, rebuilt from the journal, written as CSV and Parquet.
+
+Solver grids give :data:`SOLVE_COLUMNS`, Table 1 grids :data:`TABLE1_COLUMNS`.
+Two columns are derived here, from the table alone:
+
+* ``success`` (as qpbenchmark): ``status == "optimal"`` (the backend said so
+  and the recomputed limits hold within the profile's tolerance) and the
+  primal residual, dual residual and duality gap all below ``eps_abs``;
+* ``cost_rel_gap``: ``(cost - best) / |best|`` where ``best`` is the lowest
+  cost among the successful rows of the same scenario and N (any profile).
+  It is negative for a solution that undercuts the best by violating limits
+  within tolerance, and NaN where no row of that scenario and N succeeded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..cli import write_atomic
+from ..errors import InputError
+from ..simulator import LIMIT_NAMES
+from ..solvers import PROFILES
+
+__all__ = [
+    "SOLVE_COLUMNS",
+    "TABLE1_COLUMNS",
+    "assemble",
+    "load_results",
+    "write_results",
+]
+
+_RUN_INFO = (
+    "time_limit_s",
+    "memory_limit_gb",
+    "versions",
+    "cpu",
+    "n_cpus",
+    "host",
+    "load_avg_1m",
+    "jobs",
+    "executor",
+    "git_revision",
+    "started_at",
+)
+
+SOLVE_COLUMNS: tuple[str, ...] = (
+    "grid",
+    "scenario",
+    "N",
+    "dt",
+    "solver",
+    "form",
+    "accuracy",
+    "repeat",
+    "status",
+    "success",
+    "native_status",
+    "backend_status",
+    "runner_event",
+    "cost",
+    "cost_rel_gap",
+    "max_violation_rel",
+    *(f"violation_{name}" for name in LIMIT_NAMES),
+    "primal_residual",
+    "dual_residual",
+    "duality_gap",
+    "eps_abs",
+    "iterations",
+    "build_time_s",
+    "setup_time_s",
+    "solve_time_s",
+    "total_time_s",
+    "wall_time_s",
+    "peak_rss_mb",
+    "baseline_rss_mb",
+    "n_var",
+    "n_con",
+    "nnz",
+    "solver_version",
+    *_RUN_INFO,
+    "message",
+)
+"""Columns of a solver grid's table, in order."""
+
+TABLE1_COLUMNS: tuple[str, ...] = (
+    "grid",
+    "scenario",
+    "method",
+    "step",
+    "N",
+    "dt",
+    "repeat",
+    "status",
+    "runner_event",
+    "time_s",
+    "calls",
+    "storage_mb",
+    "data_rss_mb",
+    "work_rss_mb",
+    "memory_mb",
+    "peak_rss_mb",
+    "baseline_rss_mb",
+    "wall_time_s",
+    "paper_flops",
+    "paper_storage",
+    *_RUN_INFO,
+    "message",
+)
+"""Columns of a Table 1 grid's table, in order."""
+
+_NUMERIC_SOLVE = (
+    "N",
+    "dt",
+    "repeat",
+    "cost",
+    "max_violation_rel",
+    *(f"violation_{name}" for name in LIMIT_NAMES),
+    "primal_residual",
+    "dual_residual",
+    "duality_gap",
+    "eps_abs",
+    "iterations",
+    "build_time_s",
+    "setup_time_s",
+    "solve_time_s",
+    "wall_time_s",
+    "peak_rss_mb",
+    "baseline_rss_mb",
+    "n_var",
+    "n_con",
+    "nnz",
+    "time_limit_s",
+    "memory_limit_gb",
+)
+_NUMERIC_TABLE1 = (
+    "N",
+    "dt",
+    "repeat",
+    "time_s",
+    "calls",
+    "storage_mb",
+    "data_rss_mb",
+    "work_rss_mb",
+    "memory_mb",
+    "peak_rss_mb",
+    "baseline_rss_mb",
+    "wall_time_s",
+    "time_limit_s",
+    "memory_limit_gb",
+)
+
+
+def _frame(rows: Sequence[dict[str, Any]], columns: Sequence[str], numeric: Sequence[str]) -> pd.DataFrame:
+    frame = pd.DataFrame.from_records(list(rows))
+    for column in columns:
+        if column not in frame.columns:
+            frame[column] = np.nan
+    for column in numeric:
+        frame[column] = pd.to_numeric(frame[column], errors="coerce").astype(float)
+    text = [c for c in columns if c not in numeric and c != "success"]
+    for column in text:
+        frame[column] = frame[column].astype(object).where(frame[column].notna(), "").astype(str)
+    return frame
+
+
+def _solve_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    frame = _frame(rows, SOLVE_COLUMNS, _NUMERIC_SOLVE)
+    eps = frame["accuracy"].map({name: p.eps_abs for name, p in PROFILES.items()}).astype(float)
+    frame["eps_abs"] = frame["eps_abs"].fillna(eps)
+    frame["success"] = (
+        (frame["status"] == "optimal")
+        & (frame["primal_residual"] < frame["eps_abs"])
+        & (frame["dual_residual"] < frame["eps_abs"])
+        & (frame["duality_gap"] < frame["eps_abs"])
+    )
+    best = frame["cost"].where(frame["success"]).groupby([frame["scenario"], frame["N"]]).transform("min")
+    frame["cost_rel_gap"] = (frame["cost"] - best) / best.abs().clip(lower=1e-300)
+    parts = frame[["build_time_s", "setup_time_s", "solve_time_s"]]
+    frame["total_time_s"] = parts.sum(axis=1, min_count=3)
+    frame["N"] = frame["N"].astype("int64")
+    frame["repeat"] = frame["repeat"].astype("int64")
+    frame = frame.sort_values(["scenario", "N", "solver", "form", "accuracy", "repeat"], kind="stable")
+    return frame[list(SOLVE_COLUMNS)].reset_index(drop=True)
+
+
+def _table1_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    frame = _frame(rows, TABLE1_COLUMNS, _NUMERIC_TABLE1)
+    frame["step"] = frame["step"].replace("", "all")
+    frame["N"] = frame["N"].astype("int64")
+    frame["repeat"] = frame["repeat"].astype("int64")
+    frame = frame.sort_values(["scenario", "method", "step", "N", "repeat"], kind="stable")
+    return frame[list(TABLE1_COLUMNS)].reset_index(drop=True)
+
+
+def assemble(rows: Sequence[dict[str, Any]], kind: str) -> pd.DataFrame:
+    """Build the tidy table of a ``solvers`` or ``table1`` grid from its rows (one DataFrame build)."""
+    if kind == "solvers":
+        return _solve_table(rows)
+    if kind == "table1":
+        return _table1_table(rows)
+    raise InputError(f"unknown table kind {kind!r}; expected 'solvers' or 'table1'")
+
+
+def write_results(frame: pd.DataFrame, directory: str | Path) -> tuple[Path, Path]:
+    """Write ``results.csv`` and ``results.parquet`` into ``directory``, each atomically."""
+    directory = Path(directory)
+    csv_path, parquet_path = directory / "results.csv", directory / "results.parquet"
+    write_atomic(csv_path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.10g"))
+    write_atomic(parquet_path, lambda tmp: frame.to_parquet(tmp, index=False, engine="pyarrow"))
+    return csv_path, parquet_path
+
+
+def table_kind(frame: pd.DataFrame) -> str:
+    """``table1`` when the table has Table 1 columns, else ``solvers``."""
+    return "table1" if "method" in frame.columns and "step" in frame.columns else "solvers"
+
+
+def load_results(directory: str | Path) -> pd.DataFrame:
+    """Read a run's table: ``results.parquet``, else ``results.csv``, else the journal.
+
+    Raises
+    ------
+    InputError
+        If ``directory`` holds none of them.
+    """
+    directory = Path(directory)
+    parquet_path, csv_path = directory / "results.parquet", directory / "results.csv"
+    if parquet_path.is_file():
+        return pd.read_parquet(parquet_path)
+    if csv_path.is_file():
+        frame = pd.read_csv(csv_path, keep_default_na=False, na_values=[""])
+        if "success" in frame.columns:
+            frame["success"] = frame["success"].astype(str).str.lower() == "true"
+        return frame
+    from .journal import Journal
+
+    journal = Journal(directory)
+    rows = journal.rows()
+    if rows:
+        kind = "table1" if "method" in rows[0] else "solvers"
+        return assemble(rows, kind)
+    if not directory.is_dir():
+        raise InputError(f"{directory}: results directory not found")
+    raise InputError(f"{directory}: no results.parquet, results.csv or journal.jsonl in it")
