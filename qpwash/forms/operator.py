@@ -143,6 +143,11 @@ class OperatorQP:
         The five limits (theta_dot, a_x, theta, v, d); ``g`` is built from them.
     Qe, Rs
         Weight vectors of length 2(N+1).
+    rational
+        For each nonzero channel ``(p, q)`` of ``K``, ``(num, den)`` in powers of
+        ``z^-1`` with ``T_pq = T(den)^-1 T(num)`` (lower-triangular Toeplitz
+        sections): the kernel's generating function, from the state-space model.
+        Structured solvers use it for banded preconditioners.
     """
 
     K: LinearOperator
@@ -159,6 +164,7 @@ class OperatorQP:
     u_a: FloatArray
     n_samples: int
     dt: float
+    rational: dict[tuple[int, int], tuple[FloatArray, FloatArray]]
 
     form = "operator"
 
@@ -245,4 +251,26 @@ def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> Ope
         u_a=ua,
         n_samples=n,
         dt=dt,
+        rational=_rational_channels(problem),
     )
+
+
+def _rational_channels(
+    problem: WashoutProblem,
+) -> dict[tuple[int, int], tuple[FloatArray, FloatArray]]:
+    """Per-channel ``(num, den)`` of the discrete vestibular model, in powers of ``z^-1``."""
+    from scipy import signal
+
+    from ..discretize import CHANNEL_STATES
+
+    model = problem.model
+    out = {}
+    for (i, j), states in CHANNEL_STATES.items():
+        num, den = signal.ss2tf(
+            model.A[states, states],
+            model.B[states, j : j + 1],
+            model.C[i : i + 1, states],
+            model.D[i : i + 1, j : j + 1],
+        )
+        out[(i, j)] = (np.asarray(num[0], dtype=float), np.asarray(den, dtype=float))
+    return out
