@@ -45,7 +45,15 @@ Stopping rule
 Stop when the dual residual ``||H u + c + C^T (z_h - z_l)||_inf <= eps_abs``
 and the complementarity ``s^T z <= eps_abs`` (which bounds the duality gap of
 the strictly feasible iterate), or after ``max_iter`` iterations
-(``max_iter``) or ``time_limit_s`` (``time_limit``).
+(``max_iter``) or ``time_limit_s`` (``time_limit``). If the complementarity is
+met but the dual residual has not improved for a few iterations (the inner
+solves have lost accuracy), stop with ``inaccurate``.
+
+Known limitation (measured, see ``docs/fftcg.md``): the banded matrix is the
+normal-equations form of filters with poles at or near ``z = 1`` (tilt
+integrator, SCC adaptation, the kinematic integrators), so its condition
+number grows with N and with the spread of the barrier weights; late in the
+interior-point run the preconditioner loses accuracy and CG counts grow.
 """
 
 from __future__ import annotations
@@ -60,10 +68,14 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator, cg
 
-__all__ = ["FFTCGSettings", "FFTCGResult", "fftcg"]
+__all__ = ["FFTCGResult", "FFTCGSettings", "fftcg"]
 
 FloatArray = NDArray[np.float64]
 
+_REFINE = 0
+_STALL = 5
+"""Iterations without a new best dual residual, once complementarity is met, before giving up."""
+"""Iterative-refinement steps of each banded solve."""
 _WRANGE = 1e-10
 _SHIFTS = (0.0, 1e-15, 1e-14, 1e-13, 1e-12, 1e-11, 1e-10, 1e-9, 1e-8)
 """Relative diagonal shifts tried, smallest first, on the unit-diagonal-scaled banded matrix."""
@@ -92,7 +104,7 @@ class FFTCGSettings:
     eps_abs: float = 1e-9
     max_iter: int = 200
     cg_rtol: float = 1e-10
-    cg_max_iter: int = 100
+    cg_max_iter: int = 50
     step_fraction: float = 0.995
     time_limit_s: float = math.inf
 
@@ -113,7 +125,8 @@ class FFTCGSettings:
 class FFTCGResult:
     """Outcome of :func:`fftcg`.
 
-    ``status`` is one of ``optimal``, ``max_iter``, ``time_limit``, ``error``.
+    ``status`` is one of ``optimal``, ``inaccurate`` (complementarity met, dual
+    residual stalled above the tolerance), ``max_iter``, ``time_limit``.
     ``z`` and ``z_box`` are the multipliers in the layout of the operator
     form's standard view (rows ``[M; -M; L N; -L N]`` of ``F`` and the box).
     """
@@ -249,6 +262,7 @@ class _BandedInverse:
         for o in range(self.bw + 1):
             ab[o, : m * n - o] *= scale[o:] * scale[: m * n - o]
         self.scale = scale
+        self.ab = ab
         self.shift = 0.0
         for shift in _SHIFTS:
             trial = ab.copy()
@@ -271,6 +285,24 @@ class _BandedInverse:
         cols = (np.arange(k0, k1) - delta) * m + jp
         ab[offset, cols] += vals[k0:k1]
 
+    def _matvec_scaled(self, x: FloatArray) -> FloatArray:
+        """Product with the scaled, unshifted banded matrix (symmetric, lower storage)."""
+        ab = self.ab
+        y = ab[0] * x
+        for o in range(1, ab.shape[0]):
+            band = ab[o, : x.size - o]
+            y[o:] += band * x[: x.size - o]
+            y[: x.size - o] += band * x[o:]
+        return y
+
+    def _solve_scaled(self, rhs: FloatArray) -> FloatArray:
+        """Cholesky solve plus iterative refinement against the unshifted matrix."""
+        x = sla.cho_solve_banded((self.factor, True), rhs, check_finite=False)
+        for _ in range(_REFINE):
+            r = rhs - self._matvec_scaled(x)
+            x = x + sla.cho_solve_banded((self.factor, True), r, check_finite=False)
+        return x
+
     def _B(self, x: FloatArray) -> FloatArray:
         out = np.empty((self.n, self.m))
         for j, (_, b0, b1, _) in enumerate(self.channels):
@@ -289,7 +321,7 @@ class _BandedInverse:
         """Apply the structured inverse to ``r`` of shape (n, 2)."""
         dr = self.d_inv * r
         rhs = self._B(dr).reshape(-1)
-        mu = self.scale * sla.cho_solve_banded((self.factor, True), self.scale * rhs, check_finite=False)
+        mu = self.scale * self._solve_scaled(self.scale * rhs)
         return self.d_inv * (r - self._BT(mu.reshape(self.n, self.m)))
 
 
@@ -388,6 +420,17 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             status = "optimal"
             iteration -= 1
             break
+        best = min(h["dual_residual"] for h in history)
+        if (
+            compl <= settings.eps_abs
+            and len(history) > _STALL
+            and all(h["dual_residual"] > best for h in history[-_STALL:])
+        ):
+            # Complementarity has converged but the inner solves no longer
+            # reduce the dual residual: the multipliers are inaccurate.
+            status = "inaccurate"
+            iteration -= 1
+            break
         if time.perf_counter() - t_start > settings.time_limit_s:
             status = "time_limit"
             iteration -= 1
@@ -409,7 +452,6 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             if name in sigma:
                 wv = sigma[name].copy()
                 wv = np.maximum(wv, _WRANGE * max(float(np.max(wv)), 1e-300))
-                wv = np.maximum(wv, _WRANGE * max(float(np.max(wv)), 1e-300))
                 den, b0, b1 = state_filters[name]
                 chans.append((den, b0, b1, wv))
         pre = _BandedInverse(chans, d)
@@ -421,10 +463,23 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
 
         S_op = LinearOperator((2 * n, 2 * n), matvec=S, dtype=np.float64)
         P_op = LinearOperator(
-            (2 * n, 2 * n), matvec=lambda r: pre.solve(r.reshape(n, 2)).reshape(-1), dtype=np.float64
+            (2 * n, 2 * n),
+            matvec=lambda r, pre=pre: pre.solve(r.reshape(n, 2)).reshape(-1),
+            dtype=np.float64,
         )
 
-        def newton(rc_l: dict[str, FloatArray], rc_h: dict[str, FloatArray]) -> tuple[Any, ...]:
+        def newton(
+            rc_l: dict[str, FloatArray],
+            rc_h: dict[str, FloatArray],
+            *,
+            g: dict[str, FloatArray] = g,
+            r_d: FloatArray = r_d,
+            r_lo: dict[str, FloatArray] = r_lo,
+            r_hi: dict[str, FloatArray] = r_hi,
+            pre: _BandedInverse = pre,
+            S_op: LinearOperator = S_op,
+            P_op: LinearOperator = P_op,
+        ) -> tuple[Any, ...]:
             # rhs = -r_d + C'[ S_l^-1(-rc_l - Z_l r_lo) - S_h^-1(-rc_h - Z_h r_hi) ]
             wv = {
                 k: masks[k]
