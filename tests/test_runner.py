@@ -113,13 +113,12 @@ def test_a_kill_loses_only_the_runs_in_flight_and_a_rerun_resumes(tmp_path: Path
     import psutil
 
     children = psutil.Process(proc.pid).children(recursive=True)
+    assert len(children) == 1
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    for child in children:  # the child of the run in flight lives in its own session
-        try:
-            child.kill()
-        except psutil.NoSuchProcess:
-            pass
+    # the run in flight lives in its own session; it notices that its runner is gone and exits
+    _, alive = psutil.wait_procs(children, timeout=5)
+    assert not alive
     assert not (out / "results.csv").exists()  # killed before the table was written
     with open(journal, "ab") as fh:  # as if the kill had torn a line
         fh.write(b'{"key": "pitch-surge|N=60|fake-sleep|lifted|mid|0", "rows": [{"sta')
@@ -135,6 +134,31 @@ def test_a_kill_loses_only_the_runs_in_flight_and_a_rerun_resumes(tmp_path: Path
 
     again = run_grid(load_grid(grid_path), out, progress=False)
     assert (again.skipped, again.ran) == (4, 0)
+
+
+def test_sigterm_kills_the_runs_in_flight_and_writes_the_table(tmp_path: Path, fakes: None) -> None:
+    import psutil
+
+    grid_path = write_grid(tmp_path, 'N = [60]\nsolvers = ["fake-sleep:lifted"]\ntime_limit_s = 60\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "qpwash.cli", "run", str(grid_path), "--out", str(out), "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 30
+    children: list[psutil.Process] = []
+    while time.monotonic() < deadline and not children:
+        children = psutil.Process(proc.pid).children()
+        time.sleep(0.05)
+    assert children
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=10) == 130
+    assert proc.stderr is not None and "interrupted" in proc.stderr.read().decode()
+    _, alive = psutil.wait_procs(children, timeout=5)
+    assert not alive
+    assert not (out / "journal.jsonl").exists()  # nothing finished, nothing recorded
 
 
 def test_dask_path_gives_the_same_table_limits_and_resume(tmp_path: Path, fakes: None) -> None:

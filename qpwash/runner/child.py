@@ -7,7 +7,8 @@ its address space at that baseline plus the job's memory limit
 ``ready`` beside ``RESULT.json`` (the job's time limit starts there), runs the job and
 writes ``{"key": ..., "rows": [...]}`` to ``RESULT.json`` (atomically). A
 child that is killed, crashes or runs out of memory in native code writes
-nothing; :mod:`qpwash.runner.sandbox` records that outcome instead.
+nothing; :mod:`qpwash.runner.sandbox` records that outcome instead. A child
+whose runner has died exits by itself (nobody would enforce its time limit).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import os
 import resource
 import socket
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -26,12 +28,15 @@ from ..pipeline import solve
 from ..simulator import LIMIT_NAMES
 from ..solvers import get_backend, get_profile
 from .env import cpu_model, lifetime_peak_rss, process_memory, versions
-from .grid import scenario_at
+from .gridscenario import ScenarioRef, scenario_at
 from .jobs import Job, SolveJob, Table1Job, job_from_dict
 from .plugins import load_plugins
 from .table1 import measure_table1
 
 __all__ = ["failure_row", "main", "run_job", "solve_row"]
+
+PARENT_ENV = "QPWASH_RUNNER_PARENT"
+"""Process id of the runner, set by :mod:`qpwash.runner.sandbox` in the child's environment."""
 
 _MEMORY_WORDS = ("MemoryError", "bad_alloc", "Cannot allocate memory", "out of memory")
 
@@ -83,8 +88,6 @@ def solve_row(job: SolveJob) -> dict[str, Any]:
 
 def scenario_at_job(job: Job) -> Any:
     """The job's scenario with its ride rebuilt at the job's N."""
-    from .grid import ScenarioRef
-
     ref = ScenarioRef(job.scenario, job.scenario_path, job.scenario_text, job.dt, job.csv_N)
     return scenario_at(ref, job.N)
 
@@ -114,6 +117,13 @@ def _limit_memory(job: Job, vsize_mib: float) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (want, hard))
 
 
+def _exit_with_parent(parent: int) -> None:
+    """Exit when the runner that started this child is gone (it enforced the time limit)."""
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(70)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the job in ``argv[0]`` (a JSON spec) and write its rows to ``argv[1]``."""
     args = sys.argv[1:] if argv is None else argv
@@ -125,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     load_plugins()
     start = process_memory()
     _limit_memory(job, start["vsize"])
+    parent = int(os.environ.get(PARENT_ENV, os.getppid()))
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
     (result_path.parent / "ready").touch()  # the job's time limit starts now
     t0 = time.perf_counter()
     rows = run_job(job)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -24,11 +25,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.dask is not None and not args.dask.strip():
         raise UsageError("--dask needs a scheduler address, e.g. tcp://host:8786")
     grid = load_grid(args.grid)
+    # SIGTERM unwinds like Ctrl-C, so that the runs in flight are killed and the table written.
+    signal.signal(signal.SIGTERM, _interrupt)
     summary = run_grid(grid, out, jobs=args.jobs, dask=args.dask, progress=not args.no_progress)
     print(f"{grid.name}: {summary.line()}")
     if summary.table is not None:
         print(f"wrote {summary.table} and {summary.table.with_suffix('.parquet')}")
     return 1 if summary.lost else 0
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 def _cmd_report(args: argparse.Namespace) -> int:

@@ -49,7 +49,6 @@ file and the key.
 
 from __future__ import annotations
 
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -57,10 +56,10 @@ from pathlib import Path
 from typing import Any
 
 from .._util import did_you_mean
-from ..errors import InputError, QpwashError
-from ..ride import n_samples
-from ..scenario import load_scenario, scenario_from_dict
+from ..errors import QpwashError
 from ..solvers import get_backend, get_profile, resolve_form
+from .gridscenario import ScenarioRef, read_scenario, scenario_at, sizes
+from .gridvalues import GridError, check_keys, fail, integer, nonempty_list, positive, string
 from .jobs import Job, SolveJob, Table1Job
 from .plugins import load_plugins
 
@@ -72,6 +71,7 @@ __all__ = [
     "GridError",
     "ScenarioRef",
     "load_grid",
+    "scenario_at",
 ]
 
 GRID_KINDS = ("solvers", "table1")
@@ -91,35 +91,6 @@ _DEFAULTS: dict[str, Any] = {
     "memory_limit_gb": 8.0,
     "grace_s": 10.0,
 }
-
-
-class GridError(InputError):
-    """Invalid grid file or grid value."""
-
-
-@dataclass(frozen=True)
-class ScenarioRef:
-    """A scenario file of a grid, read once.
-
-    Parameters
-    ----------
-    name
-        The scenario's name (its ``name`` key, else the file stem); unique in a grid.
-    path
-        Resolved path of the file.
-    text
-        The TOML text, shipped to the child processes (and Dask workers).
-    dt
-        Sample period [s].
-    csv_N
-        For a CSV ride, the only N it can give; ``None`` for builtin and random rides.
-    """
-
-    name: str
-    path: str
-    text: str
-    dt: float
-    csv_N: int | None
 
 
 @dataclass(frozen=True)
@@ -176,151 +147,42 @@ class Grid:
         }
 
 
-# ----------------------------------------------------------------- value checks
-def _fail(where: str, message: str) -> GridError:
-    return GridError(f"{where}: {message}")
-
-
-def _check_keys(table: Mapping[str, Any], allowed: tuple[str, ...], where: str) -> None:
-    for key in table:
-        if key not in allowed:
-            raise _fail(where, f"unknown key {key!r}{did_you_mean(key, allowed)}")
-
-
-def _string(value: Any, where: str) -> str:
-    if not isinstance(value, str) or not value.strip():
-        raise _fail(where, f"expected a non-empty string, got {value!r}")
-    return value
-
-
-def _list(value: Any, where: str, *, allow_scalar: bool = False) -> list[Any]:
-    if allow_scalar and not isinstance(value, list):
-        value = [value]
-    if not isinstance(value, list) or not value:
-        raise _fail(where, f"expected a non-empty list, got {value!r}")
-    return value
-
-
-def _positive(value: Any, where: str, *, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(where, f"expected a number, got {type(value).__name__} {value!r}")
-    number = float(value)
-    if not math.isfinite(number) or number < 0 or (number == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise _fail(where, f"expected a finite number {bound}, got {value!r}")
-    return number
-
-
-def _integer(value: Any, where: str, minimum: int) -> int:
-    if isinstance(value, float) and value.is_integer() and math.isfinite(value):
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise _fail(where, f"expected an integer, got {type(value).__name__} {value!r}")
-    if value < minimum:
-        raise _fail(where, f"expected an integer >= {minimum}, got {value}")
-    return value
-
-
 # ----------------------------------------------------------------- pieces
-def _scenario(entry: Any, base: Path, where: str, cache: dict[Path, ScenarioRef]) -> ScenarioRef:
-    path = Path(_string(entry, where))
-    path = (path if path.is_absolute() else base / path).resolve()
-    if path in cache:
-        return cache[path]
-    try:
-        scenario = load_scenario(path)
-        text = path.read_text(encoding="utf-8")
-        data = tomllib.loads(text)
-    except QpwashError as exc:
-        raise _fail(where, str(exc)) from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:  # pragma: no cover - raced
-        raise _fail(where, f"cannot read {path}: {exc}") from None
-    csv_N = scenario.N if "csv" in data.get("trajectory", {}) else None
-    ref = ScenarioRef(name=scenario.name, path=str(path), text=text, dt=scenario.dt, csv_N=csv_N)
-    cache[path] = ref
-    return ref
-
-
-def scenario_at(ref: ScenarioRef, N: int) -> Any:
-    """The scenario of ``ref`` with its ride rebuilt at length ``N``.
-
-    Builtin rides are the same builtin over ``N dt`` seconds, random rides keep
-    their seed and options; a CSV ride only gives its own N.
-
-    Raises
-    ------
-    GridError
-        If a CSV ride is asked for another N.
-    """
-    if ref.csv_N is not None:
-        if N != ref.csv_N:
-            raise GridError(f"{ref.path}: a CSV ride gives only N = {ref.csv_N}, the grid asks N = {N}")
-        return load_scenario(ref.path)
-    data = tomllib.loads(ref.text)
-    data["trajectory"]["duration"] = N * ref.dt
-    source = Path(ref.path)
-    return scenario_from_dict(data, base_dir=source.parent, source=ref.path, default_name=source.stem)
-
-
-def _sizes(block: Mapping[str, Any], ref: ScenarioRef, where: str) -> list[int]:
-    has_d, has_n = "durations_s" in block, "N" in block
-    if has_d == has_n:
-        raise _fail(where, "needs exactly one of 'durations_s' or 'N'")
-    if has_n:
-        sizes = [_integer(v, f"{where}: N[{i}]", 2) for i, v in enumerate(_list(block["N"], f"{where}: N"))]
-    else:
-        sizes = []
-        for i, v in enumerate(_list(block["durations_s"], f"{where}: durations_s")):
-            duration = _positive(v, f"{where}: durations_s[{i}]")
-            try:
-                sizes.append(n_samples(duration, ref.dt))
-            except InputError as exc:
-                raise _fail(f"{where}: durations_s[{i}]", str(exc)) from None
-    if ref.csv_N is not None:
-        for N in sizes:
-            if N != ref.csv_N:
-                raise _fail(
-                    where,
-                    f"scenario {ref.name!r} has a CSV ride with N = {ref.csv_N}; it cannot give N = {N}",
-                )
-    return sorted(set(sizes))
-
-
 def _solver_specs(value: Any, where: str) -> list[tuple[str, str]]:
     out: list[tuple[str, str]] = []
-    for i, entry in enumerate(_list(value, f"{where}: solvers")):
+    for i, entry in enumerate(nonempty_list(value, f"{where}: solvers")):
         here = f"{where}: solvers[{i}]"
-        text = _string(entry, here)
+        text = string(entry, here)
         if text.count(":") != 1:
-            raise _fail(here, f"expected 'SOLVER:FORM' (e.g. 'piqp:lifted'), got {text!r}")
+            raise fail(here, f"expected 'SOLVER:FORM' (e.g. 'piqp:lifted'), got {text!r}")
         name, form = (part.strip() for part in text.split(":"))
         try:
             kind = resolve_form(get_backend(name), form)
         except QpwashError as exc:
-            raise _fail(here, str(exc)) from None
+            raise fail(here, str(exc)) from None
         if (name, kind) in out:
-            raise _fail(here, f"{name}:{kind} is listed twice")
+            raise fail(here, f"{name}:{kind} is listed twice")
         out.append((name, kind))
     return out
 
 
 def _accuracies(value: Any, where: str) -> list[str]:
     out = []
-    for i, entry in enumerate(_list(value, f"{where}: accuracy", allow_scalar=True)):
-        name = _string(entry, f"{where}: accuracy[{i}]")
+    for i, entry in enumerate(nonempty_list(value, f"{where}: accuracy", allow_scalar=True)):
+        name = string(entry, f"{where}: accuracy[{i}]")
         try:
             get_profile(name)
         except QpwashError as exc:
-            raise _fail(f"{where}: accuracy[{i}]", str(exc)) from None
+            raise fail(f"{where}: accuracy[{i}]", str(exc)) from None
         out.append(name)
     return list(dict.fromkeys(out))
 
 
 def _limits(block: Mapping[str, Any], where: str) -> tuple[float, float, float]:
     return (
-        _positive(block["time_limit_s"], f"{where}: time_limit_s"),
-        _positive(block["memory_limit_gb"], f"{where}: memory_limit_gb"),
-        _positive(block["grace_s"], f"{where}: grace_s", allow_zero=True),
+        positive(block["time_limit_s"], f"{where}: time_limit_s"),
+        positive(block["memory_limit_gb"], f"{where}: memory_limit_gb"),
+        positive(block["grace_s"], f"{where}: grace_s", allow_zero=True),
     )
 
 
@@ -334,11 +196,11 @@ def _solver_jobs(
         blocks = [(where, defaults)]
     else:
         if not isinstance(runs, list) or not runs or not all(isinstance(r, Mapping) for r in runs):
-            raise _fail(where, "[[runs]] must be a non-empty array of tables")
+            raise fail(where, "[[runs]] must be a non-empty array of tables")
         blocks = []
         for i, run in enumerate(runs):
             here = f"{where}: runs[{i}]"
-            _check_keys(run, (*_RUN_KEYS, "note"), here)
+            check_keys(run, (*_RUN_KEYS, "note"), here)
             merged = {**defaults, **run}
             if "N" in run:
                 merged.pop("durations_s", None)
@@ -353,24 +215,24 @@ def _solver_jobs(
     for here, block in blocks:
         for key in ("scenarios", "solvers"):
             if key not in block:
-                raise _fail(here, f"missing key {key!r}")
+                raise fail(here, f"missing key {key!r}")
         if "note" in block:
-            notes.append(_string(block["note"], f"{here}: note"))
+            notes.append(string(block["note"], f"{here}: note"))
         refs = [
-            _scenario(entry, base, f"{here}: scenarios[{i}]", cache)
-            for i, entry in enumerate(_list(block["scenarios"], f"{here}: scenarios"))
+            read_scenario(entry, base, f"{here}: scenarios[{i}]", cache)
+            for i, entry in enumerate(nonempty_list(block["scenarios"], f"{here}: scenarios"))
         ]
         for ref in refs:
             if names.setdefault(ref.name, ref.path) != ref.path:
-                raise _fail(
+                raise fail(
                     here, f"two scenario files share the name {ref.name!r} ({names[ref.name]}, {ref.path})"
                 )
         specs = _solver_specs(block["solvers"], here)
         accuracies = _accuracies(block["accuracy"], here)
-        repeats = _integer(block["repeats"], f"{here}: repeats", 1)
+        repeats = integer(block["repeats"], f"{here}: repeats", 1)
         time_limit, memory_gb, grace = _limits(block, here)
         for ref in refs:
-            for N in _sizes(block, ref, here):
+            for N in sizes(block, ref, here):
                 for solver, form in specs:
                     for accuracy in accuracies:
                         for repeat in range(repeats):
@@ -390,45 +252,45 @@ def _solver_jobs(
                                 grace_s=grace,
                             )
                             if job.key in seen:
-                                raise _fail(here, f"run {job.key} is listed by two [[runs]] blocks")
+                                raise fail(here, f"run {job.key} is listed by two [[runs]] blocks")
                             seen.add(job.key)
                             jobs.append(job)
     excluded = []
     raw = data.get("excluded", [])
     if not isinstance(raw, list) or not all(isinstance(e, Mapping) for e in raw):
-        raise _fail(where, "[[excluded]] must be an array of tables")
+        raise fail(where, "[[excluded]] must be an array of tables")
     for i, entry in enumerate(raw):
         here = f"{where}: excluded[{i}]"
-        _check_keys(entry, ("solvers", "reason"), here)
+        check_keys(entry, ("solvers", "reason"), here)
         if "solvers" not in entry or "reason" not in entry:
-            raise _fail(here, "needs 'solvers' and 'reason'")
+            raise fail(here, "needs 'solvers' and 'reason'")
         solvers = tuple(
-            _string(s, f"{here}: solvers[{j}]") for j, s in enumerate(_list(entry["solvers"], here))
+            string(s, f"{here}: solvers[{j}]") for j, s in enumerate(nonempty_list(entry["solvers"], here))
         )
-        excluded.append(Exclusion(solvers, _string(entry["reason"], f"{here}: reason")))
+        excluded.append(Exclusion(solvers, string(entry["reason"], f"{here}: reason")))
     return jobs, notes, excluded
 
 
 def _table1_jobs(data: Mapping[str, Any], base: Path, where: str) -> list[Job]:
     block = {**_DEFAULTS, **data}
     if "scenario" not in block:
-        raise _fail(where, "missing key 'scenario'")
-    ref = _scenario(block["scenario"], base, f"{where}: scenario", {})
-    repeats = _integer(block["repeats"], f"{where}: repeats", 1)
-    min_time = _positive(block.get("min_time_s", 0.2), f"{where}: min_time_s")
+        raise fail(where, "missing key 'scenario'")
+    ref = read_scenario(block["scenario"], base, f"{where}: scenario", {})
+    repeats = integer(block["repeats"], f"{where}: repeats", 1)
+    min_time = positive(block.get("min_time_s", 0.2), f"{where}: min_time_s")
     time_limit, memory_gb, grace = _limits(block, where)
     methods = block.get("methods")
     if not isinstance(methods, Mapping) or not methods:
-        raise _fail(where, f"[methods] must be a table with some of: {', '.join(TABLE1_METHODS)}")
+        raise fail(where, f"[methods] must be a table with some of: {', '.join(TABLE1_METHODS)}")
     jobs: list[Job] = []
     for method, table in methods.items():
         here = f"{where}: methods.{method}"
         if method not in TABLE1_METHODS:
-            raise _fail(here, f"unknown method {method!r}{did_you_mean(method, TABLE1_METHODS)}")
+            raise fail(here, f"unknown method {method!r}{did_you_mean(method, TABLE1_METHODS)}")
         if not isinstance(table, Mapping):
-            raise _fail(here, "expected a table with key 'N' or 'durations_s'")
-        _check_keys(table, ("N", "durations_s"), here)
-        for N in _sizes(table, ref, here):
+            raise fail(here, "expected a table with key 'N' or 'durations_s'")
+        check_keys(table, ("N", "durations_s"), here)
+        for N in sizes(table, ref, here):
             for repeat in range(repeats):
                 jobs.append(
                     Table1Job(
@@ -475,14 +337,12 @@ def load_grid(path: str | Path) -> Grid:
         raise GridError(f"{where}: malformed TOML: {exc}") from None
     kind = data.get("kind", "solvers")
     if kind not in GRID_KINDS:
-        raise _fail(
-            where, f"kind must be one of {', '.join(GRID_KINDS)}{did_you_mean(str(kind), GRID_KINDS)}"
-        )
-    _check_keys(data, _TOP_KEYS[kind], where)
-    name = _string(data.get("name", path.stem), f"{where}: name")
+        raise fail(where, f"kind must be one of {', '.join(GRID_KINDS)}{did_you_mean(str(kind), GRID_KINDS)}")
+    check_keys(data, _TOP_KEYS[kind], where)
+    name = string(data.get("name", path.stem), f"{where}: name")
     description = data.get("description", "")
     if not isinstance(description, str):
-        raise _fail(f"{where}: description", f"expected a string, got {description!r}")
+        raise fail(f"{where}: description", f"expected a string, got {description!r}")
     base = path.resolve().parent
     if kind == "table1":
         return Grid(str(path), name, description, kind, tuple(_table1_jobs(data, base, where)))

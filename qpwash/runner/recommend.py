@@ -34,6 +34,7 @@ import pandas as pd
 
 from ..errors import InputError
 from ..solvers import get_profile
+from .reportlib import grid_meta
 from .results import load_results, table_kind
 from .stats import fit_slope, format_number
 
@@ -179,16 +180,17 @@ class Recommendation:
 
 
 def default_results_dirs() -> list[Path]:
-    """The solver results shipped with qpwash: ``$QPWASH_RESULTS``, else ``results/*/`` of the source tree."""
+    """The solver results shipped with qpwash.
+
+    ``$QPWASH_RESULTS`` if set, else every ``results/*/`` of the source tree
+    written by ``qpwash run`` from a solver grid (its ``grid.json`` says
+    ``kind = "solvers"``).
+    """
     env = os.environ.get(RESULTS_ENV)
     if env:
         return [Path(p) for p in env.split(os.pathsep) if p]
     root = Path(__file__).resolve().parents[2] / "results"
-    dirs = []
-    for sub in sorted(root.glob("*/")):
-        if (sub / "results.parquet").is_file() or (sub / "results.csv").is_file():
-            dirs.append(sub)
-    return dirs
+    return [sub for sub in sorted(root.glob("*/")) if grid_meta(sub).get("kind") == "solvers"]
 
 
 def _loglog(n0: float, y0: float, n1: float, y1: float, n: float) -> float:

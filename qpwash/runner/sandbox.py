@@ -121,6 +121,7 @@ def run_isolated(
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
+                env={**os.environ, "QPWASH_RUNNER_PARENT": str(os.getpid())},
             )
         killed = False
         ready_at: float | None = None
