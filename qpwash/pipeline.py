@@ -116,6 +116,31 @@ def problem_size(form: Any) -> tuple[int, int, int]:
     return int(form.n_var), n_con, nnz
 
 
+VERIFY_FACTOR = 1e3
+"""Looseness of the KKT re-check: gap and dual residual must be below ``1e3 eps`` (relative)."""
+
+
+def _verified(trajectory: Trajectory, quality: Residuals, qp: Any, profile: AccuracyProfile) -> bool:
+    """Re-check a backend's "optimal" against recomputed figures.
+
+    The answer stands if (1) no limit is violated by more than ``eps_abs``
+    relative to the limit, and (2) where multipliers exist, the duality gap
+    relative to ``max(1, |J|)`` and the dual residual relative to
+    ``max(1, ||q||_inf)`` are at most ``VERIFY_FACTOR * eps_abs`` (a looser
+    re-check, in the spirit of qpbenchmark's validation, that catches answers
+    that are far from optimal without failing interior-point solutions that
+    stop at an absolute tolerance).
+    """
+    if trajectory.max_violation_rel > profile.eps_abs:
+        return False
+    bound = VERIFY_FACTOR * profile.eps_abs
+    if np.isfinite(quality.gap) and quality.gap / max(1.0, abs(trajectory.cost)) > bound:
+        return False
+    q = standard_form(qp).q
+    scale = max(1.0, float(np.max(np.abs(q), initial=0.0)))
+    return not (np.isfinite(quality.dual) and quality.dual / scale > bound)
+
+
 def solve(
     scenario: Scenario | WashoutProblem,
     solver: str,
@@ -176,7 +201,7 @@ def solve(
     if result.x is not None:
         trajectory = evaluate(problem, qp.to_inputs(result.x))
         quality = residuals(standard_form(qp), result.x, result.y, result.z, result.z_box)
-        if status is Status.OPTIMAL and trajectory.max_violation_rel > profile.eps_abs:
+        if status is Status.OPTIMAL and not _verified(trajectory, quality, qp, profile):
             status = Status.INACCURATE
     elif status is Status.OPTIMAL:
         status = Status.ERROR

@@ -175,6 +175,12 @@ def _version(package: str) -> str:
         return ""
 
 
+def _multistage() -> Any:
+    import piqp
+
+    return piqp.KKTSolver.sparse_multistage
+
+
 def backends() -> list[Backend]:
     """All qpsolvers backends qpwash knows, installed or not."""
     try:
@@ -213,7 +219,7 @@ def backends() -> list[Backend]:
             installed=piqp_installed,
             version=_version("piqp"),
             install="pip install qpsolvers piqp",
-            solve=_make_solve("piqp", {"kkt_solver": "sparse_multistage"}) if piqp_installed else None,
+            solve=_make_solve("piqp", {"kkt_solver": _multistage()}) if piqp_installed else None,
             description="PIQP with its block-tridiagonal (multistage) KKT solver, stage-ordered",
         )
     )
