@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,7 @@ BAD_GRIDS = [
     (GOOD + "time_limit_s = -1\n", "time_limit_s: expected a finite number > 0"),
     (GOOD + "memory_limit_gb = 0\n", "memory_limit_gb: expected a finite number > 0"),
     (GOOD + "grace_s = true\n", "grace_s: expected a number, got bool"),
+    (GOOD + "threads = 0\n", "threads: expected an integer >= 1, got 0"),
     (GOOD.replace("pitch-surge.toml", "nope.toml"), r"scenarios\[0\]: .*nope.toml: scenario file not found"),
     ('kind = "tables"\n' + GOOD, "kind must be one of solvers, table1"),
     (GOOD + "[[runs]]\nsolver = []\n", r"runs\[0\]: unknown key 'solver'"),
@@ -153,6 +155,29 @@ def test_builtin_ride_is_stretched_to_the_asked_N() -> None:
     scenario = scenario_at_job(grid_job)
     assert scenario.N == 1000 and scenario.ride.name == "pitch-surge"
     assert scenario.ride.a_x[-1] == pytest.approx(1.0)  # the ramp holds at 1 m/s^2
+
+
+def test_threads_reach_the_child_environment(tmp_path: Path) -> None:
+    from qpwash.runner.sandbox import child_environment
+
+    path = tmp_path / "t1.toml"
+    path.write_text(
+        f'kind = "table1"\nscenario = "{SCEN / "random-ride.toml"}"\nthreads = 1\n[methods.operator]\nN = [100]\n'
+    )
+    job = load_grid(path).jobs[0]
+    env = child_environment(job)
+    assert env["OPENBLAS_NUM_THREADS"] == env["OMP_NUM_THREADS"] == "1"
+    assert env["MALLOC_MMAP_THRESHOLD_"] == "131072"
+    plain = load_grid(_good(tmp_path)).jobs[0]
+    assert plain.threads is None
+    assert child_environment(plain).get("OMP_NUM_THREADS") == os.environ.get("OMP_NUM_THREADS")
+    assert "MALLOC_MMAP_THRESHOLD_" not in child_environment(plain)
+
+
+def _good(tmp_path: Path) -> Path:
+    path = tmp_path / "good.toml"
+    path.write_text(GOOD)
+    return path
 
 
 def test_journal_ignores_a_torn_line_and_repairs_it(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ scenario x N x solver:form x accuracy x repeat:
     time_limit_s = 600                           # per run, passed to the backend and enforced
     memory_limit_gb = 8                          # per run, above the child's import baseline
     grace_s = 10                                 # wall time past time_limit_s before the kill
+    threads = 1                                  # BLAS/OpenMP threads per run (default: the library's)
 
     [[runs]]                                     # optional blocks; their union is the grid
     note = "condensed forms only up to N = 1000"
@@ -78,7 +79,7 @@ GRID_KINDS = ("solvers", "table1")
 TABLE1_METHODS = ("condensed-dense", "operator")
 """Methods of Table 1: the paper's Sec. 3.1 (dense H) and Sec. 3.2 (FFT operators)."""
 
-_LIMIT_KEYS = ("time_limit_s", "memory_limit_gb", "grace_s")
+_LIMIT_KEYS = ("time_limit_s", "memory_limit_gb", "grace_s", "threads")
 _RUN_KEYS = ("scenarios", "durations_s", "N", "solvers", "accuracy", "repeats", *_LIMIT_KEYS)
 _TOP_KEYS: dict[str, tuple[str, ...]] = {
     "solvers": ("kind", "name", "description", *_RUN_KEYS, "runs", "excluded"),
@@ -178,6 +179,11 @@ def _accuracies(value: Any, where: str) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+def _threads(block: Mapping[str, Any], where: str) -> int | None:
+    value = block.get("threads")
+    return None if value is None else integer(value, f"{where}: threads", 1)
+
+
 def _limits(block: Mapping[str, Any], where: str) -> tuple[float, float, float]:
     return (
         positive(block["time_limit_s"], f"{where}: time_limit_s"),
@@ -231,6 +237,7 @@ def _solver_jobs(
         accuracies = _accuracies(block["accuracy"], here)
         repeats = integer(block["repeats"], f"{here}: repeats", 1)
         time_limit, memory_gb, grace = _limits(block, here)
+        threads = _threads(block, here)
         for ref in refs:
             for N in sizes(block, ref, here):
                 for solver, form in specs:
@@ -250,6 +257,7 @@ def _solver_jobs(
                                 time_limit_s=time_limit,
                                 memory_limit_gb=memory_gb,
                                 grace_s=grace,
+                                threads=threads,
                             )
                             if job.key in seen:
                                 raise fail(here, f"run {job.key} is listed by two [[runs]] blocks")
@@ -279,6 +287,7 @@ def _table1_jobs(data: Mapping[str, Any], base: Path, where: str) -> list[Job]:
     repeats = integer(block["repeats"], f"{where}: repeats", 1)
     min_time = positive(block.get("min_time_s", 0.2), f"{where}: min_time_s")
     time_limit, memory_gb, grace = _limits(block, where)
+    threads = _threads(block, where)
     methods = block.get("methods")
     if not isinstance(methods, Mapping) or not methods:
         raise fail(where, f"[methods] must be a table with some of: {', '.join(TABLE1_METHODS)}")
@@ -306,6 +315,7 @@ def _table1_jobs(data: Mapping[str, Any], base: Path, where: str) -> list[Job]:
                         time_limit_s=time_limit,
                         memory_limit_gb=memory_gb,
                         grace_s=grace,
+                        threads=threads,
                     )
                 )
     return jobs

@@ -44,6 +44,9 @@ class _JobBase:
         Address-space limit of the child above its import baseline [GB, 1e9 bytes].
     grace_s
         Extra wall time past ``time_limit_s`` before the child is killed [s].
+    threads
+        BLAS/OpenMP threads of the child (``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``,
+        ``MKL_NUM_THREADS``); ``None`` leaves the libraries' defaults.
     """
 
     scenario: str
@@ -56,6 +59,7 @@ class _JobBase:
     time_limit_s: float
     memory_limit_gb: float
     grace_s: float
+    threads: int | None = None
 
     kind: ClassVar[str] = ""
 
@@ -70,6 +74,8 @@ class _JobBase:
                 raise InputError(f"{label} must be finite and > 0, got {value}")
         if not (math.isfinite(self.grace_s) and self.grace_s >= 0):
             raise InputError(f"grace_s must be finite and >= 0, got {self.grace_s}")
+        if self.threads is not None and self.threads < 1:
+            raise InputError(f"threads must be >= 1, got {self.threads}")
 
     @property
     def key(self) -> str:

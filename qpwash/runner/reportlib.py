@@ -52,6 +52,10 @@ def run_info(frame: pd.DataFrame) -> tuple[str, list[str]]:
     cpus = pd.to_numeric(frame["n_cpus"], errors="coerce").dropna()
     n_cpus = int(cpus.max()) if len(cpus) else 0
     jobs = pd.to_numeric(frame["jobs"], errors="coerce").dropna()
+    threads = pd.to_numeric(frame["threads"], errors="coerce")
+    thread_text = ", ".join(
+        sorted({"library default" if np.isnan(t) else str(int(t)) for t in threads.to_numpy(float)})
+    )
     load_text = (
         f"median {load.median():.2f}, max {load.max():.2f} (1-min load average when each run started)"
         if len(load)
@@ -64,6 +68,7 @@ def run_info(frame: pd.DataFrame) -> tuple[str, list[str]]:
         ["host", unique_text(frame["host"])],
         ["executor", unique_text(frame["executor"])],
         ["runs at a time", unique_text(jobs.astype(int).astype(str)) if len(jobs) else "-"],
+        ["BLAS threads per run", thread_text or "-"],
         ["machine load", load_text],
         ["git revision", unique_text(frame["git_revision"])],
         ["versions", unique_text(frame["versions"])],

@@ -37,6 +37,7 @@ __all__ = [
 _RUN_INFO = (
     "time_limit_s",
     "memory_limit_gb",
+    "threads",
     "versions",
     "cpu",
     "n_cpus",
@@ -136,6 +137,7 @@ _NUMERIC_SOLVE = (
     "nnz",
     "time_limit_s",
     "memory_limit_gb",
+    "threads",
 )
 _NUMERIC_TABLE1 = (
     "N",
@@ -152,6 +154,7 @@ _NUMERIC_TABLE1 = (
     "wall_time_s",
     "time_limit_s",
     "memory_limit_gb",
+    "threads",
 )
 
 

@@ -39,9 +39,9 @@ from pathlib import Path
 from typing import Any
 
 from .env import read_peak_rss
-from .jobs import job_from_dict
+from .jobs import Job, job_from_dict
 
-__all__ = ["POLL_S", "STARTUP_S", "Cancelled", "run_isolated"]
+__all__ = ["POLL_S", "STARTUP_S", "Cancelled", "child_environment", "run_isolated"]
 
 POLL_S = 0.02
 """Polling period of the child [s]."""
@@ -67,6 +67,24 @@ def _tail(path: Path) -> str:
         return ""
     lines = [line.strip() for line in text.splitlines() if line.strip()]
     return lines[-1] if lines else ""
+
+
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def child_environment(job: Job) -> dict[str, str]:
+    """Environment of a job's child: this one, the runner's pid, and the job's thread count.
+
+    Table 1 jobs also get ``MALLOC_MMAP_THRESHOLD_=131072``, a fixed glibc
+    threshold, so that freed arrays go back to the system and the resident
+    memory of each step is measured without what the allocator keeps cached.
+    """
+    env = {**os.environ, "QPWASH_RUNNER_PARENT": str(os.getpid())}
+    if job.threads is not None:
+        env.update(dict.fromkeys(_THREAD_VARIABLES, str(job.threads)))
+    if job.kind == "table1":
+        env["MALLOC_MMAP_THRESHOLD_"] = "131072"
+    return env
 
 
 def _describe_exit(code: int) -> str:
@@ -121,7 +139,7 @@ def run_isolated(
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
-                env={**os.environ, "QPWASH_RUNNER_PARENT": str(os.getpid())},
+                env=child_environment(job),
             )
         killed = False
         ready_at: float | None = None
@@ -191,5 +209,6 @@ def run_isolated(
             row["started_at"] = started
             row["load_avg_1m"] = load
             row.setdefault("time_limit_s", job.time_limit_s)
+            row.setdefault("threads", job.threads)
             row.setdefault("memory_limit_gb", job.memory_limit_gb)
         return record
