@@ -11,9 +11,9 @@ data, measured on this problem family (2-core CI machine, N = 80).
 from __future__ import annotations
 
 import pytest
+from qpwash.solvers import PROFILES, all_backends
 
 from qpwash.pipeline import solve
-from qpwash.solvers import PROFILES, all_backends
 
 from .conftest import make_scenario
 
