@@ -10,6 +10,7 @@ its adapter; a backend's other defaults are never changed.
 from __future__ import annotations
 
 import enum
+import importlib.metadata
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,7 +29,16 @@ __all__ = [
     "BackendResult",
     "Status",
     "get_profile",
+    "package_version",
 ]
+
+
+def package_version(package: str) -> str:
+    """Installed version of the distribution ``package``, or ``""``."""
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return ""
 
 
 class Status(enum.StrEnum):

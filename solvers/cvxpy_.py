@@ -18,7 +18,6 @@ Solver options are the profile's, under the solver's own names.
 
 from __future__ import annotations
 
-import importlib.metadata
 import time
 import warnings
 from typing import Any
@@ -26,7 +25,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .base import AccuracyProfile, Backend, BackendResult, Status
+from .base import AccuracyProfile, Backend, BackendResult, Status, package_version
 from .qpsolvers_ import profile_options
 
 __all__ = ["backends"]
@@ -158,13 +157,6 @@ def _make_solve(solver: str) -> Any:
     return solve
 
 
-def _version(package: str) -> str:
-    try:
-        return importlib.metadata.version(package)
-    except importlib.metadata.PackageNotFoundError:
-        return ""
-
-
 def backends() -> list[Backend]:
     """One backend per cvxpy QP solver (installed or not)."""
     try:
@@ -183,7 +175,7 @@ def backends() -> list[Backend]:
                 family="cvxpy",
                 forms=("condensed-sparse", "lifted"),
                 installed=ok,
-                version=f"cvxpy {cvxpy_version}, {package} {_version(package)}" if ok else "",
+                version=f"cvxpy {cvxpy_version}, {package} {package_version(package)}" if ok else "",
                 install=f"pip install cvxpy {package}",
                 solve=_make_solve(solver) if ok else None,
                 description=f"cvxpy canonicalisation, then {solver}",

@@ -9,7 +9,6 @@ native status kept. Building the problem is timed as setup, the call as solve.
 
 from __future__ import annotations
 
-import importlib.metadata
 import time
 import warnings
 from typing import Any
@@ -17,7 +16,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .base import AccuracyProfile, Backend, BackendResult, Status
+from .base import AccuracyProfile, Backend, BackendResult, Status, package_version
 
 __all__ = ["backends", "profile_options"]
 
@@ -168,13 +167,6 @@ def _make_solve(solver: str, extra: dict[str, Any] | None = None) -> Any:
     return solve
 
 
-def _version(package: str) -> str:
-    try:
-        return importlib.metadata.version(package)
-    except importlib.metadata.PackageNotFoundError:
-        return ""
-
-
 def _multistage() -> Any:
     import piqp
 
@@ -204,7 +196,7 @@ def backends() -> list[Backend]:
                 family="qpsolvers",
                 forms=forms,
                 installed=installed,
-                version=_version(pip_name),
+                version=package_version(pip_name),
                 install=f"pip install qpsolvers {pip_name}",
                 solve=_make_solve(name) if installed else None,
                 description=description,
@@ -217,7 +209,7 @@ def backends() -> list[Backend]:
             family="qpsolvers",
             forms=("lifted",),
             installed=piqp_installed,
-            version=_version("piqp"),
+            version=package_version("piqp"),
             install="pip install qpsolvers piqp",
             solve=_make_solve("piqp", {"kkt_solver": _multistage()}) if piqp_installed else None,
             description="PIQP with its block-tridiagonal (multistage) KKT solver, stage-ordered",
