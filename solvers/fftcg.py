@@ -21,39 +21,30 @@ solves
 .. math:: S\,\Delta u = r, \qquad S = H + C^T \Sigma C,
 
 by preconditioned CG (``scipy.sparse.linalg.cg``) with the true ``S`` applied
-matrix-free. The preconditioner is an *exact* structured inverse of ``S`` in
-exact arithmetic: each output channel of ``K`` (and ``M``, ``L``) is a rational
-filter ``T(den)^{-1} T(num)`` with banded lower-triangular Toeplitz factors, so
-with ``S = D + B^T A^{-T} W A^{-1} B`` (``D`` diagonal: input weights and box
-barriers; ``W`` diagonal: sensation weights and state barriers) the Woodbury
-identity gives
+matrix-free (FFT products), started from the preconditioned right-hand side.
+The preconditioner is built from the state-space model that generates ``K``
+(:mod:`.riccati`): ``S x = r`` is the optimality condition of a
+linear-quadratic control problem whose state is the vestibular state plus
+``(theta, v, d)``, solved exactly by a backward Riccati recursion and a forward
+sweep in O(N) time, storing 25 numbers per sample. In exact arithmetic it is
+``S^{-1}``; CG removes the rounding (a few iterations late in the run, when the
+barrier weights span many decades), so the inner iteration count does not grow
+with N. The tilt integrator ``g/s`` that makes ``H`` badly conditioned for
+plain or circulant-preconditioned CG is a state of the recursion and costs
+nothing extra.
 
-.. math:: S^{-1} r = D^{-1} r - D^{-1} B^T (A W^{-1} A^T + B D^{-1} B^T)^{-1} B D^{-1} r,
-
-where the middle matrix is symmetric positive definite and banded (bandwidth
-about ``m (p + 1)`` for ``m`` channels of order ``p``), factored by LAPACK's
-banded Cholesky in O(N). Rounding makes it inexact (cancellation in the
-subtraction), and CG removes that error in a few iterations; the count does
-not grow with N because the preconditioner is exact up to rounding.
-
-The tilt path ``g/s`` that makes ``H`` badly conditioned (its Markov
-parameters do not decay) is no obstacle here: its integrator is a factor of
-``den`` and is inverted exactly by the banded solve.
+(A banded Woodbury preconditioner on the rational form of each channel was
+tried first and dropped: it is a normal-equations form of filters with poles
+at or near ``z = 1`` and loses accuracy as the barrier weights spread; see
+``docs/fftcg.md``.)
 
 Stopping rule
 -------------
-Stop when the dual residual ``||H u + c + C^T (z_h - z_l)||_inf <= eps_abs``
-and the complementarity ``s^T z <= eps_abs`` (which bounds the duality gap of
-the strictly feasible iterate), or after ``max_iter`` iterations
-(``max_iter``) or ``time_limit_s`` (``time_limit``). If the complementarity is
-met but the dual residual has not improved for a few iterations (the inner
-solves have lost accuracy), stop with ``inaccurate``.
-
-Known limitation (measured, see ``docs/fftcg.md``): the banded matrix is the
-normal-equations form of filters with poles at or near ``z = 1`` (tilt
-integrator, SCC adaptation, the kinematic integrators), so its condition
-number grows with N and with the spread of the barrier weights; late in the
-interior-point run the preconditioner loses accuracy and CG counts grow.
+Let ``merit = max(||H u + c + C^T (z_h - z_l)||_inf, s^T z)`` (dual residual
+and complementarity, which bounds the duality gap of the strictly feasible
+iterate). Stop with ``optimal`` when ``merit <= eps_abs``; with
+``inaccurate`` when it has not improved for ``_STALL`` iterations (rounding),
+returning the best iterate; with ``max_iter`` or ``time_limit`` at those limits.
 """
 
 from __future__ import annotations
@@ -64,21 +55,17 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator, cg
+
+from .riccati import RiccatiFactor, augmented_model
 
 __all__ = ["FFTCGResult", "FFTCGSettings", "fftcg"]
 
 FloatArray = NDArray[np.float64]
 
-_REFINE = 0
 _STALL = 5
 """Iterations without a new best dual residual, once complementarity is met, before giving up."""
-"""Iterative-refinement steps of each banded solve."""
-_WRANGE = 1e-10
-_SHIFTS = (0.0, 1e-15, 1e-14, 1e-13, 1e-12, 1e-11, 1e-10, 1e-9, 1e-8)
-"""Relative diagonal shifts tried, smallest first, on the unit-diagonal-scaled banded matrix."""
 
 
 @dataclass(frozen=True)
@@ -103,7 +90,7 @@ class FFTCGSettings:
 
     eps_abs: float = 1e-9
     max_iter: int = 200
-    cg_rtol: float = 1e-10
+    cg_rtol: float = 1e-14
     cg_max_iter: int = 50
     step_fraction: float = 0.995
     time_limit_s: float = math.inf
@@ -204,148 +191,6 @@ class _Constraints:
         return out
 
 
-def _ltoeplitz_filter(coef: FloatArray, x: FloatArray) -> FloatArray:
-    """``T(coef) x`` for a short coefficient vector (banded lower-triangular Toeplitz)."""
-    return np.convolve(x, coef)[: x.size]
-
-
-class _BandedInverse:
-    """Exact-in-arithmetic inverse of ``S = D + B^T A^{-T} W A^{-1} B`` (module docstring)."""
-
-    def __init__(
-        self,
-        channels: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]],
-        d: FloatArray,
-    ) -> None:
-        # channels: (den, num_theta_dot, num_a_x, w) per output channel; d: (n, 2).
-        self.channels = channels
-        self.d_inv = 1.0 / d
-        n = d.shape[0]
-        m = len(channels)
-        self.n, self.m = n, m
-        order = max(max(len(den), len(a), len(b)) for den, a, b, _ in channels) - 1
-        self.bw = m * (order + 1)
-        ab = np.zeros((self.bw + 1, m * n))
-        for j, (den, _, _, w) in enumerate(channels):
-            w_inv = 1.0 / w
-            for delta in range(len(den)):
-                coef = np.zeros(len(den))
-                coef[delta:] = den[delta:] * den[: len(den) - delta]
-                vals = np.convolve(w_inv, coef)[:n]
-                self._add(ab, j, j, delta, vals)
-        for i in range(2):
-            dinv = self.d_inv[:, i]
-            for j, chan_j in enumerate(channels):
-                bj = chan_j[1 + i]
-                if not np.any(bj):
-                    continue
-                for jp, chan_jp in enumerate(channels):
-                    bjp = chan_jp[1 + i]
-                    if not np.any(bjp):
-                        continue
-                    for delta in range(-(len(bjp) - 1), len(bj)):
-                        offset = delta * m + (j - jp)
-                        if offset < 0:
-                            continue
-                        coef = np.zeros(len(bj))
-                        for r in range(len(bj)):
-                            if 0 <= r - delta < len(bjp):
-                                coef[r] = bj[r] * bjp[r - delta]
-                        if not np.any(coef):
-                            continue
-                        vals = np.convolve(dinv, coef)[:n]
-                        self._add(ab, j, jp, delta, vals)
-        # Symmetric diagonal scaling, then a relative shift: the slow poles of the
-        # vestibular filters make T nearly singular in a few low-frequency modes;
-        # the shift trades exactness there for a stable factorisation (CG fixes it).
-        scale = 1.0 / np.sqrt(ab[0])
-        for o in range(self.bw + 1):
-            ab[o, : m * n - o] *= scale[o:] * scale[: m * n - o]
-        self.scale = scale
-        self.ab = ab
-        self.shift = 0.0
-        for shift in _SHIFTS:
-            trial = ab.copy()
-            trial[0] += shift
-            try:
-                self.factor = sla.cholesky_banded(trial, lower=True, check_finite=False)
-            except np.linalg.LinAlgError:
-                continue
-            self.shift = shift
-            break
-        else:
-            raise np.linalg.LinAlgError("banded preconditioner could not be factored")
-
-    def _add(self, ab: FloatArray, j: int, jp: int, delta: int, vals: FloatArray) -> None:
-        """Add ``vals[k]`` to ``T[(k, j), (k - delta, jp)]`` for valid ``k``."""
-        m, n = self.m, self.n
-        offset = delta * m + (j - jp)
-        k0 = max(delta, 0)
-        k1 = n if delta >= 0 else n + delta
-        cols = (np.arange(k0, k1) - delta) * m + jp
-        ab[offset, cols] += vals[k0:k1]
-
-    def _matvec_scaled(self, x: FloatArray) -> FloatArray:
-        """Product with the scaled, unshifted banded matrix (symmetric, lower storage)."""
-        ab = self.ab
-        y = ab[0] * x
-        for o in range(1, ab.shape[0]):
-            band = ab[o, : x.size - o]
-            y[o:] += band * x[: x.size - o]
-            y[: x.size - o] += band * x[o:]
-        return y
-
-    def _solve_scaled(self, rhs: FloatArray) -> FloatArray:
-        """Cholesky solve plus iterative refinement against the unshifted matrix."""
-        x = sla.cho_solve_banded((self.factor, True), rhs, check_finite=False)
-        for _ in range(_REFINE):
-            r = rhs - self._matvec_scaled(x)
-            x = x + sla.cho_solve_banded((self.factor, True), r, check_finite=False)
-        return x
-
-    def _B(self, x: FloatArray) -> FloatArray:
-        out = np.empty((self.n, self.m))
-        for j, (_, b0, b1, _) in enumerate(self.channels):
-            out[:, j] = _ltoeplitz_filter(b0, x[:, 0]) + _ltoeplitz_filter(b1, x[:, 1])
-        return out
-
-    def _BT(self, y: FloatArray) -> FloatArray:
-        out = np.zeros((self.n, 2))
-        for j, (_, b0, b1, _) in enumerate(self.channels):
-            rev = y[::-1, j]
-            out[:, 0] += _ltoeplitz_filter(b0, rev)[::-1]
-            out[:, 1] += _ltoeplitz_filter(b1, rev)[::-1]
-        return out
-
-    def solve(self, r: FloatArray) -> FloatArray:
-        """Apply the structured inverse to ``r`` of shape (n, 2)."""
-        dr = self.d_inv * r
-        rhs = self._B(dr).reshape(-1)
-        mu = self.scale * self._solve_scaled(self.scale * rhs)
-        return self.d_inv * (r - self._BT(mu.reshape(self.n, self.m)))
-
-
-def _rational_channels(op: Any) -> list[tuple[FloatArray, FloatArray, FloatArray, str]]:
-    """``(den, num_theta_dot, num_a_x, name)`` for q_hat and a_hat, in powers of z^-1."""
-    rational = op.rational
-    out = []
-    if (0, 0) in rational:
-        num, den = rational[(0, 0)]
-        out.append((den, num, np.zeros(1), "q_hat"))
-    num_p, den_p = rational[(1, 0)]
-    num_a, den_a = rational[(1, 1)]
-    # Common denominator: den_p = den_a * (1 - z^-1) (the tilt integrator).
-    integrator = np.polydiv(den_p, den_a)
-    quotient, remainder = integrator
-    if np.max(np.abs(remainder), initial=0.0) > 1e-9 * np.max(np.abs(den_p)):
-        # General case: cross-multiply.
-        den = np.convolve(den_p, den_a)
-        out.append((den, np.convolve(num_p, den_a), np.convolve(num_a, den_p), "a_hat"))
-    else:
-        out.append((den_p, num_p, np.convolve(num_a, quotient), "a_hat"))
-    return out
-
-
 def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     """Solve the operator-form washout QP; see the module docstring for the method.
 
@@ -369,14 +214,9 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     Qe = op.Qe.reshape(n, 2)
     Rs = op.Rs.reshape(n, 2)
     c = op.c.reshape(n, 2)
-    sens = _rational_channels(op)
-    weights = {"q_hat": 2.0 * Qe[:, 0], "a_hat": 2.0 * Qe[:, 1]}
-    sens = [ch for ch in sens if np.any(weights[ch[3]] > 0)]
-    state_filters = {
-        "theta": (np.array([1.0, -1.0]), np.array([0.0, dt]), np.zeros(1)),
-        "v": (np.array([1.0, -1.0]), np.zeros(1), np.array([0.0, dt])),
-        "d": (np.array([1.0, -2.0, 1.0]), np.zeros(1), 0.5 * dt**2 * np.array([0.0, 1.0, 1.0])),
-    }
+    A, B, C, D = op.state_space
+    model = augmented_model(A, B, C, D, dt)
+    w_out = 2.0 * Qe[0]
 
     def H(u: FloatArray) -> FloatArray:
         return np.asarray(op.H.matvec(u.reshape(-1))).reshape(n, 2)
@@ -406,6 +246,7 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     iteration = 0
     dual_res = math.inf
     compl = math.inf
+    best: tuple[Any, ...] | None = None
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
         g = cons.apply(u)
@@ -416,45 +257,36 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
         compl = float(sum(np.sum(masks[k] * (s_l[k] * z_l[k] + s_h[k] * z_h[k])) for k in g))
         dual_res = float(np.max(np.abs(r_d)))
         history.append({"iteration": iteration, "dual_residual": dual_res, "complementarity": compl})
-        if dual_res <= settings.eps_abs and compl <= settings.eps_abs:
+        merit = max(dual_res, compl)
+        if best is None or merit < best[0]:
+            best = (merit, iteration, u.copy(), _copy(z_l), _copy(z_h), dual_res, compl)
+        if merit <= settings.eps_abs:
             status = "optimal"
-            iteration -= 1
             break
-        best = min(h["dual_residual"] for h in history)
-        if (
-            compl <= settings.eps_abs
-            and len(history) > _STALL
-            and all(h["dual_residual"] > best for h in history[-_STALL:])
-        ):
-            # Complementarity has converged but the inner solves no longer
-            # reduce the dual residual: the multipliers are inaccurate.
+        if iteration - best[1] >= _STALL:
+            # Rounding (barrier weights spanning many decades) has stopped the
+            # progress: return the best iterate seen.
             status = "inaccurate"
-            iteration -= 1
             break
         if time.perf_counter() - t_start > settings.time_limit_s:
             status = "time_limit"
-            iteration -= 1
             break
         mu = compl / max(m_total, 1.0)
         sigma_l = {k: masks[k] * z_l[k] / s_l[k] for k in g}
         sigma_h = {k: masks[k] * z_h[k] / s_h[k] for k in g}
         sigma = {k: sigma_l[k] + sigma_h[k] for k in g}
 
-        # Preconditioner for S = H + C' Sigma C.
-        d = 2.0 * Rs.copy()
+        # Preconditioner: the exact Riccati factorisation of S = H + C' Sigma C.
+        d_in = 2.0 * Rs.copy()
         if "theta_dot" in sigma:
-            d[:, 0] += sigma["theta_dot"]
+            d_in[:, 0] += sigma["theta_dot"]
         if "a_x" in sigma:
-            d[:, 1] += sigma["a_x"]
-        d = np.maximum(d, 1e-12 * max(float(np.max(d)), 1.0))
-        chans = [(den, b0, b1, weights[name]) for den, b0, b1, name in sens]
-        for name in ("theta", "v", "d"):
+            d_in[:, 1] += sigma["a_x"]
+        w_state = np.zeros((n, 3))
+        for col, name in enumerate(("theta", "v", "d")):
             if name in sigma:
-                wv = sigma[name].copy()
-                wv = np.maximum(wv, _WRANGE * max(float(np.max(wv)), 1e-300))
-                den, b0, b1 = state_filters[name]
-                chans.append((den, b0, b1, wv))
-        pre = _BandedInverse(chans, d)
+                w_state[:, col] = sigma[name]
+        pre = RiccatiFactor(model, w_out, d_in, w_state)
 
         def S(x: FloatArray, sigma: dict[str, FloatArray] = sigma) -> FloatArray:
             x2 = x.reshape(n, 2)
@@ -476,7 +308,7 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             r_d: FloatArray = r_d,
             r_lo: dict[str, FloatArray] = r_lo,
             r_hi: dict[str, FloatArray] = r_hi,
-            pre: _BandedInverse = pre,
+            pre: RiccatiFactor = pre,
             S_op: LinearOperator = S_op,
             P_op: LinearOperator = P_op,
         ) -> tuple[Any, ...]:
@@ -537,6 +369,7 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
         a_p = _max_step([(s_l, ds_l), (s_h, ds_h)], masks)
         a_d = _max_step([(z_l, dz_l), (z_h, dz_h)], masks)
         alpha = min(1.0, settings.step_fraction * min(a_p, a_d))
+        history[-1]["alpha"] = alpha
         u = u + alpha * du
         for k in g:
             s_l[k] = s_l[k] + alpha * ds_l[k]
@@ -544,6 +377,9 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             z_l[k] = z_l[k] + alpha * dz_l[k]
             z_h[k] = z_h[k] + alpha * dz_h[k]
     solve_time = time.perf_counter() - t_solve
+    if best is not None:
+        _, best_iteration, u, z_l, z_h, dual_res, compl = best
+        iteration = best_iteration - 1  # Newton steps taken to reach it
 
     z_std, z_box = _multipliers(cons, z_l, z_h, masks, n)
     return FFTCGResult(
@@ -559,6 +395,10 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
         solve_time_s=solve_time,
         history=history,
     )
+
+
+def _copy(values: dict[str, FloatArray]) -> dict[str, FloatArray]:
+    return {k: v.copy() for k, v in values.items()}
 
 
 def _lims(cons: _Constraints) -> list[tuple[str, float]]:

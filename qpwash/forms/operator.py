@@ -143,11 +143,9 @@ class OperatorQP:
         The five limits (theta_dot, a_x, theta, v, d); ``g`` is built from them.
     Qe, Rs
         Weight vectors of length 2(N+1).
-    rational
-        For each nonzero channel ``(p, q)`` of ``K``, ``(num, den)`` in powers of
-        ``z^-1`` with ``T_pq = T(den)^-1 T(num)`` (lower-triangular Toeplitz
-        sections): the kernel's generating function, from the state-space model.
-        Structured solvers use it for banded preconditioners.
+    state_space
+        The discrete model ``(A, B, C, D)`` whose Markov parameters generate
+        ``K`` (structured solvers build exact preconditioners from it).
     """
 
     K: LinearOperator
@@ -164,7 +162,7 @@ class OperatorQP:
     u_a: FloatArray
     n_samples: int
     dt: float
-    rational: dict[tuple[int, int], tuple[FloatArray, FloatArray]]
+    state_space: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 
     form = "operator"
 
@@ -204,7 +202,8 @@ class OperatorQP:
 def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> OperatorQP:
     """Build the matrix-free QP in O(N log N) time and O(N) memory."""
     n, dt = problem.n, problem.dt
-    T = ToeplitzFFT(problem.model.markov_parameters(n), workers=workers)
+    model = problem.model
+    T = ToeplitzFFT(model.markov_parameters(n), workers=workers)
     K = T.as_operator()
     Qe = np.tile(problem.Q, n)
     Rs = np.tile(problem.R, n)
@@ -251,26 +250,6 @@ def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> Ope
         u_a=ua,
         n_samples=n,
         dt=dt,
-        rational=_rational_channels(problem),
+        state_space=(model.A, model.B, model.C, model.D),
     )
 
-
-def _rational_channels(
-    problem: WashoutProblem,
-) -> dict[tuple[int, int], tuple[FloatArray, FloatArray]]:
-    """Per-channel ``(num, den)`` of the discrete vestibular model, in powers of ``z^-1``."""
-    from scipy import signal
-
-    from ..discretize import CHANNEL_STATES
-
-    model = problem.model
-    out = {}
-    for (i, j), states in CHANNEL_STATES.items():
-        num, den = signal.ss2tf(
-            model.A[states, states],
-            model.B[states, j : j + 1],
-            model.C[i : i + 1, states],
-            model.D[i : i + 1, j : j + 1],
-        )
-        out[(i, j)] = (np.asarray(num[0], dtype=float), np.asarray(den, dtype=float))
-    return out
