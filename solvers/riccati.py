@@ -53,24 +53,30 @@ def augmented_model(
 
 
 @njit(cache=True)
-def _factor(Aa, Ba, Qy, Sy, Ry, w_state, d_in, gains, gmats):  # pragma: no cover - compiled
-    """Backward Riccati pass; explicit loops (no temporaries per stage)."""
+def _factor(Aa, a_rows, a_cols, a_vals, Ba, Qy, Sy, Ry, w_state, d_in, gains, gmats):  # pragma: no cover
+    """Backward Riccati pass; explicit loops, ``Aa`` used through its nonzeros."""
     n = d_in.shape[0]
     nz = Aa.shape[0]
     ns = w_state.shape[1]
     off = nz - ns
+    nnz = a_vals.shape[0]
     P = np.zeros((nz, nz))
     PA = np.empty((nz, nz))
     PB = np.empty((nz, 2))
     H = np.empty((2, nz))
     K = np.empty((2, nz))
     for k in range(n - 1, -1, -1):
+        # PA = P @ Aa through the nonzeros of Aa.
         for i in range(nz):
             for j in range(nz):
-                acc = 0.0
-                for m in range(nz):
-                    acc += P[i, m] * Aa[m, j]
-                PA[i, j] = acc
+                PA[i, j] = 0.0
+        for e in range(nnz):
+            m = a_rows[e]
+            j = a_cols[e]
+            v = a_vals[e]
+            for i in range(nz):
+                PA[i, j] += P[i, m] * v
+        for i in range(nz):
             for j in range(2):
                 acc = 0.0
                 for m in range(nz):
@@ -93,15 +99,21 @@ def _factor(Aa, Ba, Qy, Sy, Ry, w_state, d_in, gains, gmats):  # pragma: no cove
         for j in range(nz):
             K[0, j] = (g11 * H[0, j] - g01 * H[1, j]) / det
             K[1, j] = (g00 * H[1, j] - g01 * H[0, j]) / det
+        # P = Qy + Aa' PA - H' K (+ state weights), symmetric.
         for i in range(nz):
-            for j in range(i, nz):
-                acc = Qy[i, j] - H[0, i] * K[0, j] - H[1, i] * K[1, j]
-                for m in range(nz):
-                    acc += Aa[m, i] * PA[m, j]
-                P[i, j] = acc
+            for j in range(nz):
+                P[i, j] = Qy[i, j] - H[0, i] * K[0, j] - H[1, i] * K[1, j]
+        for e in range(nnz):
+            m = a_rows[e]
+            i = a_cols[e]
+            v = a_vals[e]
+            for j in range(nz):
+                P[i, j] += v * PA[m, j]
         for i in range(nz):
             for j in range(i):
-                P[i, j] = P[j, i]
+                avg = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = avg
+                P[j, i] = avg
         for i in range(ns):
             P[off + i, off + i] += w_state[k, i]
         gains[k] = K
@@ -190,8 +202,12 @@ class RiccatiFactor:
         self.n = n
         self.gains = np.empty((n, 2, Aa.shape[0]))
         self.gmats = np.empty((n, 2, 2))
+        rows, cols = np.nonzero(self.Aa)
         _factor(
             self.Aa,
+            rows.astype(np.int64),
+            cols.astype(np.int64),
+            np.ascontiguousarray(self.Aa[rows, cols]),
             self.Ba,
             np.ascontiguousarray(Qy),
             np.ascontiguousarray(Sy),
