@@ -2,14 +2,14 @@
 
 import numpy as np
 import pytest
+from qpwash.solvers.fftcg import FFTCGSettings, fftcg
+from qpwash.solvers.quality import residuals, standard_form
+from qpwash.solvers.riccati import RiccatiFactor, augmented_model
 
 from qpwash.forms import condensed_form, operator_form
 from qpwash.forms.condensed import kinematic_L
 from qpwash.pipeline import solve
 from qpwash.problem import build_problem
-from qpwash.solvers.fftcg import FFTCGSettings, fftcg
-from qpwash.solvers.quality import residuals, standard_form
-from qpwash.solvers.riccati import RiccatiFactor, augmented_model
 
 from .conftest import make_scenario
 
