@@ -25,9 +25,9 @@ import pandas as pd
 from ..solvers import PROFILES
 from .reportlib import grid_meta, pyplot, run_info
 from .results import load_results, table_kind
-from .stats import SHIFT, fit_slope, markdown_table, shgeom
+from .stats import SHIFT, fit_slope, format_number, markdown_table, shgeom
 
-__all__ = ["instance_table", "shgeom_table", "write_report", "write_solver_report"]
+__all__ = ["comparison_set", "instance_table", "shgeom_table", "write_report", "write_solver_report"]
 
 _ORDER = {"low": 0, "mid": 1, "high": 2}
 
@@ -61,22 +61,46 @@ def instance_table(frame: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
+def comparison_set(
+    instances: pd.DataFrame, accuracy: str
+) -> tuple[set[tuple[str, int]], list[str], list[str]]:
+    """The instances a profile's backends are compared on, as qpbenchmark's test set.
+
+    Grids give backends different sizes, so the set is chosen among the
+    backends' own instance sets (scenario, N): the one that maximises
+    (instances in it) x (backends that ran all of it); ties go to more
+    backends. Returns ``(instances, backends in the table, backends left out)``.
+    """
+    data = instances[instances["accuracy"] == accuracy]
+    sets = {
+        str(b): frozenset(zip(g["scenario"].astype(str), g["N"].astype(int), strict=True))
+        for b, g in data.groupby("backend")
+    }
+    best: tuple[int, int, frozenset[tuple[str, int]]] = (0, 0, frozenset())
+    for candidate in set(sets.values()):
+        covering = sum(1 for members in sets.values() if candidate <= members)
+        best = max(best, (len(candidate) * covering, covering, candidate), key=lambda t: (t[0], t[1]))
+    common = set(best[2])
+    inside = sorted(b for b, members in sets.items() if common and common <= members)
+    return common, inside, sorted(set(sets) - set(inside))
+
+
 def shgeom_table(instances: pd.DataFrame, accuracy: str) -> tuple[pd.DataFrame, int]:
-    """Qpbenchmark's table for one profile over the instances common to all its backends.
+    """Qpbenchmark's table for one profile over its test set (see :func:`comparison_set`).
 
     Returns
     -------
-    table, n_common
+    table, n_instances
         Columns ``success_pct``, ``runtime_rel`` (shm of the solve time, failures
         charged the time limit, divided by the best), ``runtime_s`` (the shm in
         seconds), ``total_s`` (shm of build + setup + solve), ``primal``, ``dual``,
-        ``gap`` (shm of the residuals, failures charged the tolerance, divided
-        by the best); and the number of common instances.
+        ``gap`` (shm of the absolute residuals, failures charged the tolerance);
+        and the number of instances in the test set.
     """
-    data = instances[instances["accuracy"] == accuracy]
-    sets = [set(zip(g["scenario"], g["N"], strict=True)) for _, g in data.groupby("backend")]
-    common = set.intersection(*sets) if sets else set()
-    keyed = data[[(s, n) in common for s, n in zip(data["scenario"], data["N"], strict=True)]]
+    common, inside, _ = comparison_set(instances, accuracy)
+    data = instances[(instances["accuracy"] == accuracy) & instances["backend"].isin(inside)]
+    pairs = zip(data["scenario"].astype(str), data["N"].astype(int), strict=True)
+    keyed = data[[pair in common for pair in pairs]]
     rows: dict[str, dict[str, float]] = {}
     for backend, group in keyed.groupby("backend"):
         ok = group["success"].to_numpy(bool)
@@ -91,9 +115,6 @@ def shgeom_table(instances: pd.DataFrame, accuracy: str) -> tuple[pd.DataFrame, 
     table = pd.DataFrame.from_dict(rows, orient="index")
     if not table.empty:
         table["runtime_rel"] = table["runtime_s"] / table["runtime_s"].min()
-        for key in ("primal", "dual", "gap"):
-            best = table[key].min()
-            table[key] = table[key] / best if best > 0 else 1.0
         table = table.sort_values(["success_pct", "runtime_rel"], ascending=[False, True])
     return table, len(common)
 
@@ -154,15 +175,32 @@ def _slope_rows(scaling: pd.DataFrame, accuracy: str) -> list[list[Any]]:
     return rows
 
 
+def _why(row: Any) -> str:
+    """Why a run with status ``optimal`` is not a success: the residuals above the tolerance."""
+    eps = float(row["eps_abs"])
+    over = [
+        f"{label} {format_number(row[column], 2)}"
+        for label, column in (
+            ("primal res.", "primal_residual"),
+            ("dual res.", "dual_residual"),
+            ("gap", "duality_gap"),
+        )
+        if not float(row[column]) < eps
+    ]
+    return ", ".join(over) + f" >= {eps:g}" if over else ""
+
+
 def _failures(frame: pd.DataFrame) -> list[list[Any]]:
     bad = frame[~frame["success"]].copy()
     bad["backend"] = bad["solver"] + " (" + bad["form"] + ")"
+    bad["why"] = [_why(r) if r["status"] == "optimal" else "" for r in bad.to_dict("records")]
     rows = []
     for (backend, accuracy, status, event), group in bad.groupby(
         ["backend", "accuracy", "status", "runner_event"], dropna=False
     ):
         sizes = ", ".join(str(int(n)) for n in sorted(group["N"].unique()))
         message = next((str(m) for m in group["message"] if str(m) not in ("", "nan")), "")
+        message = message or next((str(m) for m in group["why"] if m), "")
         native = next((str(m) for m in group["native_status"] if str(m) not in ("", "nan")), "")
         rows.append(
             [
@@ -228,20 +266,22 @@ def write_solver_report(directory: Path, frame: pd.DataFrame) -> Path:
         "within the profile's tolerance (else the status is `inaccurate`), and the primal residual, dual",
         "residual and duality gap are all below the tolerance. An instance (scenario, N) succeeds when",
         "every repeat does; its times are medians over repeats. Shifted geometric means (shm, shift",
-        f"{SHIFT:g}) are taken over the instances that every backend of the profile ran, a failure",
-        "charged the time limit (runtime) or the tolerance (residuals); `x best` divides by the best",
-        "backend (1.0 = best). Runtime is the backend's solve time; total adds building the QP form",
+        f"{SHIFT:g}) are taken over a profile's test set (one backend's set of instances, the one that the",
+        "most backends ran all of), a failure charged the time limit (runtime) or the tolerance",
+        "(residuals, shown as absolute values); `x best` divides the runtime by the best backend's",
+        "(1.0 = best). Runtime is the backend's solve time; total adds building the QP form",
         "and the adapter's set-up.",
         "",
     ]
     for accuracy in _accuracies(frame):
         table, n_common = shgeom_table(instances, accuracy)
+        _, _, left_out = comparison_set(instances, accuracy)
         eps = PROFILES[accuracy].eps_abs if accuracy in PROFILES else float("nan")
         out += [f"### {accuracy} accuracy (tolerance {eps:g})", ""]
         if table.empty or n_common == 0:
-            out += ["No instance was run by every backend of this profile; see the per-backend table.", ""]
+            out += ["No test set for this profile; see the per-backend table.", ""]
         else:
-            out += [f"Over {n_common} common instance(s):", ""]
+            out += [f"Test set: {n_common} instance(s), those run by the backends below:", ""]
             rows = [
                 [
                     b,
@@ -263,14 +303,16 @@ def write_solver_report(directory: Path, frame: pd.DataFrame) -> Path:
                         "runtime (x best)",
                         "runtime shm [s]",
                         "total shm [s]",
-                        "primal res. (x best)",
-                        "dual res. (x best)",
-                        "gap (x best)",
+                        "primal res. shm",
+                        "dual res. shm",
+                        "gap shm",
                     ],
                     rows,
                 ),
                 "",
             ]
+            if left_out:
+                out += [f"Not in this table (did not run the whole test set): {', '.join(left_out)}.", ""]
         data = instances[instances["accuracy"] == accuracy]
         own = []
         for backend, group in data.groupby("backend"):
@@ -342,7 +384,10 @@ def write_solver_report(directory: Path, frame: pd.DataFrame) -> Path:
             _quality_rows(frame),
         ),
         "",
-        "## Failures",
+        "## Runs that did not succeed",
+        "",
+        "Grouped by status; `backend said` is the backend's own status and message, or, for an `optimal`",
+        "run, the residuals that were not below the tolerance.",
         "",
     ]
     failures = _failures(frame)

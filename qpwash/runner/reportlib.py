@@ -61,9 +61,13 @@ def run_info(frame: pd.DataFrame) -> tuple[str, list[str]]:
         if len(load)
         else "-"
     )
+    wall = pd.to_numeric(frame["wall_time_s"], errors="coerce")
+    if "step" in frame.columns:  # Table 1: one child per (method, N, repeat), several step rows
+        wall = wall.groupby([frame["method"], frame["N"], frame["repeat"]]).max()
     rows = [
         ["rows", str(len(frame))],
         ["runs made", dates],
+        ["time in child processes", f"{wall.sum():.0f} s (sum of the runs' wall times)"],
         ["CPU", unique_text(frame["cpu"])],
         ["host", unique_text(frame["host"])],
         ["executor", unique_text(frame["executor"])],

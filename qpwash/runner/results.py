@@ -7,9 +7,12 @@ Two columns are derived here, from the table alone:
   and the recomputed limits hold within the profile's tolerance) and the
   primal residual, dual residual and duality gap all below ``eps_abs``;
 * ``cost_rel_gap``: ``(cost - best) / |best|`` where ``best`` is the lowest
-  cost among the successful rows of the same scenario and N (any profile).
-  It is negative for a solution that undercuts the best by violating limits
-  within tolerance, and NaN where no row of that scenario and N succeeded.
+  cost among the successful rows of the same scenario and N in the strictest
+  profile that has a successful row there (``high`` before ``mid`` before
+  ``low``): a low-accuracy answer may violate a limit by up to its tolerance
+  and so undercut the optimum, and must not become the reference. The gap is
+  negative for such an answer, and NaN where no row of that scenario and N
+  succeeded.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ __all__ = [
     "TABLE1_COLUMNS",
     "assemble",
     "load_results",
+    "table_kind",
     "write_results",
 ]
 
@@ -181,7 +185,10 @@ def _solve_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
         & (frame["dual_residual"] < frame["eps_abs"])
         & (frame["duality_gap"] < frame["eps_abs"])
     )
-    best = frame["cost"].where(frame["success"]).groupby([frame["scenario"], frame["N"]]).transform("min")
+    groups = [frame["scenario"], frame["N"]]
+    strictest = frame["eps_abs"].where(frame["success"]).groupby(groups).transform("min")
+    reference = frame["success"] & (frame["eps_abs"] == strictest)
+    best = frame["cost"].where(reference).groupby(groups).transform("min")
     frame["cost_rel_gap"] = (frame["cost"] - best) / best.abs().clip(lower=1e-300)
     parts = frame[["build_time_s", "setup_time_s", "solve_time_s"]]
     frame["total_time_s"] = parts.sum(axis=1, min_count=3)
@@ -226,24 +233,31 @@ def table_kind(frame: pd.DataFrame) -> str:
 def load_results(directory: str | Path) -> pd.DataFrame:
     """Read a run's table: ``results.parquet``, else ``results.csv``, else the journal.
 
+    When ``journal.jsonl`` is newer than the tables (a run was killed after the
+    last table was written), the table is rebuilt from the journal instead.
+
     Raises
     ------
     InputError
         If ``directory`` holds none of them.
     """
+    from .journal import JOURNAL_NAME, Journal
+
     directory = Path(directory)
     parquet_path, csv_path = directory / "results.parquet", directory / "results.csv"
-    if parquet_path.is_file():
+    journal_path = directory / JOURNAL_NAME
+    tables = [p for p in (parquet_path, csv_path) if p.is_file()]
+    stale = journal_path.is_file() and (
+        not tables or journal_path.stat().st_mtime > max(p.stat().st_mtime for p in tables)
+    )
+    if not stale and parquet_path.is_file():
         return pd.read_parquet(parquet_path)
-    if csv_path.is_file():
+    if not stale and csv_path.is_file():
         frame = pd.read_csv(csv_path, keep_default_na=False, na_values=[""])
         if "success" in frame.columns:
             frame["success"] = frame["success"].astype(str).str.lower() == "true"
         return frame
-    from .journal import Journal
-
-    journal = Journal(directory)
-    rows = journal.rows()
+    rows = Journal(directory).rows()
     if rows:
         kind = "table1" if "method" in rows[0] else "solvers"
         return assemble(rows, kind)
