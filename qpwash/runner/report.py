@@ -134,6 +134,20 @@ def _scaling(instances: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+def _scenarios_by_size(frame: pd.DataFrame) -> str:
+    """``"N = 200-400: a, b; N = 1000-100000: b"`` when the scenarios differ between sizes, else ``""``."""
+    by_size = frame.groupby("N")["scenario"].agg(lambda s: ", ".join(sorted(set(map(str, s)))))
+    if by_size.nunique() < 2:
+        return ""
+    spans: dict[str, list[int]] = {}
+    for N, names in by_size.items():
+        spans.setdefault(str(names), []).append(int(str(N)))
+    ordered = sorted(spans.items(), key=lambda item: min(item[1]))
+    return "; ".join(
+        f"N = {min(v)}" + (f"-{max(v)}" if len(v) > 1 else "") + f": {names}" for names, v in ordered
+    )
+
+
 def _plot_scaling(scaling: pd.DataFrame, accuracy: str, path: Path) -> None:
     plt = pyplot()
     data = scaling[scaling["accuracy"] == accuracy]
@@ -343,6 +357,12 @@ def write_solver_report(directory: Path, frame: pd.DataFrame) -> Path:
         "error), over all sizes and over the 3 largest.",
         "",
     ]
+    mixed = _scenarios_by_size(frame)
+    if mixed:
+        out += [
+            "The scenarios differ between sizes, so these medians mix them: " + mixed + ".",
+            "",
+        ]
     for accuracy in _accuracies(frame):
         png = f"scaling_{accuracy}.png"
         if scaling[scaling["accuracy"] == accuracy].empty:
