@@ -95,7 +95,8 @@ def test_a_kill_loses_only_the_runs_in_flight_and_a_rerun_resumes(tmp_path: Path
         '[[runs]]\nsolvers = ["piqp:lifted"]\n[[runs]]\nsolvers = ["fake-sleep:lifted"]\nrepeats = 1\n',
     )
     out = tmp_path / "out"
-    env = {**os.environ}
+    (tmp_path / "tmp").mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp_path / "tmp")}  # the killed run's job folder stays in here
     proc = subprocess.Popen(
         [sys.executable, "-m", "qpwash.cli", "run", str(grid_path), "--out", str(out), "--no-progress"],
         env=env,
