@@ -202,6 +202,13 @@ def test_cli_run_report_and_dask_address_error(
     out = tmp_path / "out"
     assert main(["run", str(grid), "--out", str(out), "--no-progress"]) == 0
     assert "2 run(s)" in capsys.readouterr().out
+    assert main(["run", str(grid), "--out", str(out), "--no-progress"]) == 0
+    assert "0 run(s)" in capsys.readouterr().out
+    assert main(["run", str(grid), "--out", str(out), "--no-progress", "--rerun", "piqp:lifted"]) == 0
+    assert "2 run(s)" in capsys.readouterr().out
+    assert (out / "journal.jsonl").read_bytes().count(b"\n") == 4 and len(Journal(out).records()) == 2
+    assert main(["run", str(grid), "--out", str(out), "--rerun", "daqp"]) == 2
+    assert "--rerun 'daqp': the grid has no such backend" in capsys.readouterr().err
     assert main(["report", str(out)]) == 0
     text = (out / "report.md").read_text()
     assert "piqp (lifted)" in text and (out / "scaling_mid.png").stat().st_size > 1000

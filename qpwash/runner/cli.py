@@ -16,6 +16,7 @@ __all__ = ["register"]
 def _cmd_run(args: argparse.Namespace) -> int:
     from .execute import run_grid
     from .grid import load_grid
+    from .jobs import SolveJob
 
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
@@ -27,7 +28,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     grid = load_grid(args.grid)
     # SIGTERM unwinds like Ctrl-C, so that the runs in flight are killed and the table written.
     signal.signal(signal.SIGTERM, _interrupt)
-    summary = run_grid(grid, out, jobs=args.jobs, dask=args.dask, progress=not args.no_progress)
+    known = {f"{j.solver}:{j.form}" for j in grid.jobs if isinstance(j, SolveJob)}
+    for name in args.rerun or ():
+        if name not in known and name not in {k.split(":")[0] for k in known}:
+            raise UsageError(
+                f"--rerun {name!r}: the grid has no such backend; it has {', '.join(sorted(known))}"
+            )
+    summary = run_grid(
+        grid, out, jobs=args.jobs, dask=args.dask, progress=not args.no_progress, rerun=args.rerun or ()
+    )
     print(f"{grid.name}: {summary.line()}")
     if summary.table is not None:
         print(f"wrote {summary.table} and {summary.table.with_suffix('.parquet')}")
@@ -91,6 +100,12 @@ def register(sub: Any) -> None:
         default=None,
         metavar="ADDRESS",
         help="send the runs to a running dask.distributed scheduler, e.g. tcp://host:8786",
+    )
+    p.add_argument(
+        "--rerun",
+        action="append",
+        metavar="NAME[:FORM]",
+        help="run this backend's jobs again although they are recorded (repeatable)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)

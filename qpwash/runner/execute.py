@@ -67,6 +67,12 @@ class RunSummary:
         return text
 
 
+def _matches(job: Job, backends: set[str]) -> bool:
+    """Whether ``job`` runs one of ``backends`` (``NAME`` or ``NAME:FORM``); Table 1 jobs never do."""
+    solver, form = getattr(job, "solver", None), getattr(job, "form", None)
+    return solver is not None and (solver in backends or f"{solver}:{form}" in backends)
+
+
 def _label(record: dict[str, Any]) -> str:
     row = record["rows"][0]
     what = row.get("solver") or row.get("method", "")
@@ -129,6 +135,7 @@ def run_grid(
     progress: bool = True,
     refresh_s: float = 60.0,
     only: Iterable[str] | None = None,
+    rerun: Iterable[str] = (),
 ) -> RunSummary:
     """Run every job of ``grid`` that ``out/journal.jsonl`` does not hold yet.
 
@@ -148,6 +155,9 @@ def run_grid(
         Rebuild the table at most this often while running [s].
     only
         Run only these job keys (the others are neither run nor skipped).
+    rerun
+        Backends (``NAME`` or ``NAME:FORM``) whose jobs run again although the
+        journal holds them; the new records are appended and replace the old ones.
 
     Returns
     -------
@@ -161,7 +171,8 @@ def run_grid(
     done = journal.records()
     wanted = None if only is None else set(only)
     selected = [job for job in grid.jobs if wanted is None or job.key in wanted]
-    pending = [job for job in selected if job.key not in done]
+    again = set(rerun)
+    pending = [job for job in selected if job.key not in done or _matches(job, again)]
     summary = RunSummary(total=len(selected), skipped=len(selected) - len(pending))
     context = {
         "grid": grid.name,
