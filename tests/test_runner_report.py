@@ -220,9 +220,22 @@ def test_recommend_measured_interpolated_extrapolated_and_rejected(tmp_path: Pat
     rejected = {c.solver: c.reason for c in beyond.rejected}
     assert "0/3 runs succeeded at N = 4000 (time_limit 3)" in rejected["slow"]
     far = recommend([tmp_path], N=10**6, accuracy="mid")
+    assert far.best is None
     assert far.best is None and "not measured near" in far.rejected[0].reason
     with pytest.raises(InputError, match="no run at accuracy 'high'"):
         recommend([tmp_path], N=1000, accuracy="high")
+
+
+def test_recommend_prefers_a_measured_backend_to_a_faster_extrapolated_one(tmp_path: Path) -> None:
+    quick = [
+        solve_row("quick", "operator", N, repeat=r, solve_time_s=1e-3) for N in (1000, 2000) for r in range(3)
+    ]
+    write_results(assemble([*synthetic_rows(), *quick], "solvers"), tmp_path)
+    answer = recommend([tmp_path], N=4000, accuracy="mid")
+    assert answer.best is not None and (answer.best.solver, answer.best.basis) == ("fast", "measured")
+    other = next(c for c in answer.candidates if c.solver == "quick")
+    assert other.basis == "extrapolated" and other.time_s < answer.best.time_s
+    assert recommend([tmp_path], N=2000, accuracy="mid").best.solver == "quick"  # type: ignore[union-attr]
 
 
 def test_recommend_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,9 +16,11 @@ for each backend and form at the requested accuracy:
   an upper bound.
 
 Reliable means a success rate (the ``success`` column, as qpbenchmark) of at
-least ``min_success`` at every size used. The candidates are ranked by
-estimated time (build + setup + solve); the answer shows the figures and
-says how they were obtained.
+least ``min_success`` at every size used. The reliable candidates measured
+or interpolated at N rank first, by estimated time (build + setup + solve);
+extrapolated or nearest-size ones follow, by time, and are chosen only when
+no backend was recorded around N. The answer lists every candidate with its
+figures and says how they were obtained.
 """
 
 from __future__ import annotations
@@ -49,6 +51,9 @@ __all__ = [
 
 EXTRAPOLATE_FACTOR = 10.0
 """How far beyond (or below) the recorded sizes an estimate may reach."""
+
+_AT_SIZE = ("measured", "interpolated")
+"""Bases that rest on recorded sizes around N; they rank before extrapolated or nearest ones."""
 
 RESULTS_ENV = "QPWASH_RESULTS"
 """Environment variable naming default results directories (``os.pathsep``-separated)."""
@@ -150,7 +155,7 @@ class Recommendation:
         for key, value in self.context.items():
             lines.append(f"  {key}: {value}")
         if self.candidates:
-            lines += ["", "Reliable candidates, fastest first:"]
+            lines += ["", "Reliable candidates (recorded around N first, then estimated), fastest first:"]
             width = max(len(f"{c.solver} ({c.form})") for c in self.candidates)
             for c in self.candidates:
                 name = f"{c.solver} ({c.form})"
@@ -296,7 +301,10 @@ def recommend(
         _judge(str(solver), str(form), group, N, min_success)
         for (solver, form), group in data.groupby(["solver", "form"])
     ]
-    good = sorted((c for c in judged if c.reliable and math.isfinite(c.time_s)), key=lambda c: c.time_s)
+    good = sorted(
+        (c for c in judged if c.reliable and math.isfinite(c.time_s)),
+        key=lambda c: (c.basis not in _AT_SIZE, c.time_s),
+    )
     bad = [c for c in judged if c not in good]
     load = pd.to_numeric(data["load_avg_1m"], errors="coerce")
     context = {
