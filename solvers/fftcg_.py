@@ -54,6 +54,6 @@ def backends() -> list[Backend]:
             version=f"qpwash {__version__}",
             install="pip install qpwash",
             solve=_solve,
-            description="interior point, PCG on FFT products, banded Woodbury preconditioner",
+            description="interior point, PCG on FFT products, exact Riccati preconditioner (numba)",
         )
     ]
