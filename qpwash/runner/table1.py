@@ -118,6 +118,11 @@ def _rss() -> float:
     return process_memory()["rss"]
 
 
+def _held(before: float) -> float:
+    """RSS now above ``before`` [MiB], at least 0 (memory freed meanwhile can make it negative)."""
+    return max(_rss() - before, 0.0)
+
+
 class _Recorder:
     """Collects one row per step; a step that raises is recorded and the others go on."""
 
@@ -180,14 +185,14 @@ def _dense(rec: _Recorder, problem: WashoutProblem, h: FloatArray, x: FloatArray
     rec.add("prestep", prestep)
     if "H" in held:
         H = held["H"]
-        rec.add("H_product", lambda: _measure_step(lambda: H @ x, min_time_s, H.nbytes, _rss() - base))
+        rec.add("H_product", lambda: _measure_step(lambda: H @ x, min_time_s, H.nbytes, _held(base)))
         del H
     held.clear()
 
     def f_product() -> dict[str, Any]:
         start = _rss()
         F = dense_F(problem)
-        return _measure_step(lambda: F @ x, min_time_s, F.nbytes, _rss() - start)
+        return _measure_step(lambda: F @ x, min_time_s, F.nbytes, _held(start))
 
     rec.add("F_product", f_product)
 
@@ -215,7 +220,7 @@ def _operator(
     rec.add("prestep", prestep)
     base = _rss()
     qp = operator_form(problem)
-    data = _rss() - base
+    data = _held(base)
     kernels = sum(s.nbytes for s in qp.toeplitz.spectra.values()) + qp.Qe.nbytes + qp.Rs.nbytes
     rec.add("H_product", lambda: _measure_step(lambda: qp.H.matvec(x), min_time_s, kernels, data))
     rec.add("F_product", lambda: _measure_step(lambda: qp.F.matvec(x), min_time_s, 0.0, 0.0))
