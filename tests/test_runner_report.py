@@ -11,8 +11,9 @@ import pytest
 
 from qpwash.cli import main
 from qpwash.errors import InputError
+from qpwash.runner.aggregate import comparison_set, instance_table, shgeom_table
 from qpwash.runner.recommend import recommend
-from qpwash.runner.report import comparison_set, instance_table, shgeom_table, write_report
+from qpwash.runner.report import write_report
 from qpwash.runner.results import assemble, load_results, write_results
 from qpwash.runner.stats import fit_slope, reference_slope, shgeom
 

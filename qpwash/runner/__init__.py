@@ -11,6 +11,8 @@ The modules, in the order a run goes through them:
 * :mod:`~qpwash.runner.execute`: the grid run, locally or on Dask, with a progress bar;
 * :mod:`~qpwash.runner.journal` and :mod:`~qpwash.runner.results`: the journal
   (resume) and the tidy table (CSV and Parquet);
+* :mod:`~qpwash.runner.aggregate`: qpbenchmark's aggregation (instances, test set,
+  shifted geometric means);
 * :mod:`~qpwash.runner.report`, :mod:`~qpwash.runner.report_table1`: Markdown and PNG;
 * :mod:`~qpwash.runner.recommend`: the fastest reliable backend for a size;
 * :mod:`~qpwash.runner.cli`: ``qpwash run``, ``qpwash report``, ``qpwash recommend``.
