@@ -36,6 +36,7 @@ __all__ = [
     "get_backend",
     "get_profile",
     "installed_backends",
+    "register_backend",
     "resolve_form",
 ]
 
@@ -54,6 +55,19 @@ def all_backends() -> dict[str, Backend]:
         for backend in module.backends():
             registry[backend.name] = backend
     return registry
+
+
+def register_backend(backend: Backend) -> bool:
+    """Add ``backend`` to the registry unless its name is taken; return whether it was added.
+
+    The one point where backends from outside the adapter modules (plugins,
+    test doubles) enter; built-in backends are never replaced.
+    """
+    registry = all_backends()
+    if backend.name in registry:
+        return False
+    registry[backend.name] = backend
+    return True
 
 
 def installed_backends() -> list[str]:

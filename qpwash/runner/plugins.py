@@ -14,7 +14,7 @@ import importlib
 import os
 
 from ..errors import InputError
-from ..solvers import all_backends
+from ..solvers import register_backend
 
 __all__ = ["PLUGINS_ENV", "load_plugins"]
 
@@ -35,7 +35,6 @@ def load_plugins(spec: str | None = None) -> list[str]:
         If a module cannot be imported or has no ``backends()``.
     """
     spec = os.environ.get(PLUGINS_ENV, "") if spec is None else spec
-    registry = all_backends()  # the registry's cached dict
     added = []
     for module_name in (m.strip() for m in spec.split(",")):
         if not module_name:
@@ -48,7 +47,6 @@ def load_plugins(spec: str | None = None) -> list[str]:
         if not callable(provider):
             raise InputError(f"{PLUGINS_ENV}: module {module_name!r} has no backends() function")
         for backend in provider():
-            if backend.name not in registry:
-                registry[backend.name] = backend
+            if register_backend(backend):
                 added.append(backend.name)
     return added
