@@ -3,7 +3,8 @@
     python experiments/fftcg_report.py results/fftcg
 
 Reads DIR/results.csv only and writes DIR/fftcg.md and DIR/fftcg_scaling.png:
-median times side by side, the speed-up of fftcg over the best PIQP backend at
+median times side by side, the speed-up of fftcg (segmented Riccati, the
+default) and fftcg_stored (every gain stored) over the best PIQP backend at
 each N, achieved accuracy (recomputed cost gap to the best cost), iteration
 counts, fitted log-log slopes, and peak memory per sample above the baseline.
 """
@@ -20,6 +21,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+OURS = ("fftcg", "fftcg_stored")
 OTHERS = ("piqp", "piqp_multistage")
 
 
@@ -58,8 +60,8 @@ def main(directory: str) -> int:
         "(setup + solve; building the form is excluded for every backend), one BLAS thread,",
         "one run at a time on a shared 2-core machine. `cost_rel_gap` is the recomputed cost",
         "against the best cost of that scenario and N over all rows; `statuses` lists what",
-        "the runs reported (`inaccurate`: the cost is right but the KKT residuals stopped",
-        "above the tolerance).",
+        "the runs reported. Memory is the child's peak RSS above its baseline (taken after",
+        "imports and the backend's warm-up, with glibc's mmap threshold fixed at 128 KiB).",
         "",
     ]
     all_statuses = table.groupby("solver").status.value_counts().unstack(fill_value=0)
@@ -70,7 +72,7 @@ def main(directory: str) -> int:
         for N, g in block.groupby("N"):
             row: dict[str, object] = {"N": int(N)}
             by = g.set_index("solver")
-            for solver in ("fftcg", *OTHERS):
+            for solver in (*OURS, *OTHERS):
                 if solver in by.index:
                     r = by.loc[solver]
                     row[f"{solver} s"] = f"{r.time_s:.3g}"
@@ -78,21 +80,22 @@ def main(directory: str) -> int:
                     row[f"{solver} gap"] = f"{r.cost_rel_gap:.0e}"
                     row[f"{solver} it"] = f"{r.iterations:.0f}"
             others = [by.loc[s].time_s for s in OTHERS if s in by.index]
-            if "fftcg" in by.index and others:
-                row["speed-up vs best PIQP"] = f"{min(others) / by.loc['fftcg'].time_s:.1f}x"
+            for ours in OURS:
+                if ours in by.index and others:
+                    row[f"{ours} speed-up vs best PIQP"] = f"{min(others) / by.loc[ours].time_s:.1f}x"
             rows.append(row)
         lines += [pd.DataFrame(rows).to_markdown(index=False), ""]
-    f = med[(med.solver == "fftcg") & (med.scenario == "random-ride") & (med.accuracy == "mid")]
-    if len(f):
+    for ours in OURS:
+        f = med[(med.solver == ours) & (med.scenario == "random-ride") & (med.accuracy == "mid")]
+        if not len(f):
+            continue
+        big = f[f.N == f.N.max()].iloc[0]
         lines += [
-            "## fftcg scaling (random ride, mid)",
+            f"## {ours} scaling (random ride, mid)",
             "",
             f"- time slope, N = 1e4 .. 1e6 (log-log fit): {slope(f, 'time_s', 1e4, 1e6):.2f} (target <= 1.2)",
             f"- interior-point iterations: {int(f.iterations.min())} .. {int(f.iterations.max())} "
             f"over N = {int(f.N.min())} .. {int(f.N.max())} (target: growth <= 2x)",
-        ]
-        big = f[f.N == f.N.max()].iloc[0]
-        lines += [
             f"- peak RSS at N = {int(big.N)}: {big.peak_rss_mb:.0f} MB, "
             f"{big.bytes_per_sample:.0f} bytes per sample above the child's baseline (target <= 300)",
             f"- memory for N = 1e8 at that rate: {big.bytes_per_sample * 1e8 / 2**30:.1f} GiB",

@@ -76,6 +76,7 @@ def _clean(value: Any) -> Any:
 def write_json(path: Path, data: dict[str, Any]) -> None:
     """Write ``data`` as indented JSON, atomically."""
     text = json.dumps(_clean(data), indent=2, default=_json_default) + "\n"
+
     def write(tmp: Path) -> None:
         tmp.write_text(text)
 

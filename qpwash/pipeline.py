@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -109,9 +109,11 @@ def problem_size(form: Any) -> tuple[int, int, int]:
     for M in (qp.G, qp.A):
         if M is not None:
             n_con += int(M.shape[0])
-    for bound in (qp.lb, qp.ub):
+    for name in ("lb", "ub"):
+        bound = qp.array(name)
         if bound is not None:
             n_con += int(np.count_nonzero(np.isfinite(bound)))
+        del bound
     nnz = _nnz(qp.P) + _nnz(qp.G) + _nnz(qp.A)
     return int(form.n_var), n_con, nnz
 
@@ -199,8 +201,10 @@ def solve(
     quality = None
     status = result.status
     if result.x is not None:
-        trajectory = evaluate(problem, qp.to_inputs(result.x))
+        # The KKT residuals first: the trajectory's columns are not alive yet (memory at large N).
         quality = residuals(standard_form(qp), result.x, result.y, result.z, result.z_box)
+        result = replace(result, y=None, z=None, z_box=None)  # judged: free them before the trajectory
+        trajectory = evaluate(problem, qp.to_inputs(result.x))
         if status is Status.OPTIMAL and not _verified(trajectory, quality, qp, profile):
             status = Status.INACCURATE
     elif status is Status.OPTIMAL:

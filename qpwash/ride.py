@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +49,7 @@ class Ride:
     theta_dot: NDArray[np.float64]
     a_x: NDArray[np.float64]
     name: str = "ride"
+    _u: NDArray[np.float64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0):
@@ -65,11 +66,13 @@ class Ride:
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
                 raise RideError(f"{label} has a non-finite sample at k = {bad[0]} ({arr[bad[0]]})")
-        thd.setflags(write=False)
-        acc.setflags(write=False)
+        # One (N+1, 2) array holds the ride; the channels are read-only views of it.
+        u = np.column_stack([thd, acc])
+        u.setflags(write=False)
         object.__setattr__(self, "dt", float(self.dt))
-        object.__setattr__(self, "theta_dot", thd)
-        object.__setattr__(self, "a_x", acc)
+        object.__setattr__(self, "theta_dot", u[:, 0])
+        object.__setattr__(self, "a_x", u[:, 1])
+        object.__setattr__(self, "_u", u)
 
     @property
     def N(self) -> int:
@@ -83,8 +86,8 @@ class Ride:
 
     @property
     def u(self) -> NDArray[np.float64]:
-        """Input as an (N+1, 2) array with columns ``theta_dot``, ``a_x``."""
-        return np.column_stack([self.theta_dot, self.a_x])
+        """Input as a read-only (N+1, 2) array with columns ``theta_dot``, ``a_x`` (not a copy)."""
+        return self._u
 
 
 def n_samples(duration: float, dt: float) -> int:

@@ -158,6 +158,10 @@ class Backend:
         :class:`~qpwash.forms.OperatorQP`.
     description
         One line on the algorithm.
+    warmup
+        Optional ``warmup()`` that loads what the first solve would load
+        lazily (compiled kernels); benchmark children call it before they take
+        their memory baseline and start the clock.
     """
 
     name: str
@@ -168,3 +172,4 @@ class Backend:
     install: str
     solve: Callable[[Any, AccuracyProfile], BackendResult] | None
     description: str = ""
+    warmup: Callable[[], None] | None = None

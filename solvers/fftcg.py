@@ -58,14 +58,18 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator, cg
 
-from .riccati import RiccatiFactor, augmented_model
+from . import fftcg_kernels as kern
+from .riccati import KINEMATIC, RiccatiFactor, Weights, augmented_model
 
 __all__ = ["FFTCGResult", "FFTCGSettings", "fftcg"]
 
 FloatArray = NDArray[np.float64]
 
 _STALL = 5
-"""Iterations without a new best dual residual, once complementarity is met, before giving up."""
+"""Iterations without a new best merit before giving up (rounding)."""
+
+_NAMES = ("theta_dot", "a_x", "theta", "v", "d")
+_FIRST = (0, 0, 1, 1, 1)
 
 
 @dataclass(frozen=True)
@@ -74,32 +78,47 @@ class FFTCGSettings:
 
     Parameters
     ----------
-    eps_abs
-        Tolerance on the dual residual and on the complementarity ``s^T z``.
+    eps
+        Tolerance: stop when the complementarity ``s^T z`` (which bounds the
+        duality gap of the strictly feasible iterate) is at most ``eps`` and
+        the dual residual at most ``eps max(1, ||c||_inf)``. The dual test is
+        relative because an FFT product with ``H`` carries a rounding error of
+        about ``1e-16 ||H|| ||u||``, and ``||H||`` grows like ``N^2`` (the tilt
+        integrator).
     max_iter
         Maximum number of interior-point iterations.
-    cg_rtol
-        Relative tolerance of each inner CG solve (on the 2-norm of the residual).
+    segment
+        ``None`` stores the Riccati gains of the whole horizon (fastest; 23 to
+        25 numbers per sample); an integer ``B`` keeps the Riccati matrix every
+        ``B`` samples and recomputes gains per segment (``O(B + N/B)`` memory
+        for the factor, about three times the factorisation work).
     cg_max_iter
-        Maximum CG iterations per solve.
+        PCG refinement iterations on the true ``S`` (FFT products) after each
+        Riccati solve; 0 (the default) trusts the Riccati solve, which was
+        measured to be as accurate as the FFT products themselves.
+    cg_rtol
+        Relative tolerance of the PCG refinement.
     step_fraction
         Fraction of the step to the boundary taken (``< 1`` keeps iterates interior).
     time_limit_s
         Wall-clock limit [s].
     """
 
-    eps_abs: float = 1e-9
+    eps: float = 1e-9
     max_iter: int = 200
+    segment: int | None = None
+    cg_max_iter: int = 0
     cg_rtol: float = 1e-14
-    cg_max_iter: int = 50
     step_fraction: float = 0.995
     time_limit_s: float = math.inf
 
     def __post_init__(self) -> None:
-        if not (self.eps_abs > 0 and math.isfinite(self.eps_abs)):
-            raise ValueError(f"eps_abs must be finite and > 0, got {self.eps_abs}")
-        if self.max_iter < 1 or self.cg_max_iter < 1:
-            raise ValueError("max_iter and cg_max_iter must be >= 1")
+        if not (0 < self.eps < 1):
+            raise ValueError(f"eps must be in (0, 1), got {self.eps}")
+        if self.max_iter < 1 or self.cg_max_iter < 0:
+            raise ValueError("max_iter must be >= 1 and cg_max_iter >= 0")
+        if self.segment is not None and self.segment < 1:
+            raise ValueError(f"segment must be >= 1 or None, got {self.segment}")
         if not 0 < self.step_fraction < 1:
             raise ValueError(f"step_fraction must be in (0, 1), got {self.step_fraction}")
         if not 0 < self.cg_rtol < 1:
@@ -112,10 +131,12 @@ class FFTCGSettings:
 class FFTCGResult:
     """Outcome of :func:`fftcg`.
 
-    ``status`` is one of ``optimal``, ``inaccurate`` (complementarity met, dual
-    residual stalled above the tolerance), ``max_iter``, ``time_limit``.
-    ``z`` and ``z_box`` are the multipliers in the layout of the operator
-    form's standard view (rows ``[M; -M; L N; -L N]`` of ``F`` and the box).
+    ``status`` is one of ``optimal``, ``inaccurate`` (the merit stopped
+    improving above the tolerance for ``_STALL`` iterations), ``max_iter``,
+    ``time_limit``; the last iterate is returned in every case (strictly
+    feasible). ``z`` and ``z_box`` are the multipliers in the layout of the
+    operator form's standard view (rows ``[M; -M; L N; -L N]`` of ``F`` and the
+    box).
     """
 
     x: FloatArray
@@ -131,64 +152,55 @@ class FFTCGResult:
     history: list[dict[str, float]] = field(default_factory=list)
 
 
-@dataclass
-class _Channel:
-    """One limited quantity ``y = P u`` with ``|y(k)| <= lim`` on rows ``k >= first``."""
-
-    name: str
-    lim: float
-    first: int  # first constrained sample (1 for theta, v, d: they start at 0)
-
-
-class _Constraints:
-    """The limited quantities of the washout QP, applied through the operator form."""
+class _Limits:
+    """The finite limits of the problem, in the layout of :mod:`.fftcg_kernels`."""
 
     def __init__(self, op: Any) -> None:
-        self.op = op
-        self.n = op.n_samples
-        names = ("theta_dot", "a_x", "theta", "v", "d")
-        first = (0, 0, 1, 1, 1)
-        self.channels = [
-            _Channel(name, float(lim), f)
-            for name, lim, f in zip(names, op.lim, first, strict=True)
-            if math.isfinite(lim)
-        ]
+        active = [i for i in range(5) if math.isfinite(op.lim[i])]
+        self.dt = float(op.dt)
+        self.chan = np.array(active, dtype=np.int64)
+        self.lim = np.array([op.lim[i] for i in active], dtype=float)
+        self.first = np.array([_FIRST[i] for i in active], dtype=np.int64)
+        self.kinematic = tuple(KINEMATIC[i - 2] for i in active if i >= 2)
+        needed = set(self.kinematic) | ({"v"} if "d" in self.kinematic else set())
+        kept = [name for name in KINEMATIC if name in needed]
+        self.state_col = np.array([kept.index(k) if k in kept else -1 for k in KINEMATIC], dtype=np.int64)
+        self.n_states = len(kept)
+        self.n_rows = int(sum(op.n_samples - f for f in self.first))
 
-    def apply(self, u: FloatArray) -> dict[str, FloatArray]:
-        """Values of every limited quantity for ``u`` of shape (n, 2)."""
-        out: dict[str, FloatArray] = {}
-        names = {c.name for c in self.channels}
-        if "theta_dot" in names:
-            out["theta_dot"] = u[:, 0].copy()
-        if "a_x" in names:
-            out["a_x"] = u[:, 1].copy()
-        if "theta" in names or "v" in names:
-            mv = self.op.M.matvec(u.reshape(-1)).reshape(self.n, 2)
-            if "theta" in names:
-                out["theta"] = mv[:, 0].copy()
-            if "v" in names:
-                out["v"] = mv[:, 1].copy()
-        if "d" in names:
-            out["d"] = self.op.L.matvec(u[:, 1])
-        return out
+    def barrier_weights(
+        self, u: FloatArray, z_l: FloatArray, z_h: FloatArray, two_r: FloatArray, segment: int | None
+    ) -> Weights:
+        """``weights(k0, k1)`` of the Newton matrix: ``2R + Sigma`` on the inputs, ``Sigma`` on the states.
 
-    def adjoint(self, w: dict[str, FloatArray]) -> FloatArray:
-        """``C^T w`` as an (n, 2) array."""
-        out = np.zeros((self.n, 2))
-        if "theta_dot" in w:
-            out[:, 0] += w["theta_dot"]
-        if "a_x" in w:
-            out[:, 1] += w["a_x"]
-        if "theta" in w or "v" in w:
-            y = np.zeros((self.n, 2))
-            if "theta" in w:
-                y[:, 0] = w["theta"]
-            if "v" in w:
-                y[:, 1] = w["v"]
-            out += self.op.M.rmatvec(y.reshape(-1)).reshape(self.n, 2)
-        if "d" in w:
-            out[:, 1] += self.op.L.rmatvec(w["d"])
-        return out
+        Computed per segment from the iterate (no per-sample array is kept):
+        the platform states at each segment start are stored instead.
+        """
+        n = u.shape[0]
+        step = n if segment is None else min(segment, n)
+        kin = np.empty((-(-n // step), 3))
+        kern.kinematics_at(u, self.dt, step, kin)
+        n_states = self.n_states
+
+        def weights(k0: int, k1: int) -> tuple[FloatArray, FloatArray]:
+            d_in = np.empty((k1 - k0, 2))
+            d_in[:] = two_r
+            w_state = np.zeros((k1 - k0, n_states))
+            args = (self.lim, self.chan, self.first, self.state_col, k0, kin[k0 // step])
+            kern.sigma(u, self.dt, z_l, z_h, *args, d_in, w_state)
+            return d_in, w_state
+
+        return weights
+
+    def sweep(
+        self, mode: int, du: FloatArray, dua: FloatArray | None, smu: float, alpha: float, *state: Any
+    ) -> Any:
+        """Run :func:`.fftcg_kernels.sweep` (``dua``: the predictor's step, for the corrector)."""
+        corr = dua is not None
+        other = dua if dua is not None else du
+        u, z_l, z_h, work = state
+        args = (u, z_l, z_h, self.lim, self.dt, self.chan, self.first, work)
+        return kern.sweep(mode, du, other, corr, smu, alpha, *args)
 
 
 def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
@@ -210,182 +222,97 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     settings = settings or FFTCGSettings()
     t_start = time.perf_counter()
     n, dt = op.n_samples, op.dt
-    cons = _Constraints(op)
-    Qe = op.Qe.reshape(n, 2)
-    Rs = op.Rs.reshape(n, 2)
-    c = op.c.reshape(n, 2)
+    lims = _Limits(op)
+    nc = len(lims.chan)
     A, B, C, D = op.state_space
-    model = augmented_model(A, B, C, D, dt)
-    w_out = 2.0 * Qe[0]
+    model = augmented_model(A, B, C, D, dt, lims.kinematic)
+    w_out = 2.0 * np.asarray(op.Q, dtype=float)
+    two_r = 2.0 * np.asarray(op.R, dtype=float)
+    c = op.c.reshape(n, 2)
+    tol_dual = settings.eps * max(1.0, float(np.max(np.abs(c))))
 
-    def H(u: FloatArray) -> FloatArray:
-        return np.asarray(op.H.matvec(u.reshape(-1))).reshape(n, 2)
-
-    # Strictly feasible start: u = 0, slacks = limits.
+    # Strictly feasible start: u = 0, slacks = limits, z = 1 / limit.
     u = np.zeros((n, 2))
-    s_l: dict[str, FloatArray] = {}
-    s_h: dict[str, FloatArray] = {}
-    z_l: dict[str, FloatArray] = {}
-    z_h: dict[str, FloatArray] = {}
-    masks: dict[str, FloatArray] = {}
-    for ch in cons.channels:
-        mask = np.ones(n)
-        mask[: ch.first] = 0.0
-        masks[ch.name] = mask
-        s_l[ch.name] = np.full(n, ch.lim)
-        s_h[ch.name] = np.full(n, ch.lim)
-        z0 = mask * 1.0 / ch.lim
-        z_l[ch.name] = z0.copy()
-        z_h[ch.name] = z0.copy()
-    m_total = sum(2 * float(np.sum(masks[ch.name])) for ch in cons.channels)
+    z_l = np.empty((n, nc))
+    for col in range(nc):
+        z_l[:, col] = 1.0 / lims.lim[col]
+        z_l[: lims.first[col], col] = 0.0
+    z_h = z_l.copy()
     setup_time = time.perf_counter() - t_start
 
     history: list[dict[str, float]] = []
     cg_counts: list[int] = []
     status = "max_iter"
     iteration = 0
-    dual_res = math.inf
-    compl = math.inf
-    best: tuple[Any, ...] | None = None
+    dual_res = compl = math.inf
+    best = (math.inf, 0)  # (merit, iteration)
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
-        g = cons.apply(u)
-        w = {name: masks[name] * (z_h[name] - z_l[name]) for name in g}
-        r_d = H(u) + c + cons.adjoint(w)
-        r_lo = {name: masks[name] * (g[name] + lim - s_l[name]) for name, lim in _lims(cons)}
-        r_hi = {name: masks[name] * (lim - g[name] - s_h[name]) for name, lim in _lims(cons)}
-        compl = float(sum(np.sum(masks[k] * (s_l[k] * z_l[k] + s_h[k] * z_h[k])) for k in g))
+        # Residuals: g = H u + c, r_d = g + C'(z_h - z_l); complementarity s'z.
+        g = np.asarray(op.H.matvec(u.reshape(-1))).reshape(n, 2)
+        g += c
+        cost = 0.5 * float(np.vdot(u, g + c)) + op.constant
+        r_d = g.copy()
+        kern.adjoint_add(z_h, z_l, True, dt, lims.chan, lims.first, r_d)
         dual_res = float(np.max(np.abs(r_d)))
-        history.append({"iteration": iteration, "dual_residual": dual_res, "complementarity": compl})
-        merit = max(dual_res, compl)
-        if best is None or merit < best[0]:
-            best = (merit, iteration, u.copy(), _copy(z_l), _copy(z_h), dual_res, compl)
-        if merit <= settings.eps_abs:
+        del r_d
+        compl, _ = kern.merit(u, dt, z_l, z_h, lims.lim, lims.chan, lims.first)
+        history.append(
+            {"iteration": iteration, "dual_residual": dual_res, "complementarity": compl, "cost": cost}
+        )
+        merit = max(dual_res / tol_dual, compl / settings.eps)
+        if merit < best[0]:
+            best = (merit, iteration)
+        if merit <= 1.0:
             status = "optimal"
             break
         if iteration - best[1] >= _STALL:
-            # Rounding (barrier weights spanning many decades) has stopped the
-            # progress: return the best iterate seen.
             status = "inaccurate"
             break
         if time.perf_counter() - t_start > settings.time_limit_s:
             status = "time_limit"
             break
-        mu = compl / max(m_total, 1.0)
-        sigma_l = {k: masks[k] * z_l[k] / s_l[k] for k in g}
-        sigma_h = {k: masks[k] * z_h[k] / s_h[k] for k in g}
-        sigma = {k: sigma_l[k] + sigma_h[k] for k in g}
+        mu = compl / max(lims.n_rows, 1)
 
-        # Preconditioner: the exact Riccati factorisation of S = H + C' Sigma C.
-        d_in = 2.0 * Rs.copy()
-        if "theta_dot" in sigma:
-            d_in[:, 0] += sigma["theta_dot"]
-        if "a_x" in sigma:
-            d_in[:, 1] += sigma["a_x"]
-        w_state = np.zeros((n, 3))
-        for col, name in enumerate(("theta", "v", "d")):
-            if name in sigma:
-                w_state[:, col] = sigma[name]
-        pre = RiccatiFactor(model, w_out, d_in, w_state)
-
-        def S(x: FloatArray, sigma: dict[str, FloatArray] = sigma) -> FloatArray:
-            x2 = x.reshape(n, 2)
-            cx = cons.apply(x2)
-            return (H(x2) + cons.adjoint({k: sigma[k] * cx[k] for k in cx})).reshape(-1)
-
-        S_op = LinearOperator((2 * n, 2 * n), matvec=S, dtype=np.float64)
-        P_op = LinearOperator(
-            (2 * n, 2 * n),
-            matvec=lambda r, pre=pre: pre.solve(r.reshape(n, 2)).reshape(-1),
-            dtype=np.float64,
+        # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion.
+        factor = RiccatiFactor.from_weights(
+            model,
+            w_out,
+            n,
+            lims.n_states,
+            lims.barrier_weights(u, z_l, z_h, two_r, settings.segment),
+            segment=settings.segment,
         )
+        state = (u, z_l, z_h, np.empty((1, nc)))  # MODE_RHS alone writes into the last one
+        extra = (op, lims, settings, cg_counts, (u, z_l, z_h))
 
-        def newton(
-            rc_l: dict[str, FloatArray],
-            rc_h: dict[str, FloatArray],
-            *,
-            g: dict[str, FloatArray] = g,
-            r_d: FloatArray = r_d,
-            r_lo: dict[str, FloatArray] = r_lo,
-            r_hi: dict[str, FloatArray] = r_hi,
-            pre: RiccatiFactor = pre,
-            S_op: LinearOperator = S_op,
-            P_op: LinearOperator = P_op,
-        ) -> tuple[Any, ...]:
-            # rhs = -r_d + C'[ S_l^-1(-rc_l - Z_l r_lo) - S_h^-1(-rc_h - Z_h r_hi) ]
-            wv = {
-                k: masks[k]
-                * ((-rc_l[k] - z_l[k] * r_lo[k]) / s_l[k] - (-rc_h[k] - z_h[k] * r_hi[k]) / s_h[k])
-                for k in g
-            }
-            rhs = (-r_d + cons.adjoint(wv)).reshape(-1)
-            count = [0]
+        # Predictor (affine) direction: S du = -(H u + c).
+        np.negative(g, out=g)
+        du_aff = _newton(factor, g, *extra)
+        a_p, a_d = lims.sweep(kern.MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
+        mu_aff, _ = lims.sweep(kern.MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
+        smu = (mu_aff / max(lims.n_rows, 1) / mu) ** 3 * mu if mu > 0 else 0.0
 
-            def cb(_: Any) -> None:
-                count[0] += 1
-
-            x0 = pre.solve(rhs.reshape(n, 2)).reshape(-1)
-            du, _info = cg(
-                S_op,
-                rhs,
-                x0=x0,
-                rtol=settings.cg_rtol,
-                atol=0.1 * settings.eps_abs,
-                maxiter=settings.cg_max_iter,
-                M=P_op,
-                callback=cb,
-            )
-            cg_counts.append(count[0])
-            du2 = du.reshape(n, 2)
-            cdu = cons.apply(du2)
-            ds_l = {k: masks[k] * (cdu[k] + r_lo[k]) for k in g}
-            ds_h = {k: masks[k] * (-cdu[k] + r_hi[k]) for k in g}
-            dz_l = {k: masks[k] * (-rc_l[k] - z_l[k] * ds_l[k]) / s_l[k] for k in g}
-            dz_h = {k: masks[k] * (-rc_h[k] - z_h[k] * ds_h[k]) / s_h[k] for k in g}
-            return du2, ds_l, ds_h, dz_l, dz_h
-
-        rc_l = {k: masks[k] * s_l[k] * z_l[k] for k in g}
-        rc_h = {k: masks[k] * s_h[k] * z_h[k] for k in g}
-        du, ds_l, ds_h, dz_l, dz_h = newton(rc_l, rc_h)
-        a_p = _max_step([(s_l, ds_l), (s_h, ds_h)], masks)
-        a_d = _max_step([(z_l, dz_l), (z_h, dz_h)], masks)
-        alpha = min(a_p, a_d)
-        mu_aff = float(
-            sum(
-                np.sum(
-                    masks[k]
-                    * (
-                        (s_l[k] + alpha * ds_l[k]) * (z_l[k] + alpha * dz_l[k])
-                        + (s_h[k] + alpha * ds_h[k]) * (z_h[k] + alpha * dz_h[k])
-                    )
-                )
-                for k in g
-            )
-        ) / max(m_total, 1.0)
-        sig = (mu_aff / mu) ** 3 if mu > 0 else 0.0
-        rc_l = {k: masks[k] * (s_l[k] * z_l[k] + ds_l[k] * dz_l[k] - sig * mu) for k in g}
-        rc_h = {k: masks[k] * (s_h[k] * z_h[k] + ds_h[k] * dz_h[k] - sig * mu) for k in g}
-        du, ds_l, ds_h, dz_l, dz_h = newton(rc_l, rc_h)
-        a_p = _max_step([(s_l, ds_l), (s_h, ds_h)], masks)
-        a_d = _max_step([(z_l, dz_l), (z_h, dz_h)], masks)
+        # Corrector: rhs = -(H u + c) + C'[(ds_h dz_h - sigma mu)/s_h - (ds_l dz_l - sigma mu)/s_l].
+        work = np.empty_like(z_l)
+        lims.sweep(kern.MODE_RHS, du_aff, None, smu, 0.0, u, z_l, z_h, work)
+        kern.adjoint_add(work, work, False, dt, lims.chan, lims.first, g)
+        del work
+        du = _newton(factor, g, *extra)
+        del g, factor
+        a_p, a_d = lims.sweep(kern.MODE_MAX_STEP, du, du_aff, smu, 0.0, *state)
         alpha = min(1.0, settings.step_fraction * min(a_p, a_d))
         history[-1]["alpha"] = alpha
-        u = u + alpha * du
-        for k in g:
-            s_l[k] = s_l[k] + alpha * ds_l[k]
-            s_h[k] = s_h[k] + alpha * ds_h[k]
-            z_l[k] = z_l[k] + alpha * dz_l[k]
-            z_h[k] = z_h[k] + alpha * dz_h[k]
+        lims.sweep(kern.MODE_UPDATE, du, du_aff, smu, alpha, *state)
+        u += alpha * du
+        del du, du_aff, state, extra
     solve_time = time.perf_counter() - t_solve
-    if best is not None:
-        _, best_iteration, u, z_l, z_h, dual_res, compl = best
-        iteration = best_iteration - 1  # Newton steps taken to reach it
 
-    z_std, z_box = _multipliers(cons, z_l, z_h, masks, n)
+    z_std, z_box = _multipliers(lims, z_l, z_h, n)
     return FFTCGResult(
         x=u.reshape(-1),
         status=status,
-        iterations=iteration,
+        iterations=iteration - 1,  # Newton steps taken to reach the returned iterate
         cg_iterations=cg_counts,
         dual_residual=dual_res,
         complementarity=compl,
@@ -397,47 +324,76 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     )
 
 
-def _copy(values: dict[str, FloatArray]) -> dict[str, FloatArray]:
-    return {k: v.copy() for k, v in values.items()}
+def _newton(
+    factor: RiccatiFactor,
+    rhs: FloatArray,
+    op: Any,
+    lims: _Limits,
+    settings: FFTCGSettings,
+    cg_counts: list[int],
+    iterate: tuple[FloatArray, FloatArray, FloatArray],
+) -> FloatArray:
+    """``S^{-1} rhs`` by the Riccati solve, refined by PCG on the true ``S`` if asked."""
+    x = factor.solve(rhs)
+    if settings.cg_max_iter == 0:
+        cg_counts.append(0)
+        return x
+    n, dt = op.n_samples, op.dt
+    u, z_l, z_h = iterate
+    y = np.empty_like(z_l)
+    kern.limited(u, dt, lims.chan, y)
+    sig = z_l / (y + lims.lim) + z_h / (lims.lim - y)
+    for col, first in enumerate(lims.first):
+        sig[:first, col] = 0.0
+    cx = y  # reused as the work array of the products
+
+    def S(v: FloatArray) -> FloatArray:
+        out = np.asarray(op.H.matvec(v)).reshape(n, 2).copy()
+        kern.limited(v.reshape(n, 2), dt, lims.chan, cx)
+        cx[:] *= sig
+        kern.adjoint_add(cx, cx, False, dt, lims.chan, lims.first, out)
+        return out.reshape(-1)
+
+    def precondition(r: FloatArray) -> FloatArray:
+        return factor.solve(r.reshape(n, 2)).reshape(-1)
+
+    count = [0]
+
+    def callback(_: Any) -> None:
+        count[0] += 1
+
+    size = 2 * n
+    S_op = LinearOperator((size, size), matvec=S, dtype=np.float64)
+    P_op = LinearOperator((size, size), matvec=precondition, dtype=np.float64)
+    refined, _info = cg(
+        S_op,
+        rhs.reshape(-1),
+        x0=x.reshape(-1),
+        rtol=settings.cg_rtol,
+        maxiter=settings.cg_max_iter,
+        M=P_op,
+        callback=callback,
+    )
+    cg_counts.append(count[0])
+    return np.asarray(refined).reshape(n, 2)
 
 
-def _lims(cons: _Constraints) -> list[tuple[str, float]]:
-    return [(ch.name, ch.lim) for ch in cons.channels]
+def _multipliers(lims: _Limits, z_l: FloatArray, z_h: FloatArray, n: int) -> tuple[FloatArray, FloatArray]:
+    """Map the multipliers onto the operator form's standard view (``G = F[4n:]``, box).
 
-
-def _max_step(
-    pairs: list[tuple[dict[str, FloatArray], dict[str, FloatArray]]], masks: dict[str, FloatArray]
-) -> float:
-    """Largest ``a <= 1`` with ``v + a dv >= 0`` for every pair on unmasked rows."""
-    step = 1.0
-    for values, deltas in pairs:
-        for k, v in values.items():
-            dv = deltas[k]
-            neg = (dv < 0) & (masks[k] > 0)
-            if np.any(neg):
-                step = min(step, float(np.min(-v[neg] / dv[neg])))
-    return step
-
-
-def _multipliers(
-    cons: _Constraints,
-    z_l: dict[str, FloatArray],
-    z_h: dict[str, FloatArray],
-    masks: dict[str, FloatArray],
-    n: int,
-) -> tuple[FloatArray, FloatArray]:
-    """Map the multipliers onto the operator form's standard view (``G = F[4n:]``, box)."""
+    ``z`` is filled in place, block by block: ``[M hi (n, 2); M lo (n, 2); L hi; L lo]``.
+    """
+    z = np.zeros(6 * n)
     z_box = np.zeros((n, 2))
-    for col, name in enumerate(("theta_dot", "a_x")):
-        if name in z_l:
-            z_box[:, col] = masks[name] * (z_h[name] - z_l[name])
-    z_m_hi = np.zeros((n, 2))
-    z_m_lo = np.zeros((n, 2))
-    for col, name in enumerate(("theta", "v")):
-        if name in z_l:
-            z_m_hi[:, col] = masks[name] * z_h[name]
-            z_m_lo[:, col] = masks[name] * z_l[name]
-    z_d_hi = masks["d"] * z_h["d"] if "d" in z_l else np.zeros(n)
-    z_d_lo = masks["d"] * z_l["d"] if "d" in z_l else np.zeros(n)
-    z = np.concatenate([z_m_hi.reshape(-1), z_m_lo.reshape(-1), z_d_hi, z_d_lo])
+    m_hi = z[: 2 * n].reshape(n, 2)
+    m_lo = z[2 * n : 4 * n].reshape(n, 2)
+    for col, q in enumerate(lims.chan):
+        if q < 2:
+            np.subtract(z_h[:, col], z_l[:, col], out=z_box[:, q])
+        elif q < 4:
+            m_hi[:, q - 2] = z_h[:, col]
+            m_lo[:, q - 2] = z_l[:, col]
+        else:
+            z[4 * n : 5 * n] = z_h[:, col]
+            z[5 * n :] = z_l[:, col]
     return z, z_box.reshape(-1)

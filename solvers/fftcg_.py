@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any
 
 from qpwash import __version__
@@ -20,11 +21,15 @@ _STATUS = {
 }
 
 
-def _solve(form: Any, profile: AccuracyProfile) -> BackendResult:
+SEGMENT = 4096
+"""Riccati segment length of the default ``fftcg`` (``fftcg_stored`` keeps every gain)."""
+
+
+def _solve(form: Any, profile: AccuracyProfile, segment: int | None = SEGMENT) -> BackendResult:
     if form.form != "operator":
         raise ValueError(f"fftcg takes the operator form only, got {form.form!r}")
     limit = profile.time_limit_s if math.isfinite(profile.time_limit_s) else math.inf
-    result = fftcg(form, FFTCGSettings(eps_abs=profile.eps_abs, time_limit_s=limit))
+    result = fftcg(form, FFTCGSettings(eps=profile.eps_abs, time_limit_s=limit, segment=segment))
     return BackendResult(
         x=result.x,
         status=_STATUS[result.status],
@@ -43,6 +48,26 @@ def _solve(form: Any, profile: AccuracyProfile) -> BackendResult:
     )
 
 
+def warmup() -> None:
+    """Load fftcg's compiled kernels (numba cache) by one solve of a 1 s ride."""
+    from qpwash.forms import operator_form
+    from qpwash.problem import build_problem
+    from qpwash.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict(
+        {
+            "dt": 0.01,
+            "trajectory": {"builtin": "pitch-surge", "duration": 1.0},
+            "vestibular": {"preset": "telban-cardullo"},
+            "simulator": {"preset": "eclipse-ii"},
+            "weights": {"Q": [1.0, 1.0], "R": [1e-4, 1e-4]},
+        }
+    )
+    op = operator_form(build_problem(scenario))
+    for segment in (None, 16):
+        fftcg(op, FFTCGSettings(eps=1e-6, segment=segment))
+
+
 def backends() -> list[Backend]:
     """The in-house backend."""
     return [
@@ -54,6 +79,18 @@ def backends() -> list[Backend]:
             version=f"qpwash {__version__}",
             install="pip install qpwash",
             solve=_solve,
-            description="interior point, PCG on FFT products, exact Riccati preconditioner (numba)",
-        )
+            description="interior point on FFT products, Newton steps by segmented Riccati recursion (numba)",
+            warmup=warmup,
+        ),
+        Backend(
+            name="fftcg_stored",
+            family="qpwash",
+            forms=("operator",),
+            installed=True,
+            version=f"qpwash {__version__}",
+            install="pip install qpwash",
+            solve=partial(_solve, segment=None),
+            description="fftcg with every Riccati gain stored: faster, 23-25 more numbers per sample",
+            warmup=warmup,
+        ),
     ]

@@ -16,7 +16,9 @@ the dual residual and the gap are ``inf``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -29,16 +31,25 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True, eq=False)
 class StandardQP:
-    """A QP in qpsolvers' standard form; ``P``, ``G``, ``A`` support ``@`` and ``.T @``."""
+    """A QP in qpsolvers' standard form; ``P``, ``G``, ``A`` support ``@`` and ``.T @``.
+
+    ``h``, ``lb`` and ``ub`` are arrays or functions that build them (the
+    operator form's, built only when :func:`residuals` reads them).
+    """
 
     P: Any
     q: FloatArray
     G: Any = None
-    h: FloatArray | None = None
+    h: FloatArray | Callable[[], FloatArray] | None = None
     A: Any = None
     b: FloatArray | None = None
-    lb: FloatArray | None = None
-    ub: FloatArray | None = None
+    lb: FloatArray | Callable[[], FloatArray] | None = None
+    ub: FloatArray | Callable[[], FloatArray] | None = None
+
+    def array(self, name: str) -> FloatArray | None:
+        """``h``, ``lb`` or ``ub`` as an array (built now if it was given lazily)."""
+        value = getattr(self, name)
+        return value() if callable(value) else value
 
 
 @dataclass(frozen=True)
@@ -54,11 +65,20 @@ class Residuals:
         return {"primal_residual": self.primal, "dual_residual": self.dual, "duality_gap": self.gap}
 
 
+_CHUNK = 1 << 16
+
+
 def _dot_bound(bound: FloatArray, mult: FloatArray) -> float:
-    active = mult != 0
-    if np.any(~np.isfinite(bound[active])):
-        return math.inf
-    return float(bound[active] @ mult[active])
+    """``bound @ mult`` over the nonzero multipliers (``inf`` on an infinite bound), in chunks."""
+    total = 0.0
+    for start in range(0, mult.size, _CHUNK):
+        m = mult[start : start + _CHUNK]
+        b = bound[start : start + _CHUNK]
+        active = m != 0
+        if np.any(~np.isfinite(b[active])):
+            return math.inf
+        total += float(b[active] @ m[active])
+    return total
 
 
 def residuals(
@@ -68,50 +88,77 @@ def residuals(
     z: FloatArray | None = None,
     z_box: FloatArray | None = None,
 ) -> Residuals:
-    """Compute :class:`Residuals` of ``(x, y, z, z_box)`` on ``qp``."""
+    """Compute :class:`Residuals` of ``(x, y, z, z_box)`` on ``qp``.
+
+    The dual residual is formed first and freed before the limit rows ``h``
+    are read (``h`` may be given lazily, see :class:`StandardQP`): at
+    N = 1e6 every temporary is megabytes.
+    """
     x = np.asarray(x, dtype=float)
+    needs_y = qp.A is not None
+    needs_z = qp.G is not None
+    needs_box = qp.lb is not None or qp.ub is not None
+    missing = (needs_y and y is None) or (needs_z and z is None) or (needs_box and z_box is None)
+    dual = gap = math.inf
+    if not missing:
+        stationarity = np.asarray(qp.P @ x, dtype=float)
+        gap = float(x @ stationarity + qp.q @ x)
+        stationarity += qp.q
+        if needs_y:
+            assert y is not None and qp.b is not None
+            stationarity += qp.A.T @ y
+            gap += float(qp.b @ y)
+        if needs_z:
+            assert z is not None
+            stationarity += qp.G.T @ z
+        if needs_box:
+            assert z_box is not None
+            stationarity += z_box
+        dual = float(np.max(np.abs(stationarity), initial=0.0))
+        del stationarity
+        if needs_box:
+            assert z_box is not None
+            gap += _box_gap(qp, z_box)
+
     primal = 0.0
     if qp.A is not None and qp.b is not None:
         primal = max(primal, float(np.max(np.abs(qp.A @ x - qp.b), initial=0.0)))
     if qp.G is not None and qp.h is not None:
-        primal = max(primal, float(np.max(qp.G @ x - qp.h, initial=0.0)))
+        gx = np.asarray(qp.G @ x, dtype=float)
+        h = _value(qp.h)
+        gx -= h
+        primal = max(primal, float(np.max(gx, initial=0.0)))
+        del gx
+        if not missing:
+            assert z is not None
+            gap += _dot_bound(h, z)
+        del h
     if qp.lb is not None:
-        primal = max(primal, float(np.max(qp.lb - x, initial=0.0)))
+        primal = max(primal, float(np.max(_value(qp.lb) - x, initial=0.0)))
     if qp.ub is not None:
-        primal = max(primal, float(np.max(x - qp.ub, initial=0.0)))
-
-    needs_y = qp.A is not None
-    needs_z = qp.G is not None
-    needs_box = qp.lb is not None or qp.ub is not None
-    if (needs_y and y is None) or (needs_z and z is None) or (needs_box and z_box is None):
-        return Residuals(primal, math.inf, math.inf)
-
-    Px = qp.P @ x
-    stationarity = Px + qp.q
-    gap = float(x @ Px + qp.q @ x)
-    if needs_y:
-        assert y is not None and qp.b is not None
-        stationarity = stationarity + qp.A.T @ y
-        gap += float(qp.b @ y)
-    if needs_z:
-        assert z is not None and qp.h is not None
-        stationarity = stationarity + qp.G.T @ z
-        gap += _dot_bound(qp.h, z)
-    if needs_box:
-        assert z_box is not None
-        stationarity = stationarity + z_box
-        lower = np.minimum(z_box, 0.0)
-        upper = np.maximum(z_box, 0.0)
-        if qp.lb is not None:
-            gap += _dot_bound(qp.lb, lower)
-        elif np.any(lower):
-            gap = math.inf
-        if qp.ub is not None:
-            gap += _dot_bound(qp.ub, upper)
-        elif np.any(upper):
-            gap = math.inf
-    dual = float(np.max(np.abs(stationarity), initial=0.0))
+        primal = max(primal, float(np.max(x - _value(qp.ub), initial=0.0)))
     return Residuals(primal, dual, abs(gap))
+
+
+def _value(v: FloatArray | Callable[[], FloatArray]) -> FloatArray:
+    return v() if callable(v) else v
+
+
+def _box_gap(qp: StandardQP, z_box: FloatArray) -> float:
+    """``lb' z_box^- + ub' z_box^+`` (``inf`` for a multiplier on a missing bound)."""
+    gap = 0.0
+    lower = np.minimum(z_box, 0.0)
+    if qp.lb is not None:
+        gap += _dot_bound(_value(qp.lb), lower)
+    elif np.any(lower):
+        return math.inf
+    del lower
+    upper = np.maximum(z_box, 0.0)
+    if qp.ub is not None:
+        gap += _dot_bound(_value(qp.ub), upper)
+    elif np.any(upper):
+        return math.inf
+    return gap
 
 
 def standard_form(form: Any) -> StandardQP:
@@ -122,39 +169,61 @@ def standard_form(form: Any) -> StandardQP:
     if kind == "lifted":
         return StandardQP(P=form.P, q=form.q, A=form.A, b=form.b, lb=form.lb, ub=form.ub)
     if kind == "operator":
-        n2 = form.n_var
         return StandardQP(
             P=form.H,
             q=form.c,
-            G=_RowsOperator(form.F, 2 * n2),
-            h=form.g[2 * n2 :],
-            lb=form.lb,
-            ub=form.ub,
+            G=_OperatorRows(form),
+            h=partial(_operator_h, form),
+            lb=lambda: form.lb,
+            ub=lambda: form.ub,
         )
     raise ValueError(f"unknown form {kind!r}")
 
 
-class _RowsOperator:
-    """The rows ``start:`` of a LinearOperator, with ``@`` and ``.T @``."""
+def _operator_h(form: Any) -> FloatArray:
+    """The limits of the rows ``G = [M; -M; L N; -L N]``: ``g[4n:]`` of Eq. 15."""
+    n, lim = form.n_samples, form.lim
+    h = np.empty(6 * n)
+    h[: 4 * n].reshape(2 * n, 2)[:] = lim[[2, 3]]
+    h[4 * n :] = lim[4]
+    return h
 
-    def __init__(self, op: Any, start: int) -> None:
-        self.op = op
-        self.start = start
-        self.shape = (op.shape[0] - start, op.shape[1])
+
+class _OperatorRows:
+    """``G = [M; -M; L N; -L N]``, the rows ``4n:`` of the operator form's ``F`` (Eq. 15).
+
+    Applied directly from ``M`` and ``L`` (not through ``F``, whose products
+    carry the 4n box rows too): the same numbers with less memory.
+    """
+
+    def __init__(self, form: Any) -> None:
+        self.form = form
+        n = form.n_samples
+        self.shape = (6 * n, 2 * n)
 
     def __matmul__(self, x: FloatArray) -> FloatArray:
-        return np.asarray(self.op.matvec(x))[self.start :]
+        form, n = self.form, self.form.n_samples
+        out = np.empty(6 * n)
+        mx = np.asarray(form.M.matvec(x))
+        out[: 2 * n] = mx
+        np.negative(mx, out=out[2 * n : 4 * n])
+        del mx
+        out[4 * n : 5 * n] = form.L.matvec(np.ascontiguousarray(np.asarray(x)[1::2]))
+        np.negative(out[4 * n : 5 * n], out=out[5 * n :])
+        return out
 
     @property
-    def T(self) -> _RowsTranspose:
-        return _RowsTranspose(self)
+    def T(self) -> _OperatorRowsTranspose:
+        return _OperatorRowsTranspose(self)
 
 
-class _RowsTranspose:
-    def __init__(self, rows: _RowsOperator) -> None:
+class _OperatorRowsTranspose:
+    def __init__(self, rows: _OperatorRows) -> None:
         self.rows = rows
 
     def __matmul__(self, z: FloatArray) -> FloatArray:
-        full = np.zeros(self.rows.op.shape[0])
-        full[self.rows.start :] = z
-        return np.asarray(self.rows.op.rmatvec(full))
+        form, n = self.rows.form, self.rows.form.n_samples
+        z = np.asarray(z, dtype=float)
+        out = np.asarray(form.M.rmatvec(z[: 2 * n] - z[2 * n : 4 * n]), dtype=float)
+        out[1::2] += form.L.rmatvec(z[4 * n : 5 * n] - z[5 * n :])
+        return out

@@ -17,155 +17,201 @@ state ``z_k = (vestibular state, theta, v, d)``, ``z_0 = 0``,
 which the backward Riccati recursion solves exactly and stably (the tilt
 integrator, the kinematic integrators and the slow vestibular poles are no
 obstacle, unlike for normal-equation forms). Only the feedback gains
-``K_k`` (2 x 11) and the 2 x 2 matrices ``G_k`` are stored: 25 numbers per
-sample. The kernels are compiled with numba.
+``K_k`` (2 x n_z) and the symmetric 2 x 2 matrices ``G_k`` are stored,
+2 n_z + 3 numbers per sample (23 for the Eclipse-II, which has no angle
+limit), or, segmented, only the Riccati matrix every B samples. The kernels
+are compiled with numba.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["RiccatiFactor", "augmented_model"]
+__all__ = ["KINEMATIC", "RiccatiFactor", "Weights", "augmented_model"]
 
 FloatArray = NDArray[np.float64]
 
 
-def augmented_model(
-    A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, dt: float
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Augment the vestibular model with the platform states ``(theta, v, d)``.
+KINEMATIC = ("theta", "v", "d")
+"""The platform states that :func:`augmented_model` can append."""
 
-    Returns ``(Aa, Ba, Ca, Da)`` with ``z = (x, theta, v, d)``; ``Ca`` maps to
-    the two sensed outputs only.
+
+def augmented_model(
+    A: FloatArray,
+    B: FloatArray,
+    C: FloatArray,
+    D: FloatArray,
+    dt: float,
+    kinematic: tuple[str, ...] = KINEMATIC,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Augment the vestibular model with platform states (by default ``theta, v, d``).
+
+    Returns ``(Aa, Ba, Ca, Da)`` with ``z = (x, kinematic states)`` in the
+    order of :data:`KINEMATIC`; ``Ca`` maps to the two sensed outputs only.
+    ``d`` needs ``v``: asking for ``d`` alone appends both. A solver leaves
+    out the states whose limit is infinite (fewer states, faster recursion).
     """
-    nx = A.shape[0]
-    Aa = np.zeros((nx + 3, nx + 3))
+    unknown = set(kinematic) - set(KINEMATIC)
+    if unknown:
+        raise ValueError(f"unknown kinematic states {sorted(unknown)}; expected some of {KINEMATIC}")
+    keep = [name for name in KINEMATIC if name in kinematic or (name == "v" and "d" in kinematic)]
+    idx = [KINEMATIC.index(name) for name in keep]
+    A3 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, dt, 1.0]])[np.ix_(idx, idx)]
+    B3 = np.array([[dt, 0.0], [0.0, dt], [0.0, 0.5 * dt**2]])[idx]
+    nx, nk = A.shape[0], len(idx)
+    Aa = np.zeros((nx + nk, nx + nk))
     Aa[:nx, :nx] = A
-    Aa[nx:, nx:] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, dt, 1.0]]
-    Ba = np.zeros((nx + 3, 2))
+    Aa[nx:, nx:] = A3
+    Ba = np.zeros((nx + nk, 2))
     Ba[:nx] = B
-    Ba[nx:] = [[dt, 0.0], [0.0, dt], [0.0, 0.5 * dt**2]]
-    Ca = np.zeros((2, nx + 3))
+    Ba[nx:] = B3
+    Ca = np.zeros((2, nx + nk))
     Ca[:, :nx] = C
     return Aa, Ba, Ca, np.asarray(D, dtype=float).copy()
 
 
 @njit(cache=True)
-def _factor(Aa, a_rows, a_cols, a_vals, Ba, Qy, Sy, Ry, w_state, d_in, gains, gmats):  # pragma: no cover
-    """Backward Riccati pass; explicit loops, ``Aa`` used through its nonzeros."""
-    n = d_in.shape[0]
-    nz = Aa.shape[0]
+def _factor(a, b, Qy, Sy, Ry, w_state, d_in, k0, k1, P, gains, gmats, store):  # pragma: no cover
+    """Backward Riccati pass over samples ``k1 - 1 .. k0`` (weights ``d_in``, ``w_state`` of those rows).
+
+    ``a`` and ``b`` are the nonzeros ``(rows, cols, values)`` of ``Aa`` and
+    ``Ba``. ``P`` holds ``P_{k1}`` on entry and ``P_{k0}`` on exit. With
+    ``store``, the gains and the 2 x 2 blocks go to ``gains[k - k0]``,
+    ``gmats[k - k0]``.
+    """
+    a_rows, a_cols, a_vals = a
+    b_rows, b_cols, b_vals = b
+    nz = P.shape[0]
     ns = w_state.shape[1]
     off = nz - ns
-    nnz = a_vals.shape[0]
-    P = np.zeros((nz, nz))
     PA = np.empty((nz, nz))
     PB = np.empty((nz, 2))
     H = np.empty((2, nz))
     K = np.empty((2, nz))
-    for k in range(n - 1, -1, -1):
-        # PA = P @ Aa through the nonzeros of Aa.
-        for i in range(nz):
-            for j in range(nz):
-                PA[i, j] = 0.0
-        for e in range(nnz):
+    for k in range(k1 - 1, k0 - 1, -1):
+        # PA = P Aa, PB = P Ba through the nonzeros.
+        PA[:, :] = 0.0
+        PB[:, :] = 0.0
+        for e in range(a_vals.shape[0]):
             m = a_rows[e]
             j = a_cols[e]
             v = a_vals[e]
             for i in range(nz):
                 PA[i, j] += P[i, m] * v
-        for i in range(nz):
-            for j in range(2):
-                acc = 0.0
-                for m in range(nz):
-                    acc += P[i, m] * Ba[m, j]
-                PB[i, j] = acc
-        g00 = Ry[0, 0] + d_in[k, 0]
+        for e in range(b_vals.shape[0]):
+            m = b_rows[e]
+            j = b_cols[e]
+            v = b_vals[e]
+            for i in range(nz):
+                PB[i, j] += P[i, m] * v
+        # G = Ry + diag(d) + Ba' P Ba, H = Sy + Ba' P Aa.
+        g00 = Ry[0, 0] + d_in[k - k0, 0]
         g01 = Ry[0, 1]
-        g11 = Ry[1, 1] + d_in[k, 1]
-        for m in range(nz):
-            g00 += Ba[m, 0] * PB[m, 0]
-            g01 += Ba[m, 0] * PB[m, 1]
-            g11 += Ba[m, 1] * PB[m, 1]
+        g11 = Ry[1, 1] + d_in[k - k0, 1]
         for i in range(2):
             for j in range(nz):
-                acc = Sy[i, j]
-                for m in range(nz):
-                    acc += Ba[m, i] * PA[m, j]
-                H[i, j] = acc
+                H[i, j] = Sy[i, j]
+        for e in range(b_vals.shape[0]):
+            m = b_rows[e]
+            i = b_cols[e]
+            v = b_vals[e]
+            if i == 0:
+                g00 += v * PB[m, 0]
+                g01 += v * PB[m, 1]
+            else:
+                g11 += v * PB[m, 1]
+            for j in range(nz):
+                H[i, j] += v * PA[m, j]
         det = g00 * g11 - g01 * g01
         for j in range(nz):
             K[0, j] = (g11 * H[0, j] - g01 * H[1, j]) / det
             K[1, j] = (g00 * H[1, j] - g01 * H[0, j]) / det
-        # P = Qy + Aa' PA - H' K (+ state weights), symmetric.
+        # P = Qy + Aa' P Aa - H' K (+ state weights): upper triangle, then mirrored.
         for i in range(nz):
-            for j in range(nz):
+            for j in range(i, nz):
                 P[i, j] = Qy[i, j] - H[0, i] * K[0, j] - H[1, i] * K[1, j]
-        for e in range(nnz):
+        for e in range(a_vals.shape[0]):
             m = a_rows[e]
             i = a_cols[e]
             v = a_vals[e]
-            for j in range(nz):
+            for j in range(i, nz):
                 P[i, j] += v * PA[m, j]
+        for i in range(ns):
+            P[off + i, off + i] += w_state[k - k0, i]
         for i in range(nz):
             for j in range(i):
-                avg = 0.5 * (P[i, j] + P[j, i])
-                P[i, j] = avg
-                P[j, i] = avg
-        for i in range(ns):
-            P[off + i, off + i] += w_state[k, i]
-        gains[k] = K
-        gmats[k, 0, 0] = g00
-        gmats[k, 0, 1] = g01
-        gmats[k, 1, 0] = g01
-        gmats[k, 1, 1] = g11
+                P[i, j] = P[j, i]
+        if store:
+            r = k - k0
+            for i in range(2):
+                for j in range(nz):
+                    gains[r, i, j] = K[i, j]
+            gmats[r, 0] = g00
+            gmats[r, 1] = g01
+            gmats[r, 2] = g11
 
 
 @njit(cache=True)
-def _solve(Aa, Ba, gains, gmats, r, out):  # pragma: no cover - compiled
-    """Backward affine pass, then the forward simulation of the optimal input."""
-    n = r.shape[0]
-    nz = Aa.shape[0]
-    kff = np.empty((n, 2))
-    p = np.zeros(nz)
+def _backward(a, b, gains, gmats, k0, k1, r, out, p):  # pragma: no cover - compiled
+    """Backward affine pass over ``k1 - 1 .. k0``; the feed-forward terms go to ``out``."""
+    a_rows, a_cols, a_vals = a
+    b_rows, b_cols, b_vals = b
+    nz = p.shape[0]
     q = np.empty(nz)
-    for k in range(n - 1, -1, -1):
+    for k in range(k1 - 1, k0 - 1, -1):
+        s = k - k0
         h0 = -r[k, 0]
         h1 = -r[k, 1]
-        for m in range(nz):
-            h0 += Ba[m, 0] * p[m]
-            h1 += Ba[m, 1] * p[m]
-        g00 = gmats[k, 0, 0]
-        g01 = gmats[k, 0, 1]
-        g11 = gmats[k, 1, 1]
+        for e in range(b_vals.shape[0]):
+            if b_cols[e] == 0:
+                h0 += b_vals[e] * p[b_rows[e]]
+            else:
+                h1 += b_vals[e] * p[b_rows[e]]
+        g00 = gmats[s, 0]
+        g01 = gmats[s, 1]
+        g11 = gmats[s, 2]
         det = g00 * g11 - g01 * g01
-        kff[k, 0] = (g11 * h0 - g01 * h1) / det
-        kff[k, 1] = (g00 * h1 - g01 * h0) / det
+        out[k, 0] = (g11 * h0 - g01 * h1) / det
+        out[k, 1] = (g00 * h1 - g01 * h0) / det
         for j in range(nz):
-            acc = -gains[k, 0, j] * h0 - gains[k, 1, j] * h1
-            for m in range(nz):
-                acc += Aa[m, j] * p[m]
-            q[j] = acc
+            q[j] = -gains[s, 0, j] * h0 - gains[s, 1, j] * h1
+        for e in range(a_vals.shape[0]):
+            q[a_cols[e]] += a_vals[e] * p[a_rows[e]]
         for j in range(nz):
             p[j] = q[j]
-    z = np.zeros(nz)
-    for k in range(n):
-        u0 = -kff[k, 0]
-        u1 = -kff[k, 1]
+
+
+@njit(cache=True)
+def _forward(a, b, gains, k0, k1, out, z):  # pragma: no cover - compiled
+    """Forward simulation of the optimal input over ``k0 .. k1 - 1`` (state ``z`` carried)."""
+    a_rows, a_cols, a_vals = a
+    b_rows, b_cols, b_vals = b
+    nz = z.shape[0]
+    q = np.empty(nz)
+    for k in range(k0, k1):
+        s = k - k0
+        u0 = -out[k, 0]
+        u1 = -out[k, 1]
         for m in range(nz):
-            u0 -= gains[k, 0, m] * z[m]
-            u1 -= gains[k, 1, m] * z[m]
+            u0 -= gains[s, 0, m] * z[m]
+            u1 -= gains[s, 1, m] * z[m]
         out[k, 0] = u0
         out[k, 1] = u1
-        for i in range(nz):
-            acc = Ba[i, 0] * u0 + Ba[i, 1] * u1
-            for m in range(nz):
-                acc += Aa[i, m] * z[m]
-            q[i] = acc
+        q[:] = 0.0
+        for e in range(a_vals.shape[0]):
+            q[a_rows[e]] += a_vals[e] * z[a_cols[e]]
+        for e in range(b_vals.shape[0]):
+            q[b_rows[e]] += b_vals[e] * (u0 if b_cols[e] == 0 else u1)
         for i in range(nz):
             z[i] = q[i]
+
+
+Weights = Callable[[int, int], tuple[FloatArray, FloatArray]]
+"""``weights(k0, k1) -> (d_in, w_state)`` for the rows ``k0 .. k1 - 1``."""
 
 
 class RiccatiFactor:
@@ -180,8 +226,22 @@ class RiccatiFactor:
     d_in
         Diagonal weights on the inputs, shape (n, 2) (``2 R + Sigma_box``).
     w_state
-        Weights on ``(theta, v, d)``, shape (n, 3) (the barrier terms; 0 where
-        a limit is absent or at ``k = 0``).
+        Weights on the appended platform states, shape (n, n_kinematic) (the
+        barrier terms; 0 where a limit is absent or at ``k = 0``).
+    segment
+        ``None`` stores the gains of the whole horizon (``2 n_z + 3`` numbers
+        per sample). An integer ``B`` keeps only the Riccati matrix at every
+        ``B``-th sample and recomputes a segment's gains when a solve needs
+        them: ``O(B + N/B)`` memory for the factor, about three times the
+        work. Both give the same answer to rounding.
+
+    Notes
+    -----
+    Entries of ``Aa`` below ``1e-14 max|Aa|`` (the round-off of exact zeros in
+    ``scipy.signal.cont2discrete``) are skipped: they change ``S`` by less
+    than the rounding of one FFT product. :meth:`from_weights` takes the
+    weights as a function of the rows instead of arrays, so that a segmented
+    factor stores no per-sample number at all.
     """
 
     def __init__(
@@ -190,36 +250,111 @@ class RiccatiFactor:
         w_out: FloatArray,
         d_in: FloatArray,
         w_state: FloatArray,
+        *,
+        segment: int | None = None,
+    ) -> None:
+        d_in = np.ascontiguousarray(d_in, dtype=float)
+        w_state = np.ascontiguousarray(w_state, dtype=float)
+        if w_state.shape[0] != d_in.shape[0]:
+            raise ValueError(f"d_in and w_state need the same rows, got {d_in.shape} and {w_state.shape}")
+        self._setup(
+            model,
+            w_out,
+            d_in.shape[0],
+            w_state.shape[1],
+            lambda k0, k1: (d_in[k0:k1], w_state[k0:k1]),
+            segment,
+        )
+
+    @classmethod
+    def from_weights(
+        cls,
+        model: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+        w_out: FloatArray,
+        n: int,
+        n_states: int,
+        weights: Weights,
+        *,
+        segment: int | None = None,
+    ) -> RiccatiFactor:
+        """Factor with the weights given by ``weights(k0, k1)`` (called per segment, again per solve)."""
+        self = cls.__new__(cls)
+        self._setup(model, w_out, n, n_states, weights, segment)
+        return self
+
+    def _setup(
+        self,
+        model: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+        w_out: FloatArray,
+        n: int,
+        n_states: int,
+        weights: Weights,
+        segment: int | None,
     ) -> None:
         Aa, Ba, Ca, Da = model
+        if n_states > Aa.shape[0]:
+            raise ValueError("w_state has more columns than the model has states")
+        if segment is not None and segment < 1:
+            raise ValueError(f"segment must be >= 1 or None, got {segment}")
         W = np.diag(np.asarray(w_out, dtype=float))
-        self.Aa = np.ascontiguousarray(Aa)
-        self.Ba = np.ascontiguousarray(Ba)
-        Qy = Ca.T @ W @ Ca
-        Sy = Da.T @ W @ Ca
-        Ry = Da.T @ W @ Da
-        n = d_in.shape[0]
+        self._Qy = np.ascontiguousarray(Ca.T @ W @ Ca)
+        self._Sy = np.ascontiguousarray(Da.T @ W @ Ca)
+        self._Ry = np.ascontiguousarray(Da.T @ W @ Da)
+        self._a = _nonzeros(Aa, 1e-14)
+        self._b = _nonzeros(Ba, 0.0)
+        self._weights = weights
+        nz = Aa.shape[0]
         self.n = n
-        self.gains = np.empty((n, 2, Aa.shape[0]))
-        self.gmats = np.empty((n, 2, 2))
-        rows, cols = np.nonzero(self.Aa)
-        _factor(
-            self.Aa,
-            rows.astype(np.int64),
-            cols.astype(np.int64),
-            np.ascontiguousarray(self.Aa[rows, cols]),
-            self.Ba,
-            np.ascontiguousarray(Qy),
-            np.ascontiguousarray(Sy),
-            np.ascontiguousarray(Ry),
-            np.ascontiguousarray(w_state, dtype=float),
-            np.ascontiguousarray(d_in, dtype=float),
-            self.gains,
-            self.gmats,
-        )
+        self.segment = n if segment is None else min(segment, n)
+        n_seg = -(-n // self.segment)
+        self._bounds = [(j * self.segment, min(n, (j + 1) * self.segment)) for j in range(n_seg)]
+        # P at the end of each segment, and the gains of segment 0 (kept: first to be needed forward).
+        self._ckpt = np.zeros((n_seg, nz, nz))
+        self._gains0 = np.empty((self.segment, 2, nz))
+        self._gmats0 = np.empty((self.segment, 3))
+        self._gains = np.empty((self.segment, 2, nz)) if n_seg > 1 else self._gains0
+        self._gmats = np.empty((self.segment, 3)) if n_seg > 1 else self._gmats0
+        P = np.zeros((nz, nz))
+        for j in range(n_seg - 1, -1, -1):
+            self._ckpt[j] = P
+            k0, k1 = self._bounds[j]
+            self._run(k0, k1, P, self._gains0, self._gmats0, j == 0)
+
+    def _run(self, k0: int, k1: int, P: FloatArray, gains: FloatArray, gmats: FloatArray, keep: bool) -> None:
+        d_in, w_state = self._weights(k0, k1)
+        _factor(self._a, self._b, self._Qy, self._Sy, self._Ry, w_state, d_in, k0, k1, P, gains, gmats, keep)
+
+    def _segment_gains(self, j: int) -> tuple[FloatArray, FloatArray]:
+        if j == 0:
+            return self._gains0, self._gmats0
+        k0, k1 = self._bounds[j]
+        self._run(k0, k1, self._ckpt[j].copy(), self._gains, self._gmats, True)
+        return self._gains, self._gmats
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the factorisation (checkpoints, gains, 2 x 2 blocks; not the weights)."""
+        held = (self._ckpt, self._gains0, self._gmats0)
+        extra = (self._gains, self._gmats) if self._gains is not self._gains0 else ()
+        return int(sum(x.nbytes for x in held + extra))
 
     def solve(self, r: FloatArray) -> FloatArray:
         """Return ``S^{-1} r`` for ``r`` of shape (n, 2)."""
+        r = np.ascontiguousarray(r, dtype=float)
         out = np.empty((self.n, 2))
-        _solve(self.Aa, self.Ba, self.gains, self.gmats, np.ascontiguousarray(r, dtype=float), out)
+        p = np.zeros(self._ckpt.shape[1])
+        for j in range(len(self._bounds) - 1, -1, -1):
+            gains, gmats = self._segment_gains(j)
+            _backward(self._a, self._b, gains, gmats, *self._bounds[j], r, out, p)
+        z = np.zeros_like(p)
+        for j in range(len(self._bounds)):
+            gains, _ = self._segment_gains(j)
+            _forward(self._a, self._b, gains, *self._bounds[j], out, z)
         return out
+
+
+def _nonzeros(M: FloatArray, rel: float) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+    """``(rows, cols, values)`` of the entries of ``M`` above ``rel max|M|``."""
+    big = np.abs(M) > rel * np.max(np.abs(M))
+    rows, cols = np.nonzero(big)
+    return rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(M[rows, cols], dtype=float)

@@ -114,3 +114,23 @@ def test_infinite_limits_drop_rows() -> None:
     cond = condensed_form(problem)
     # theta and v rows for k = 1..N (k = 0 is identically zero), and d rows.
     assert cond.G.shape[0] == 4 * problem.N + 2 * problem.N
+
+
+def test_operator_standard_form_is_the_limit_rows_of_F() -> None:
+    # The residual check's G, G^T and h for the operator form are F's rows 4n: and g's.
+    from qpwash.solvers.quality import standard_form
+
+    op = operator_form(
+        build_problem(make_scenario(trajectory={"builtin": "random", "duration": 0.5, "seed": 4}))
+    )
+    n2 = op.n_var
+    std = standard_form(op)
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal(n2)
+    z = rng.standard_normal(3 * n2)
+    np.testing.assert_allclose(std.G @ x, op.F.matvec(x)[2 * n2 :], rtol=0, atol=1e-12)
+    full = np.zeros(5 * n2)
+    full[2 * n2 :] = z
+    np.testing.assert_allclose(std.G.T @ z, op.F.rmatvec(full), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(std.h(), op.g[2 * n2 :])
+    assert std.G.shape == (3 * n2, n2)

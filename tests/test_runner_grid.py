@@ -171,7 +171,9 @@ def test_threads_reach_the_child_environment(tmp_path: Path) -> None:
     plain = load_grid(_good(tmp_path)).jobs[0]
     assert plain.threads is None
     assert child_environment(plain).get("OMP_NUM_THREADS") == os.environ.get("OMP_NUM_THREADS")
-    assert "MALLOC_MMAP_THRESHOLD_" not in child_environment(plain)
+    assert (
+        child_environment(plain)["MALLOC_MMAP_THRESHOLD_"] == "131072"
+    )  # every child: RSS without allocator caching
 
 
 def _good(tmp_path: Path) -> Path:

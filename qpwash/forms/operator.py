@@ -58,18 +58,38 @@ class ToeplitzFFT:
         self.spectra = {pq: sfft.rfft(h[:, pq[0], pq[1]], self.nfft, workers=workers) for pq in self.channels}
 
     def _apply(self, X: FloatArray, transpose: bool) -> FloatArray:
-        Y = np.zeros_like(X)
-        inputs: dict[int, NDArray[np.complex128]] = {}
+        # Lean on memory (N = 1e6 and beyond): one input spectrum buffer, one
+        # accumulator per output channel, products formed in place, and one
+        # real buffer for the inverse transforms (numpy.fft writes into them).
+        size = self.nfft // 2 + 1
         acc: dict[int, NDArray[np.complex128]] = {}
-        for p, q in self.channels:
-            src, dst = (p, q) if transpose else (q, p)
-            if src not in inputs:
-                inputs[src] = sfft.rfft(X[:, src], self.nfft, workers=self.workers)
-            spec = np.conj(self.spectra[(p, q)]) if transpose else self.spectra[(p, q)]
-            term = spec * inputs[src]
-            acc[dst] = acc[dst] + term if dst in acc else term
-        for dst, spectrum in acc.items():
-            Y[:, dst] = sfft.irfft(spectrum, self.nfft, workers=self.workers)[: self.n]
+        spectrum = np.empty(size, dtype=np.complex128)
+        for src in sorted({p if transpose else q for p, q in self.channels}):
+            np.fft.rfft(X[:, src], self.nfft, out=spectrum)
+            pairs = [(p, q) for p, q in self.channels if (p if transpose else q) == src]
+            for i, (p, q) in enumerate(pairs):
+                dst = q if transpose else p
+                kernel = self.spectra[(p, q)]
+                last = i == len(pairs) - 1
+                if dst not in acc:
+                    acc[dst] = np.conjugate(kernel) if transpose else kernel.copy()
+                    acc[dst] *= spectrum
+                elif last:  # the input spectrum is not needed again: multiply in place
+                    if transpose:
+                        np.conjugate(spectrum, out=spectrum)
+                        spectrum *= kernel
+                        np.conjugate(spectrum, out=spectrum)
+                    else:
+                        spectrum *= kernel
+                    acc[dst] += spectrum
+                else:
+                    acc[dst] += (np.conjugate(kernel) if transpose else kernel) * spectrum
+        del spectrum
+        real = np.empty(self.nfft)
+        Y = np.zeros_like(X)
+        for dst in sorted(acc):
+            np.fft.irfft(acc.pop(dst), self.nfft, out=real)
+            Y[:, dst] = real[: self.n]
         return Y
 
     def matvec(self, x: FloatArray) -> FloatArray:
@@ -141,8 +161,10 @@ class OperatorQP:
         Linear term and constant of the cost.
     lim
         The five limits (theta_dot, a_x, theta, v, d); ``g`` is built from them.
-    Qe, Rs
-        Weight vectors of length 2(N+1).
+    Q, R
+        The diagonal weights (2,) on the sensation error and the input; the
+        properties ``Qe`` and ``Rs`` tile them to length 2(N+1) on demand
+        (not stored: O(1) memory).
     state_space
         The discrete model ``(A, B, C, D)`` whose Markov parameters generate
         ``K`` (structured solvers build exact preconditioners from it).
@@ -157,14 +179,24 @@ class OperatorQP:
     c: FloatArray
     constant: float
     lim: FloatArray
-    Qe: FloatArray
-    Rs: FloatArray
+    Q: FloatArray
+    R: FloatArray
     u_a: FloatArray
     n_samples: int
     dt: float
     state_space: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 
     form = "operator"
+
+    @property
+    def Qe(self) -> FloatArray:
+        """Error weights tiled to length 2(N+1)."""
+        return np.tile(self.Q, self.n_samples)
+
+    @property
+    def Rs(self) -> FloatArray:
+        """Input weights tiled to length 2(N+1)."""
+        return np.tile(self.R, self.n_samples)
 
     @property
     def n_var(self) -> int:
@@ -205,19 +237,29 @@ def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> Ope
     model = problem.model
     T = ToeplitzFFT(model.markov_parameters(n), workers=workers)
     K = T.as_operator()
-    Qe = np.tile(problem.Q, n)
-    Rs = np.tile(problem.R, n)
+    Q = np.asarray(problem.Q, dtype=float).copy()
+    R = np.asarray(problem.R, dtype=float).copy()
 
     def h_matvec(x: FloatArray) -> FloatArray:
-        x = np.asarray(x, dtype=float).reshape(-1)
-        return 2.0 * (T.rmatvec(Qe * T.matvec(x)) + Rs * x)
+        x2 = np.asarray(x, dtype=float).reshape(n, 2)
+        y = T.matvec(x2.reshape(-1)).reshape(n, 2)
+        y *= Q
+        out = T.rmatvec(y.reshape(-1)).reshape(n, 2)
+        del y
+        for j in range(2):
+            out[:, j] += R[j] * x2[:, j]
+        out *= 2.0
+        return out.reshape(-1)
 
     size = 2 * n
     H = LinearOperator((size, size), matvec=h_matvec, rmatvec=h_matvec, dtype=np.float64)
     ua = problem.u_a.reshape(-1)
-    QKua = Qe * T.matvec(ua)
-    c = -2.0 * T.rmatvec(QKua)
-    constant = float(T.matvec(ua) @ QKua)
+    QKua = T.matvec(ua).reshape(n, 2)
+    constant = float(np.sum(QKua**2 @ Q))
+    QKua *= Q
+    c = T.rmatvec(QKua.reshape(-1))
+    del QKua
+    c *= -2.0
     M = cumsum_operator(n, dt)
     L = displacement_operator(n, dt)
 
@@ -245,11 +287,10 @@ def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> Ope
         c=c,
         constant=constant,
         lim=problem.limit_vector(),
-        Qe=Qe,
-        Rs=Rs,
+        Q=Q,
+        R=R,
         u_a=ua,
         n_samples=n,
         dt=dt,
         state_space=(model.A, model.B, model.C, model.D),
     )
-

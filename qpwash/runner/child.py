@@ -109,6 +109,22 @@ def run_job(job: Job) -> list[dict[str, Any]]:
         return [failure_row(job, "error", "exception", event, message)]
 
 
+def _warm_up(job: Job) -> None:
+    """Import the job's backend (all adapters) and run its warm-up, before the baseline.
+
+    The memory baseline is then the interpreter with everything the run
+    imports or loads; failures are left for :func:`run_job` to report.
+    """
+    if not isinstance(job, SolveJob):
+        return
+    try:
+        backend = get_backend(job.solver)
+        if backend.warmup is not None:
+            backend.warmup()
+    except Exception:  # reported by the run itself
+        pass
+
+
 def _limit_memory(job: Job, vsize_mib: float) -> None:
     _soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     want = int(vsize_mib * 2**20) + job.memory_limit_bytes
@@ -133,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     spec_path, result_path = Path(args[0]), Path(args[1])
     job = job_from_dict(json.loads(spec_path.read_text(encoding="utf-8")))
     load_plugins()
+    _warm_up(job)
     start = process_memory()
     _limit_memory(job, start["vsize"])
     parent = int(os.environ.get(PARENT_ENV, os.getppid()))

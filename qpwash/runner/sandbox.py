@@ -75,15 +75,16 @@ _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS
 def child_environment(job: Job) -> dict[str, str]:
     """Environment of a job's child: this one, the runner's pid, and the job's thread count.
 
-    Table 1 jobs also get ``MALLOC_MMAP_THRESHOLD_=131072``, a fixed glibc
-    threshold, so that freed arrays go back to the system and the resident
-    memory of each step is measured without what the allocator keeps cached.
+    Every child also gets ``MALLOC_MMAP_THRESHOLD_=131072``, a fixed glibc
+    threshold, so that freed arrays go back to the system and peak resident
+    memory measures what a run needs, not what the allocator keeps cached
+    (glibc's adaptive threshold otherwise keeps freed arrays of up to 32 MiB
+    in the heap).
     """
     env = {**os.environ, "QPWASH_RUNNER_PARENT": str(os.getpid())}
     if job.threads is not None:
         env.update(dict.fromkeys(_THREAD_VARIABLES, str(job.threads)))
-    if job.kind == "table1":
-        env["MALLOC_MMAP_THRESHOLD_"] = "131072"
+    env["MALLOC_MMAP_THRESHOLD_"] = "131072"
     return env
 
 

@@ -221,7 +221,7 @@ def _operator(
     base = _rss()
     qp = operator_form(problem)
     data = _held(base)
-    kernels = sum(s.nbytes for s in qp.toeplitz.spectra.values()) + qp.Qe.nbytes + qp.Rs.nbytes
+    kernels = sum(s.nbytes for s in qp.toeplitz.spectra.values()) + qp.Q.nbytes + qp.R.nbytes
     rec.add("H_product", lambda: _measure_step(lambda: qp.H.matvec(x), min_time_s, kernels, data))
     rec.add("F_product", lambda: _measure_step(lambda: qp.F.matvec(x), min_time_s, 0.0, 0.0))
 
