@@ -274,7 +274,9 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             break
         mu = compl / max(lims.n_rows, 1)
 
-        # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion.
+        # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion; the
+        # predictor's right-hand side -(H u + c) rides along with the factor pass.
+        np.negative(g, out=g)
         factor = RiccatiFactor.from_weights(
             model,
             w_out,
@@ -282,13 +284,13 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             lims.n_states,
             lims.barrier_weights(u, z_l, z_h, two_r, settings.segment),
             segment=settings.segment,
+            rhs=g,
         )
         state = (u, z_l, z_h, np.empty((1, nc)))  # MODE_RHS alone writes into the last one
         extra = (op, lims, settings, cg_counts, (u, z_l, z_h))
 
         # Predictor (affine) direction: S du = -(H u + c).
-        np.negative(g, out=g)
-        du_aff = _newton(factor, g, *extra)
+        du_aff = _newton(factor, g, *extra, x=factor.first_solution())
         a_p, a_d = lims.sweep(kern.MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
         mu_aff, _ = lims.sweep(kern.MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
         smu = (mu_aff / max(lims.n_rows, 1) / mu) ** 3 * mu if mu > 0 else 0.0
@@ -332,9 +334,11 @@ def _newton(
     settings: FFTCGSettings,
     cg_counts: list[int],
     iterate: tuple[FloatArray, FloatArray, FloatArray],
+    x: FloatArray | None = None,
 ) -> FloatArray:
-    """``S^{-1} rhs`` by the Riccati solve, refined by PCG on the true ``S`` if asked."""
-    x = factor.solve(rhs)
+    """``S^{-1} rhs`` by the Riccati solve (or ``x``, already solved), refined by PCG if asked."""
+    if x is None:
+        x = factor.solve(rhs)
     if settings.cg_max_iter == 0:
         cg_counts.append(0)
         return x

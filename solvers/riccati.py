@@ -75,40 +75,53 @@ def augmented_model(
 
 
 @njit(cache=True)
-def _factor(a, b, Qy, Sy, Ry, w_state, d_in, k0, k1, P, gains, gmats, store):  # pragma: no cover
+def _factor(
+    a, b, Qy, Sy, Ry, w_state, d_in, k0, k1, P, gains, gmats, store, affine, r, out, p
+):  # pragma: no cover
     """Backward Riccati pass over samples ``k1 - 1 .. k0`` (weights ``d_in``, ``w_state`` of those rows).
 
     ``a`` and ``b`` are the nonzeros ``(rows, cols, values)`` of ``Aa`` and
     ``Ba``. ``P`` holds ``P_{k1}`` on entry and ``P_{k0}`` on exit. With
     ``store``, the gains and the 2 x 2 blocks go to ``gains[k - k0]``,
-    ``gmats[k - k0]``.
+    ``gmats[k - k0]``. With ``affine``, the backward affine pass of a solve
+    with right-hand side ``r`` runs alongside (``p`` carried, feed-forward
+    terms to ``out``; see :func:`_backward`).
+
+    Every product is a sum of scaled rows (``X[i, :] += v Y[m, :]`` over the
+    nonzeros), so the inner loops run over contiguous memory: ``T = Aa' P``,
+    ``PA = T'`` (``P`` is symmetric), ``Aa' P Aa = Aa' PA``, ``Ba' P = (P Ba)'``.
     """
     a_rows, a_cols, a_vals = a
     b_rows, b_cols, b_vals = b
     nz = P.shape[0]
     ns = w_state.shape[1]
     off = nz - ns
+    T = np.empty((nz, nz))
     PA = np.empty((nz, nz))
-    PB = np.empty((nz, 2))
+    BP = np.empty((2, nz))
     H = np.empty((2, nz))
     K = np.empty((2, nz))
+    q = np.empty(nz)
     for k in range(k1 - 1, k0 - 1, -1):
-        # PA = P Aa, PB = P Ba through the nonzeros.
-        PA[:, :] = 0.0
-        PB[:, :] = 0.0
+        # T = Aa' P and BP = Ba' P (rows), PA = T' = P Aa.
+        T[:, :] = 0.0
+        BP[:, :] = 0.0
         for e in range(a_vals.shape[0]):
             m = a_rows[e]
-            j = a_cols[e]
+            i = a_cols[e]
             v = a_vals[e]
-            for i in range(nz):
-                PA[i, j] += P[i, m] * v
+            for j in range(nz):
+                T[i, j] += v * P[m, j]
         for e in range(b_vals.shape[0]):
             m = b_rows[e]
-            j = b_cols[e]
+            i = b_cols[e]
             v = b_vals[e]
-            for i in range(nz):
-                PB[i, j] += P[i, m] * v
-        # G = Ry + diag(d) + Ba' P Ba, H = Sy + Ba' P Aa.
+            for j in range(nz):
+                BP[i, j] += v * P[m, j]
+        for i in range(nz):
+            for j in range(nz):
+                PA[i, j] = T[j, i]
+        # G = Ry + diag(d) + Ba' P Ba, H = Sy + Ba' P Aa = Sy + Ba' PA.
         g00 = Ry[0, 0] + d_in[k - k0, 0]
         g01 = Ry[0, 1]
         g11 = Ry[1, 1] + d_in[k - k0, 1]
@@ -120,39 +133,60 @@ def _factor(a, b, Qy, Sy, Ry, w_state, d_in, k0, k1, P, gains, gmats, store):  #
             i = b_cols[e]
             v = b_vals[e]
             if i == 0:
-                g00 += v * PB[m, 0]
-                g01 += v * PB[m, 1]
+                g00 += v * BP[0, m]
+                g01 += v * BP[1, m]
             else:
-                g11 += v * PB[m, 1]
+                g11 += v * BP[1, m]
             for j in range(nz):
                 H[i, j] += v * PA[m, j]
         det = g00 * g11 - g01 * g01
         for j in range(nz):
             K[0, j] = (g11 * H[0, j] - g01 * H[1, j]) / det
             K[1, j] = (g00 * H[1, j] - g01 * H[0, j]) / det
-        # P = Qy + Aa' P Aa - H' K (+ state weights): upper triangle, then mirrored.
+        # P = Qy + Aa' PA - H' K (+ state weights).
         for i in range(nz):
-            for j in range(i, nz):
-                P[i, j] = Qy[i, j] - H[0, i] * K[0, j] - H[1, i] * K[1, j]
+            h0 = H[0, i]
+            h1 = H[1, i]
+            for j in range(nz):
+                P[i, j] = Qy[i, j] - h0 * K[0, j] - h1 * K[1, j]
         for e in range(a_vals.shape[0]):
             m = a_rows[e]
             i = a_cols[e]
             v = a_vals[e]
-            for j in range(i, nz):
+            for j in range(nz):
                 P[i, j] += v * PA[m, j]
-        for i in range(ns):
-            P[off + i, off + i] += w_state[k - k0, i]
         for i in range(nz):
             for j in range(i):
-                P[i, j] = P[j, i]
+                avg = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = avg
+                P[j, i] = avg
+        for i in range(ns):
+            P[off + i, off + i] += w_state[k - k0, i]
         if store:
-            r = k - k0
+            row = k - k0
             for i in range(2):
                 for j in range(nz):
-                    gains[r, i, j] = K[i, j]
-            gmats[r, 0] = g00
-            gmats[r, 1] = g01
-            gmats[r, 2] = g11
+                    gains[row, i, j] = K[i, j]
+            gmats[row, 0] = g00
+            gmats[row, 1] = g01
+            gmats[row, 2] = g11
+        if affine:
+            # The backward affine pass of a solve with right-hand side r, fused (see _backward).
+            h0 = -r[k, 0]
+            h1 = -r[k, 1]
+            for e in range(b_vals.shape[0]):
+                if b_cols[e] == 0:
+                    h0 += b_vals[e] * p[b_rows[e]]
+                else:
+                    h1 += b_vals[e] * p[b_rows[e]]
+            out[k, 0] = (g11 * h0 - g01 * h1) / det
+            out[k, 1] = (g00 * h1 - g01 * h0) / det
+            for j in range(nz):
+                q[j] = -K[0, j] * h0 - K[1, j] * h1
+            for e in range(a_vals.shape[0]):
+                q[a_cols[e]] += a_vals[e] * p[a_rows[e]]
+            for j in range(nz):
+                p[j] = q[j]
 
 
 @njit(cache=True)
@@ -210,6 +244,8 @@ def _forward(a, b, gains, k0, k1, out, z):  # pragma: no cover - compiled
             z[i] = q[i]
 
 
+_DUMMY = np.zeros((1, 2))
+
 Weights = Callable[[int, int], tuple[FloatArray, FloatArray]]
 """``weights(k0, k1) -> (d_in, w_state)`` for the rows ``k0 .. k1 - 1``."""
 
@@ -234,6 +270,10 @@ class RiccatiFactor:
         ``B``-th sample and recomputes a segment's gains when a solve needs
         them: ``O(B + N/B)`` memory for the factor, about three times the
         work. Both give the same answer to rounding.
+    rhs
+        A first right-hand side, whose backward pass runs with the factor
+        pass (one recomputation of the gains less); :meth:`first_solution`
+        finishes that solve.
 
     Notes
     -----
@@ -252,19 +292,17 @@ class RiccatiFactor:
         w_state: FloatArray,
         *,
         segment: int | None = None,
+        rhs: FloatArray | None = None,
     ) -> None:
         d_in = np.ascontiguousarray(d_in, dtype=float)
         w_state = np.ascontiguousarray(w_state, dtype=float)
         if w_state.shape[0] != d_in.shape[0]:
             raise ValueError(f"d_in and w_state need the same rows, got {d_in.shape} and {w_state.shape}")
-        self._setup(
-            model,
-            w_out,
-            d_in.shape[0],
-            w_state.shape[1],
-            lambda k0, k1: (d_in[k0:k1], w_state[k0:k1]),
-            segment,
-        )
+
+        def weights(k0: int, k1: int) -> tuple[FloatArray, FloatArray]:
+            return d_in[k0:k1], w_state[k0:k1]
+
+        self._setup(model, w_out, d_in.shape[0], w_state.shape[1], weights, segment, rhs)
 
     @classmethod
     def from_weights(
@@ -276,10 +314,11 @@ class RiccatiFactor:
         weights: Weights,
         *,
         segment: int | None = None,
+        rhs: FloatArray | None = None,
     ) -> RiccatiFactor:
         """Factor with the weights given by ``weights(k0, k1)`` (called per segment, again per solve)."""
         self = cls.__new__(cls)
-        self._setup(model, w_out, n, n_states, weights, segment)
+        self._setup(model, w_out, n, n_states, weights, segment, rhs)
         return self
 
     def _setup(
@@ -290,6 +329,7 @@ class RiccatiFactor:
         n_states: int,
         weights: Weights,
         segment: int | None,
+        rhs: FloatArray | None,
     ) -> None:
         Aa, Ba, Ca, Da = model
         if n_states > Aa.shape[0]:
@@ -314,15 +354,39 @@ class RiccatiFactor:
         self._gmats0 = np.empty((self.segment, 3))
         self._gains = np.empty((self.segment, 2, nz)) if n_seg > 1 else self._gains0
         self._gmats = np.empty((self.segment, 3)) if n_seg > 1 else self._gmats0
+        # With a right-hand side, its backward affine pass runs in the factor pass.
+        self._first: FloatArray | None = None if rhs is None else np.empty((n, 2))
+        self._rhs = _DUMMY if rhs is None else np.ascontiguousarray(rhs, dtype=float)
+        self._p = np.zeros(nz)
+        self._fusing = True
         P = np.zeros((nz, nz))
         for j in range(n_seg - 1, -1, -1):
             self._ckpt[j] = P
             k0, k1 = self._bounds[j]
             self._run(k0, k1, P, self._gains0, self._gmats0, j == 0)
+        self._fusing = False
+        self._rhs = _DUMMY
+
+    def first_solution(self) -> FloatArray:
+        """``S^{-1} rhs`` for the ``rhs`` given at construction (its backward pass is already done)."""
+        if self._first is None:
+            raise ValueError("no right-hand side was given at construction")
+        out, self._first = self._first, None
+        self._forward_all(out)
+        return out
+
+    def _forward_all(self, out: FloatArray) -> None:
+        z = np.zeros(self._ckpt.shape[1])
+        for j in range(len(self._bounds)):
+            gains, _ = self._segment_gains(j)
+            _forward(self._a, self._b, gains, *self._bounds[j], out, z)
 
     def _run(self, k0: int, k1: int, P: FloatArray, gains: FloatArray, gmats: FloatArray, keep: bool) -> None:
         d_in, w_state = self._weights(k0, k1)
-        _factor(self._a, self._b, self._Qy, self._Sy, self._Ry, w_state, d_in, k0, k1, P, gains, gmats, keep)
+        fused = self._first is not None and self._fusing
+        r, out, p = (self._rhs, self._first, self._p) if fused else (_DUMMY, _DUMMY, _DUMMY[0])
+        weights = (self._Qy, self._Sy, self._Ry, w_state, d_in)
+        _factor(self._a, self._b, *weights, k0, k1, P, gains, gmats, keep, fused, r, out, p)
 
     def _segment_gains(self, j: int) -> tuple[FloatArray, FloatArray]:
         if j == 0:
@@ -346,10 +410,7 @@ class RiccatiFactor:
         for j in range(len(self._bounds) - 1, -1, -1):
             gains, gmats = self._segment_gains(j)
             _backward(self._a, self._b, gains, gmats, *self._bounds[j], r, out, p)
-        z = np.zeros_like(p)
-        for j in range(len(self._bounds)):
-            gains, _ = self._segment_gains(j)
-            _forward(self._a, self._b, gains, *self._bounds[j], out, z)
+        self._forward_all(out)
         return out
 
 

@@ -114,12 +114,12 @@ def test_backend_battery(references, backend: str, form: str, profile: str) -> N
             assert outcome.trajectory.max_violation_rel <= PROFILES[profile].eps_abs, where
         else:
             assert profile in allowed_profiles and status in allowed, f"unexpected {where}"
-        if backend == "fftcg":
-            # The in-house solver's primal is accurate even when its multipliers are not.
+        if backend.startswith("fftcg"):
+            # Issue 4's accuracy target: within 1e-6 of the high reference from mid on, no limit exceeded.
             assert outcome.trajectory is not None
             assert outcome.trajectory.max_violation_rel <= 1e-9, where
             gap = abs(outcome.trajectory.cost / references[ride] - 1.0)
-            assert gap <= COST_TOL[profile], f"{where}: cost gap {gap:.1e}"
+            assert gap <= (COST_TOL["low"] if profile == "low" else 1e-6), f"{where}: cost gap {gap:.1e}"
 
 
 def test_every_listed_exception_is_a_real_backend() -> None:

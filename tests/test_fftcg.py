@@ -54,6 +54,11 @@ def test_riccati_solve_is_the_exact_inverse(spread: int, head_offset: float, seg
     x = factor.solve(r).reshape(-1)
     ref = np.linalg.solve(S, r.reshape(-1))
     assert np.linalg.norm(x - ref) / np.linalg.norm(ref) < 1e-9
+    # The right-hand side given at construction (backward pass fused with the factor pass).
+    fused = RiccatiFactor(model, 2 * problem.Q, d_in, w_state, segment=segment, rhs=r)
+    np.testing.assert_allclose(fused.first_solution().reshape(-1), x, rtol=0, atol=1e-12 * np.max(np.abs(x)))
+    with pytest.raises(ValueError, match="right-hand side"):
+        fused.first_solution()
 
 
 @pytest.mark.parametrize("kinematic", [("v", "d"), ("d",), ("theta",), ()])
