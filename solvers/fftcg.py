@@ -14,37 +14,39 @@ numbers are stored.
 Method
 ------
 A primal-dual interior-point method (Mehrotra predictor-corrector) started at
-the strictly feasible point ``u = 0``. Slacks are updated from the exact change
-of ``C u``, so every iterate stays strictly inside all limits. Each Newton step
-solves
+the strictly feasible point ``u = 0``. The slacks are never stored: each
+compiled sweep (:mod:`.fftcg_kernels`) recomputes ``y = C u`` by running sums
+and takes ``s = lim -+ y``, so every iterate stays strictly inside all limits
+(no projection, no tightening). Each Newton step solves
 
 .. math:: S\,\Delta u = r, \qquad S = H + C^T \Sigma C,
 
-by preconditioned CG (``scipy.sparse.linalg.cg``) with the true ``S`` applied
-matrix-free (FFT products), started from the preconditioned right-hand side.
-The preconditioner is built from the state-space model that generates ``K``
-(:mod:`.riccati`): ``S x = r`` is the optimality condition of a
-linear-quadratic control problem whose state is the vestibular state plus
-``(theta, v, d)``, solved exactly by a backward Riccati recursion and a forward
-sweep in O(N) time, storing 25 numbers per sample. In exact arithmetic it is
-``S^{-1}``; CG removes the rounding (a few iterations late in the run, when the
-barrier weights span many decades), so the inner iteration count does not grow
-with N. The tilt integrator ``g/s`` that makes ``H`` badly conditioned for
-plain or circulant-preconditioned CG is a state of the recursion and costs
-nothing extra.
+exactly by a Riccati recursion (:mod:`.riccati`): ``S x = r`` is the
+optimality condition of a linear-quadratic control problem whose state is the
+vestibular state plus the platform states with a finite limit, solved by a
+backward pass, a backward affine pass and a forward sweep in O(N) time. The
+tilt integrator ``g/s`` that makes ``H`` badly conditioned for plain or
+circulant-preconditioned CG is a state of the recursion and costs nothing
+extra. ``H`` itself is applied once per iteration, by FFT products, for the
+residual ``H u + c``; that residual corrects what rounding leaves in a step.
+With ``segment`` set the factor keeps the Riccati matrix every ``segment``
+samples and recomputes gains per segment (and the barrier weights from the
+iterate), so it stores no per-sample number; the predictor's backward pass
+runs inside the factor pass.
 
-(A banded Woodbury preconditioner on the rational form of each channel was
-tried first and dropped: it is a normal-equations form of filters with poles
-at or near ``z = 1`` and loses accuracy as the barrier weights spread; see
-``docs/fftcg.md``.)
+PCG on the true ``S`` around the Riccati solve (``cg_max_iter > 0``) was the
+first design; it gave no accuracy gain and its recurrence residual drifted
+late in the run (``docs/fftcg.md``). A banded Woodbury preconditioner on the
+rational form of each channel was tried before that and dropped.
 
 Stopping rule
 -------------
-Let ``merit = max(||H u + c + C^T (z_h - z_l)||_inf, s^T z)`` (dual residual
-and complementarity, which bounds the duality gap of the strictly feasible
-iterate). Stop with ``optimal`` when ``merit <= eps_abs``; with
-``inaccurate`` when it has not improved for ``_STALL`` iterations (rounding),
-returning the best iterate; with ``max_iter`` or ``time_limit`` at those limits.
+``optimal`` when the complementarity ``s^T z`` (which bounds the duality gap
+of the strictly feasible iterate) is at most ``eps`` and the dual residual
+``||H u + c + C^T (z_h - z_l)||_inf`` at most ``eps max(1, ||c||_inf)`` (see
+:class:`FFTCGSettings`); ``inaccurate`` when the larger of the two, each over its
+tolerance, has not improved for ``_STALL`` iterations; ``max_iter`` or
+``time_limit`` at those limits. The last iterate is returned.
 """
 
 from __future__ import annotations
