@@ -18,6 +18,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .errors import ModelError
@@ -136,11 +137,32 @@ def platform_states(
     theta, v, d
         Pitch angle [rad], velocity [m/s] and displacement [m] at ``k = 0..N``.
     """
-    thd, acc = u[:, 0], u[:, 1]
-    theta = np.zeros(len(u))
-    v = np.zeros(len(u))
-    d = np.zeros(len(u))
-    theta[1:] = np.cumsum(thd[:-1]) * dt
-    v[1:] = np.cumsum(acc[:-1]) * dt
-    d[1:] = np.cumsum(v[:-1] * dt + 0.5 * acc[:-1] * dt**2)
+    u = np.ascontiguousarray(u, dtype=float)
+    theta = np.empty(len(u))
+    v = np.empty(len(u))
+    d = np.empty(len(u))
+    _integrate(u, float(dt), theta, v, d)
     return theta, v, d
+
+
+@njit(cache=True)
+def _integrate(u, dt, theta, v, d):  # pragma: no cover - compiled
+    """Compensated (Neumaier) running sums of the kinematics.
+
+    ``d`` is a double sum, whose plain rounding reaches 1e-7 of the
+    displacement limit over N = 1e7 samples.
+    """
+    sums = np.zeros(3)
+    comp = np.zeros(3)
+    for k in range(u.shape[0]):
+        theta[k] = (sums[0] + comp[0]) * dt
+        v[k] = (sums[1] + comp[1]) * dt
+        d[k] = sums[2] + comp[2]
+        incr = (v[k] * dt + 0.5 * u[k, 1] * dt * dt, u[k, 0], u[k, 1])
+        for i, x in ((2, incr[0]), (0, incr[1]), (1, incr[2])):
+            t = sums[i] + x
+            if abs(sums[i]) >= abs(x):
+                comp[i] += (sums[i] - t) + x
+            else:
+                comp[i] += (x - t) + sums[i]
+            sums[i] = t

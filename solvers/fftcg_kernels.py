@@ -10,7 +10,9 @@ The limited quantities of the washout QP at sample ``k`` are
 
 the operator form's ``M`` and ``L``. Each sweep runs these sums (forward) or
 their adjoint (backward) on the fly, so no limited quantity of a direction is
-ever stored. Only the channels with a finite limit are kept: ``chan`` holds
+ever stored. The iterate's own sums are compensated (Neumaier): ``d`` is a
+double sum, and over N = 1e7 samples plain rounding reaches 1e-7 of the
+limit, more than the 1e-9 the solver promises. Only the channels with a finite limit are kept: ``chan`` holds
 their indices (0..4), ``lim`` their limits and ``first`` their first
 constrained sample (``theta``, ``v`` and ``d`` vanish at ``k = 0``). Arrays of
 limited quantities and multipliers have shape ``(n, len(chan))``.
@@ -69,23 +71,32 @@ def _pick(q, a0, a1, th, v, d):  # pragma: no cover - compiled
     return d
 
 
+@njit(cache=True, inline="always")
+def _add(s, c, x):  # pragma: no cover - compiled
+    """Neumaier's compensated ``s + x``: the new sum and compensation."""
+    t = s + x
+    if abs(s) >= abs(x):
+        c += (s - t) + x
+    else:
+        c += (x - t) + s
+    return t, c
+
+
 @njit(cache=True)
 def limited(u, dt, chan, out):  # pragma: no cover - compiled
-    """``out = C u``: the limited quantities of ``u`` (n, 2)."""
+    """``out = C u``: the limited quantities of ``u`` (n, 2), with compensated sums."""
     n = u.shape[0]
     nc = chan.shape[0]
-    th = 0.0
-    v = 0.0
-    d = 0.0
+    th = v = d = cth = cv = cd = 0.0
     h = 0.5 * dt * dt
     for k in range(n):
         a0 = u[k, 0]
         a1 = u[k, 1]
         for c in range(nc):
-            out[k, c] = _pick(chan[c], a0, a1, th, v, d)
-        d += dt * v + h * a1
-        th += dt * a0
-        v += dt * a1
+            out[k, c] = _pick(chan[c], a0, a1, th + cth, v + cv, d + cd)
+        d, cd = _add(d, cd, dt * (v + cv) + h * a1)
+        th, cth = _add(th, cth, dt * a0)
+        v, cv = _add(v, cv, dt * a1)
 
 
 @njit(cache=True)
@@ -130,9 +141,7 @@ def merit(u, dt, zl, zh, lim, chan, first):  # pragma: no cover - compiled
     """Return ``(s^T z, min s)`` over the constrained rows at the iterate ``u``."""
     n, nc = zl.shape
     hh = 0.5 * dt * dt
-    th = 0.0
-    v = 0.0
-    d = 0.0
+    th = v = d = cth = cv = cd = 0.0
     comp = 0.0
     smin = np.inf
     for k in range(n):
@@ -141,14 +150,14 @@ def merit(u, dt, zl, zh, lim, chan, first):  # pragma: no cover - compiled
         for c in range(nc):
             if k < first[c]:
                 continue
-            y = _pick(chan[c], u0, u1, th, v, d)
+            y = _pick(chan[c], u0, u1, th + cth, v + cv, d + cd)
             sl = y + lim[c]
             sh = lim[c] - y
             comp += sl * zl[k, c] + sh * zh[k, c]
             smin = min(smin, sl, sh)
-        d += dt * v + hh * u1
-        th += dt * u0
-        v += dt * u1
+        d, cd = _add(d, cd, dt * (v + cv) + hh * u1)
+        th, cth = _add(th, cth, dt * u0)
+        v, cv = _add(v, cv, dt * u1)
     return comp, smin
 
 
@@ -157,18 +166,16 @@ def kinematics_at(u, dt, step, out):  # pragma: no cover - compiled
     """``out[j] = (theta, v, d)`` of ``u`` at sample ``j * step``."""
     n = u.shape[0]
     hh = 0.5 * dt * dt
-    th = 0.0
-    v = 0.0
-    d = 0.0
+    th = v = d = cth = cv = cd = 0.0
     for k in range(n):
         if k % step == 0:
             j = k // step
-            out[j, 0] = th
-            out[j, 1] = v
-            out[j, 2] = d
-        d += dt * v + hh * u[k, 1]
-        th += dt * u[k, 0]
-        v += dt * u[k, 1]
+            out[j, 0] = th + cth
+            out[j, 1] = v + cv
+            out[j, 2] = d + cd
+        d, cd = _add(d, cd, dt * (v + cv) + hh * u[k, 1])
+        th, cth = _add(th, cth, dt * u[k, 0])
+        v, cv = _add(v, cv, dt * u[k, 1])
 
 
 @njit(cache=True)
@@ -183,6 +190,7 @@ def sigma(u, dt, zl, zh, lim, chan, first, state_col, k0, kin0, d_in, w_state): 
     th = kin0[0]
     v = kin0[1]
     d = kin0[2]
+    cth = cv = cd = 0.0
     for r in range(d_in.shape[0]):
         k = k0 + r
         u0 = u[k, 0]
@@ -190,16 +198,16 @@ def sigma(u, dt, zl, zh, lim, chan, first, state_col, k0, kin0, d_in, w_state): 
         for c in range(nc):
             if k < first[c]:
                 continue
-            y = _pick(chan[c], u0, u1, th, v, d)
+            y = _pick(chan[c], u0, u1, th + cth, v + cv, d + cd)
             sg = zl[k, c] / (y + lim[c]) + zh[k, c] / (lim[c] - y)
             q = chan[c]
             if q < 2:
                 d_in[r, q] += sg
             else:
                 w_state[r, state_col[q - 2]] += sg
-        d += dt * v + hh * u1
-        th += dt * u0
-        v += dt * u1
+        d, cd = _add(d, cd, dt * (v + cv) + hh * u1)
+        th, cth = _add(th, cth, dt * u0)
+        v, cv = _add(v, cv, dt * u1)
 
 
 @njit(cache=True)
@@ -214,9 +222,7 @@ def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, dt, chan, first, out)
     """
     n, nc = zl.shape
     h = 0.5 * dt * dt
-    thu = 0.0
-    vu = 0.0
-    du_ = 0.0
+    thu = vu = du_ = cthu = cvu = cdu_ = 0.0
     th = 0.0
     v = 0.0
     d = 0.0
@@ -238,7 +244,7 @@ def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, dt, chan, first, out)
         for c in range(nc):
             if k < first[c]:
                 continue
-            y = _pick(chan[c], u0, u1, thu, vu, du_)
+            y = _pick(chan[c], u0, u1, thu + cthu, vu + cvu, du_ + cdu_)
             sl = y + lim[c]
             sh = lim[c] - y
             z_l = zl[k, c]
@@ -268,9 +274,9 @@ def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, dt, chan, first, out)
                 zh[k, c] = z_h + alpha * dzh
             else:  # MODE_RHS, called with the predictor's du
                 out[k, c] = (-cdu * dzh - smu) / sh - (cdu * dzl - smu) / sl
-        du_ += dt * vu + h * u1
-        thu += dt * u0
-        vu += dt * u1
+        du_, cdu_ = _add(du_, cdu_, dt * (vu + cvu) + h * u1)
+        thu, cthu = _add(thu, cthu, dt * u0)
+        vu, cvu = _add(vu, cvu, dt * u1)
         d += dt * v + h * a1
         th += dt * a0
         v += dt * a1
