@@ -180,7 +180,7 @@ class _Limits:
         """
         n = u.shape[0]
         step = n if segment is None else min(segment, n)
-        kin = np.empty((-(-n // step), 3))
+        kin = np.empty((-(-n // step), 6))
         kern.kinematics_at(u, self.dt, step, kin)
         n_states = self.n_states
 

@@ -163,16 +163,22 @@ def merit(u, dt, zl, zh, lim, chan, first):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def kinematics_at(u, dt, step, out):  # pragma: no cover - compiled
-    """``out[j] = (theta, v, d)`` of ``u`` at sample ``j * step``."""
+    """``out[j] = (theta, v, d)`` of ``u`` at sample ``j * step``, sums and compensations (6 numbers).
+
+    :func:`sigma` restarts from them bit for bit as the other sweeps run on.
+    """
     n = u.shape[0]
     hh = 0.5 * dt * dt
     th = v = d = cth = cv = cd = 0.0
     for k in range(n):
         if k % step == 0:
             j = k // step
-            out[j, 0] = th + cth
-            out[j, 1] = v + cv
-            out[j, 2] = d + cd
+            out[j, 0] = th
+            out[j, 1] = v
+            out[j, 2] = d
+            out[j, 3] = cth
+            out[j, 4] = cv
+            out[j, 5] = cd
         d, cd = _add(d, cd, dt * (v + cv) + hh * u[k, 1])
         th, cth = _add(th, cth, dt * u[k, 0])
         v, cv = _add(v, cv, dt * u[k, 1])
@@ -183,14 +189,12 @@ def sigma(u, dt, zl, zh, lim, chan, first, state_col, k0, kin0, d_in, w_state): 
     """Add the barrier weights ``z_l/s_l + z_h/s_h`` of rows ``k0 ..`` to ``d_in`` and ``w_state``.
 
     ``d_in`` (inputs) and ``w_state`` (platform states) hold the rows
-    ``k0 .. k0 + len(d_in) - 1``; ``kin0`` is ``(theta, v, d)`` of ``u`` at ``k0``.
+    ``k0 .. k0 + len(d_in) - 1``; ``kin0`` is the state of the compensated sums
+    of ``u`` at ``k0`` (:func:`kinematics_at`).
     """
     nc = zl.shape[1]
     hh = 0.5 * dt * dt
-    th = kin0[0]
-    v = kin0[1]
-    d = kin0[2]
-    cth = cv = cd = 0.0
+    th, v, d, cth, cv, cd = kin0[0], kin0[1], kin0[2], kin0[3], kin0[4], kin0[5]
     for r in range(d_in.shape[0]):
         k = k0 + r
         u0 = u[k, 0]
