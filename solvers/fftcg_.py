@@ -69,28 +69,26 @@ def warmup() -> None:
 
 
 def backends() -> list[Backend]:
-    """The in-house backend."""
+    """The in-house backends: segmented Riccati factor (default) and every gain stored."""
+    variants = [
+        (
+            "fftcg",
+            SEGMENT,
+            "interior point on FFT products, Newton steps by segmented Riccati recursion (numba)",
+        ),
+        ("fftcg_stored", None, "fftcg with every Riccati gain stored: faster, 23-25 more numbers per sample"),
+    ]
     return [
         Backend(
-            name="fftcg",
+            name=name,
             family="qpwash",
             forms=("operator",),
             installed=True,
             version=f"qpwash {__version__}",
             install="pip install qpwash",
-            solve=_solve,
-            description="interior point on FFT products, Newton steps by segmented Riccati recursion (numba)",
+            solve=partial(_solve, segment=segment),
+            description=description,
             warmup=warmup,
-        ),
-        Backend(
-            name="fftcg_stored",
-            family="qpwash",
-            forms=("operator",),
-            installed=True,
-            version=f"qpwash {__version__}",
-            install="pip install qpwash",
-            solve=partial(_solve, segment=None),
-            description="fftcg with every Riccati gain stored: faster, 23-25 more numbers per sample",
-            warmup=warmup,
-        ),
+        )
+        for name, segment, description in variants
     ]

@@ -82,6 +82,15 @@ def _add(s, c, x):  # pragma: no cover - compiled
     return t, c
 
 
+@njit(cache=True, inline="always")
+def _advance(th, v, d, cth, cv, cd, dt, h, a0, a1):  # pragma: no cover - compiled
+    """One sample of the compensated platform sums: ``(theta, v, d)`` and their compensations."""
+    d, cd = _add(d, cd, dt * (v + cv) + h * a1)
+    th, cth = _add(th, cth, dt * a0)
+    v, cv = _add(v, cv, dt * a1)
+    return th, v, d, cth, cv, cd
+
+
 @njit(cache=True)
 def limited(u, dt, chan, out):  # pragma: no cover - compiled
     """``out = C u``: the limited quantities of ``u`` (n, 2), with compensated sums."""
@@ -94,9 +103,7 @@ def limited(u, dt, chan, out):  # pragma: no cover - compiled
         a1 = u[k, 1]
         for c in range(nc):
             out[k, c] = _pick(chan[c], a0, a1, th + cth, v + cv, d + cd)
-        d, cd = _add(d, cd, dt * (v + cv) + h * a1)
-        th, cth = _add(th, cth, dt * a0)
-        v, cv = _add(v, cv, dt * a1)
+        th, v, d, cth, cv, cd = _advance(th, v, d, cth, cv, cd, dt, h, a0, a1)
 
 
 @njit(cache=True)
@@ -155,9 +162,7 @@ def merit(u, dt, zl, zh, lim, chan, first):  # pragma: no cover - compiled
             sh = lim[c] - y
             comp += sl * zl[k, c] + sh * zh[k, c]
             smin = min(smin, sl, sh)
-        d, cd = _add(d, cd, dt * (v + cv) + hh * u1)
-        th, cth = _add(th, cth, dt * u0)
-        v, cv = _add(v, cv, dt * u1)
+        th, v, d, cth, cv, cd = _advance(th, v, d, cth, cv, cd, dt, hh, u0, u1)
     return comp, smin
 
 
@@ -179,9 +184,7 @@ def kinematics_at(u, dt, step, out):  # pragma: no cover - compiled
             out[j, 3] = cth
             out[j, 4] = cv
             out[j, 5] = cd
-        d, cd = _add(d, cd, dt * (v + cv) + hh * u[k, 1])
-        th, cth = _add(th, cth, dt * u[k, 0])
-        v, cv = _add(v, cv, dt * u[k, 1])
+        th, v, d, cth, cv, cd = _advance(th, v, d, cth, cv, cd, dt, hh, u[k, 0], u[k, 1])
 
 
 @njit(cache=True)
@@ -209,9 +212,7 @@ def sigma(u, dt, zl, zh, lim, chan, first, state_col, k0, kin0, d_in, w_state): 
                 d_in[r, q] += sg
             else:
                 w_state[r, state_col[q - 2]] += sg
-        d, cd = _add(d, cd, dt * (v + cv) + hh * u1)
-        th, cth = _add(th, cth, dt * u0)
-        v, cv = _add(v, cv, dt * u1)
+        th, v, d, cth, cv, cd = _advance(th, v, d, cth, cv, cd, dt, hh, u0, u1)
 
 
 @njit(cache=True)
@@ -278,9 +279,7 @@ def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, dt, chan, first, out)
                 zh[k, c] = z_h + alpha * dzh
             else:  # MODE_RHS, called with the predictor's du
                 out[k, c] = (-cdu * dzh - smu) / sh - (cdu * dzl - smu) / sl
-        du_, cdu_ = _add(du_, cdu_, dt * (vu + cvu) + h * u1)
-        thu, cthu = _add(thu, cthu, dt * u0)
-        vu, cvu = _add(vu, cvu, dt * u1)
+        thu, vu, du_, cthu, cvu, cdu_ = _advance(thu, vu, du_, cthu, cvu, cdu_, dt, h, u0, u1)
         d += dt * v + h * a1
         th += dt * a0
         v += dt * a1

@@ -172,51 +172,39 @@ def _factor(
             gmats[row, 2] = g11
         if affine:
             # The backward affine pass of a solve with right-hand side r, fused (see _backward).
-            h0 = -r[k, 0]
-            h1 = -r[k, 1]
-            for e in range(b_vals.shape[0]):
-                if b_cols[e] == 0:
-                    h0 += b_vals[e] * p[b_rows[e]]
-                else:
-                    h1 += b_vals[e] * p[b_rows[e]]
-            out[k, 0] = (g11 * h0 - g01 * h1) / det
-            out[k, 1] = (g00 * h1 - g01 * h0) / det
-            for j in range(nz):
-                q[j] = -K[0, j] * h0 - K[1, j] * h1
-            for e in range(a_vals.shape[0]):
-                q[a_cols[e]] += a_vals[e] * p[a_rows[e]]
-            for j in range(nz):
-                p[j] = q[j]
+            _affine_step(a, b, K, g00, g01, g11, r, k, out, p, q)
+
+
+@njit(cache=True, inline="always")
+def _affine_step(a, b, K, g00, g01, g11, r, k, out, p, q):  # pragma: no cover - compiled
+    """One sample of the backward affine pass: feed-forward term to ``out[k]``, ``p`` updated."""
+    a_rows, a_cols, a_vals = a
+    b_rows, b_cols, b_vals = b
+    h0 = -r[k, 0]
+    h1 = -r[k, 1]
+    for e in range(b_vals.shape[0]):
+        if b_cols[e] == 0:
+            h0 += b_vals[e] * p[b_rows[e]]
+        else:
+            h1 += b_vals[e] * p[b_rows[e]]
+    det = g00 * g11 - g01 * g01
+    out[k, 0] = (g11 * h0 - g01 * h1) / det
+    out[k, 1] = (g00 * h1 - g01 * h0) / det
+    for j in range(p.shape[0]):
+        q[j] = -K[0, j] * h0 - K[1, j] * h1
+    for e in range(a_vals.shape[0]):
+        q[a_cols[e]] += a_vals[e] * p[a_rows[e]]
+    for j in range(p.shape[0]):
+        p[j] = q[j]
 
 
 @njit(cache=True)
 def _backward(a, b, gains, gmats, k0, k1, r, out, p):  # pragma: no cover - compiled
     """Backward affine pass over ``k1 - 1 .. k0``; the feed-forward terms go to ``out``."""
-    a_rows, a_cols, a_vals = a
-    b_rows, b_cols, b_vals = b
-    nz = p.shape[0]
-    q = np.empty(nz)
+    q = np.empty(p.shape[0])
     for k in range(k1 - 1, k0 - 1, -1):
         s = k - k0
-        h0 = -r[k, 0]
-        h1 = -r[k, 1]
-        for e in range(b_vals.shape[0]):
-            if b_cols[e] == 0:
-                h0 += b_vals[e] * p[b_rows[e]]
-            else:
-                h1 += b_vals[e] * p[b_rows[e]]
-        g00 = gmats[s, 0]
-        g01 = gmats[s, 1]
-        g11 = gmats[s, 2]
-        det = g00 * g11 - g01 * g01
-        out[k, 0] = (g11 * h0 - g01 * h1) / det
-        out[k, 1] = (g00 * h1 - g01 * h0) / det
-        for j in range(nz):
-            q[j] = -gains[s, 0, j] * h0 - gains[s, 1, j] * h1
-        for e in range(a_vals.shape[0]):
-            q[a_cols[e]] += a_vals[e] * p[a_rows[e]]
-        for j in range(nz):
-            p[j] = q[j]
+        _affine_step(a, b, gains[s], gmats[s, 0], gmats[s, 1], gmats[s, 2], r, k, out, p, q)
 
 
 @njit(cache=True)
