@@ -8,9 +8,9 @@ multipliers ``(y, z, z_box)`` (qpsolvers' sign convention), as in qpbenchmark:
     r_d &= \\|Px + q + A^T y + G^T z + z_{box}\\|_\\infty \\\\
     r_g &= |x^T P x + q^T x + b^T y + h^T z + lb^T z_{box}^- + ub^T z_{box}^+|
 
-Infinite bounds contribute nothing when their multiplier is zero; a nonzero
-multiplier on an infinite bound makes the gap infinite. Without multipliers
-the dual residual and the gap are ``inf``.
+Infinite bounds are ignored, with their multipliers, as qpsolvers does (a
+backend may leave a multiplier of 1e-18 on a bound that does not exist).
+Without multipliers the dual residual and the gap are ``inf``.
 """
 
 from __future__ import annotations
@@ -69,15 +69,13 @@ _CHUNK = 1 << 16
 
 
 def _dot_bound(bound: FloatArray, mult: FloatArray) -> float:
-    """``bound @ mult`` over the nonzero multipliers (``inf`` on an infinite bound), in chunks."""
+    """``bound @ mult`` over the finite bounds (infinite ones ignored, as qpsolvers does), in chunks."""
     total = 0.0
     for start in range(0, mult.size, _CHUNK):
         m = mult[start : start + _CHUNK]
         b = bound[start : start + _CHUNK]
-        active = m != 0
-        if np.any(~np.isfinite(b[active])):
-            return math.inf
-        total += float(b[active] @ m[active])
+        finite = np.isfinite(b)
+        total += float(b[finite] @ m[finite])
     return total
 
 
@@ -145,19 +143,12 @@ def _value(v: FloatArray | Callable[[], FloatArray]) -> FloatArray:
 
 
 def _box_gap(qp: StandardQP, z_box: FloatArray) -> float:
-    """``lb' z_box^- + ub' z_box^+`` (``inf`` for a multiplier on a missing bound)."""
+    """``lb' z_box^- + ub' z_box^+`` over the finite bounds (a missing bound contributes nothing)."""
     gap = 0.0
-    lower = np.minimum(z_box, 0.0)
     if qp.lb is not None:
-        gap += _dot_bound(_value(qp.lb), lower)
-    elif np.any(lower):
-        return math.inf
-    del lower
-    upper = np.maximum(z_box, 0.0)
+        gap += _dot_bound(_value(qp.lb), np.minimum(z_box, 0.0))
     if qp.ub is not None:
-        gap += _dot_bound(_value(qp.ub), upper)
-    elif np.any(upper):
-        return math.inf
+        gap += _dot_bound(_value(qp.ub), np.maximum(z_box, 0.0))
     return gap
 
 
