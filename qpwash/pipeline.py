@@ -1,10 +1,21 @@
 """One solve, end to end: scenario -> problem -> QP form -> backend -> judged trajectory.
 
 :func:`solve` is what ``qpwash solve`` and the experiment runner call. The
-backend's status is mapped onto the shared vocabulary and then checked
-against the recomputed trajectory: a backend that says ``optimal`` while a
-limit is violated by more than the profile's tolerance (relative to the
-limit) is downgraded to ``inaccurate``; both statuses are kept.
+backend's status is mapped onto the shared vocabulary and then judged by one
+yardstick, the same computation whatever form the backend took
+(:mod:`qpwash.certificate`): the answer is mapped back to the simulator input
+and its multipliers onto the physical limit rows, and a backend that says
+``optimal`` keeps that status only if the largest relative limit excess, the
+relative dual residual and the relative duality gap are all within the
+profile's tolerance; otherwise it is downgraded to ``inaccurate`` with the
+measures that failed in the message. Both statuses are kept. A backend
+without multipliers is judged on its limit excess only here (its cost is
+judged against the certified lower bounds of other runs in the results
+table), and the message says it is not certified.
+
+The form's own residuals (qpsolvers' formulas in the form's variables, as
+qpbenchmark computes them) are kept beside the certificate for the
+qpbenchmark-compatible verdict.
 """
 
 from __future__ import annotations
@@ -18,6 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._util import peak_rss_mb
+from .certificate import Certificate, certify
 from .forms import build_form
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
@@ -32,7 +44,7 @@ from .solvers import (
 from .solvers.quality import Residuals, residuals, standard_form
 from .trajectory import Trajectory, evaluate
 
-__all__ = ["SolveOutcome", "problem_size", "solve"]
+__all__ = ["SolveOutcome", "judge", "problem_size", "solve"]
 
 
 @dataclass
@@ -59,6 +71,8 @@ class SolveOutcome:
     nnz: int
     message: str = ""
     extras: dict[str, Any] = field(default_factory=dict)
+    certificate: Certificate | None = None
+    found: bool = False
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (the ``OUT.json`` of ``qpwash solve``)."""
@@ -80,6 +94,8 @@ class SolveOutcome:
             "primal_residual": res.get("primal_residual"),
             "dual_residual": res.get("dual_residual"),
             "duality_gap": res.get("duality_gap"),
+            "found": self.found,
+            "certificate": self.certificate.as_dict() if self.certificate else None,
             "build_time_s": self.build_time_s,
             "setup_time_s": self.setup_time_s,
             "solve_time_s": self.solve_time_s,
@@ -118,29 +134,16 @@ def problem_size(form: Any) -> tuple[int, int, int]:
     return int(form.n_var), n_con, nnz
 
 
-VERIFY_FACTOR = 1e3
-"""Looseness of the KKT re-check: gap and dual residual must be below ``1e3 eps`` (relative)."""
+def judge(certificate: Certificate, eps: float) -> list[str]:
+    """Why an ``optimal`` claim fails the yardstick at tolerance ``eps`` (``[]``: it stands).
 
-
-def _verified(trajectory: Trajectory, quality: Residuals, qp: Any, profile: AccuracyProfile) -> bool:
-    """Re-check a backend's "optimal" against recomputed figures.
-
-    The answer stands if (1) no limit is violated by more than ``eps_abs``
-    relative to the limit, and (2) where multipliers exist, the duality gap
-    relative to ``max(1, |J|)`` and the dual residual relative to
-    ``max(1, ||q||_inf)`` are at most ``VERIFY_FACTOR * eps_abs`` (a looser
-    re-check, in the spirit of qpbenchmark's validation, that catches answers
-    that are far from optimal without failing interior-point solutions that
-    stop at an absolute tolerance).
+    Without multipliers only the limit excess can be judged here.
     """
-    if trajectory.max_violation_rel > profile.eps_abs:
-        return False
-    bound = VERIFY_FACTOR * profile.eps_abs
-    if np.isfinite(quality.gap) and quality.gap / max(1.0, abs(trajectory.cost)) > bound:
-        return False
-    q = standard_form(qp).q
-    scale = max(1.0, float(np.max(np.abs(q), initial=0.0)))
-    return not (np.isfinite(quality.dual) and quality.dual / scale > bound)
+    if certificate.has_multipliers:
+        return certificate.failures(eps)
+    if not certificate.excess_rel <= eps:
+        return [f"largest relative limit excess {certificate.excess_rel:.2g} > {eps:g}"]
+    return []
 
 
 def solve(
@@ -199,14 +202,26 @@ def solve(
 
     trajectory = None
     quality = None
+    certificate = None
     status = result.status
+    message = result.message
+    found = bool(result.extras.get("found", result.status is Status.OPTIMAL))
     if result.x is not None:
-        # The KKT residuals first: the trajectory's columns are not alive yet (memory at large N).
+        # The form's residuals first: the trajectory's columns are not alive yet (memory at large N).
         quality = residuals(standard_form(qp), result.x, result.y, result.z, result.z_box)
-        result = replace(result, y=None, z=None, z_box=None)  # judged: free them before the trajectory
-        trajectory = evaluate(problem, qp.to_inputs(result.x))
-        if status is Status.OPTIMAL and not _verified(trajectory, quality, qp, profile):
-            status = Status.INACCURATE
+        lam = qp.limit_multipliers(result.y, result.z, result.z_box)
+        result = replace(result, y=None, z=None, z_box=None)  # mapped: free them before the trajectory
+        u = qp.to_inputs(result.x)
+        trajectory = evaluate(problem, u)
+        certificate = certify(problem, u, lam, excess_rel=trajectory.max_violation_rel)
+        del lam
+        if status is Status.OPTIMAL:
+            failures = judge(certificate, profile.eps_abs)
+            if failures:
+                status = Status.INACCURATE
+                message = "; ".join([*failures, *([message] if message else [])])
+            elif not certificate.has_multipliers:
+                message = "; ".join(["not certified: no multipliers", *([message] if message else [])])
     elif status is Status.OPTIMAL:
         status = Status.ERROR
     return SolveOutcome(
@@ -228,6 +243,8 @@ def solve(
         n_var=n_var,
         n_con=n_con,
         nnz=nnz,
-        message=result.message,
+        message=message,
         extras=result.extras,
+        certificate=certificate,
+        found=found,
     )

@@ -25,6 +25,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ..problem import WashoutProblem
+from ._rows import from_rows, to_rows
 
 __all__ = ["CondensedQP", "condensed_form", "kinematic_L", "kinematic_M", "toeplitz_K"]
 
@@ -71,6 +72,8 @@ class CondensedQP:
     G, h
         The non-box rows of ``F`` with a finite limit and a nonzero row,
         i.e. what a solver needs besides ``lb <= x <= ub``.
+    g_rows
+        Which of the 6 (N+1) non-box rows of ``F`` the rows of ``G`` are.
     """
 
     H: Matrix
@@ -87,6 +90,7 @@ class CondensedQP:
     ub: NDArray[np.float64]
     n_samples: int
     dense: bool
+    g_rows: NDArray[np.int64]
 
     form = "condensed"
 
@@ -106,6 +110,22 @@ class CondensedQP:
     def objective(self, x: NDArray[np.float64]) -> float:
         """QP objective ``1/2 x^T H x + c^T x + constant`` (equals J)."""
         return float(0.5 * x @ (self.H @ x) + self.c @ x + self.constant)
+
+    def limit_multipliers(
+        self, y: NDArray[np.float64] | None, z: NDArray[np.float64] | None, z_box: NDArray[np.float64] | None
+    ) -> NDArray[np.float64] | None:
+        """Signed multipliers (N+1, 5) on the physical limit rows, or ``None`` without multipliers."""
+        if z_box is None or (z is None and self.g_rows.size):
+            return None
+        z6 = np.zeros(6 * self.n_samples)
+        if z is not None:
+            z6[self.g_rows] = z
+        return from_rows(z6, z_box, self.n_samples)
+
+    def form_multipliers(self, lam: NDArray[np.float64]) -> dict[str, NDArray[np.float64] | None]:
+        """The form's ``y, z, z_box`` for signed limit multipliers (the inverse map)."""
+        z6, z_box = to_rows(lam)
+        return {"y": None, "z": z6[self.g_rows], "z_box": z_box}
 
 
 def condensed_form(problem: WashoutProblem, *, dense: bool = False) -> CondensedQP:
@@ -160,4 +180,5 @@ def condensed_form(problem: WashoutProblem, *, dense: bool = False) -> Condensed
         ub=g1.copy(),
         n_samples=n,
         dense=dense,
+        g_rows=np.flatnonzero(keep).astype(np.int64),
     )

@@ -31,6 +31,8 @@ N_STATES = 11
 """States per stage: 8 vestibular error states and theta, v, d."""
 STAGE_SIZE = 13
 """Variables per stage: the states and the two inputs."""
+_LIMIT_COLUMNS = [11, 12, 8, 9, 10]
+"""Stage columns of theta_dot, a_x, theta, v, d (:data:`~qpwash.simulator.LIMIT_NAMES` order)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +62,26 @@ class LiftedQP:
     def objective(self, x: NDArray[np.float64]) -> float:
         """QP objective including the constant (equals J on feasible points)."""
         return float(0.5 * x @ (self.P @ x) + self.q @ x + self.constant)
+
+    def limit_multipliers(
+        self, y: NDArray[np.float64] | None, z: NDArray[np.float64] | None, z_box: NDArray[np.float64] | None
+    ) -> NDArray[np.float64] | None:
+        """Signed multipliers (N+1, 5) on the physical limit rows: the bound multipliers of the stage.
+
+        The equality multipliers ``y`` (the adjoint of the dynamics) are
+        eliminated: the bounds on ``theta, v, d`` are the rows ``M u``,
+        ``L u`` of the condensed form, with the same multipliers.
+        """
+        if z_box is None:
+            return None
+        stage = np.asarray(z_box, dtype=float).reshape(self.n_samples, STAGE_SIZE)
+        return np.ascontiguousarray(stage[:, _LIMIT_COLUMNS])
+
+    def form_multipliers(self, lam: NDArray[np.float64]) -> dict[str, NDArray[np.float64] | None]:
+        """The form's ``y, z, z_box`` for signed limit multipliers (``y`` not rebuilt: ``None``)."""
+        z_box = np.zeros((self.n_samples, STAGE_SIZE))
+        z_box[:, _LIMIT_COLUMNS] = lam
+        return {"y": None, "z": None, "z_box": z_box.reshape(-1)}
 
 
 def lifted_form(problem: WashoutProblem) -> LiftedQP:

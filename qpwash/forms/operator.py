@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator
 
 from ..problem import WashoutProblem
+from ._rows import from_rows, to_rows
 
 __all__ = [
     "OperatorQP",
@@ -229,6 +230,19 @@ class OperatorQP:
     def objective(self, x: FloatArray) -> float:
         """QP objective including the constant (equals J)."""
         return float(0.5 * x @ self.H.matvec(x) + self.c @ x + self.constant)
+
+    def limit_multipliers(
+        self, y: FloatArray | None, z: FloatArray | None, z_box: FloatArray | None
+    ) -> FloatArray | None:
+        """Signed multipliers (N+1, 5) on the physical limit rows (``z`` on ``F[4n:]``, ``z_box``)."""
+        if z is None or z_box is None:
+            return None
+        return from_rows(z, z_box, self.n_samples)
+
+    def form_multipliers(self, lam: FloatArray) -> dict[str, FloatArray | None]:
+        """The form's ``y, z, z_box`` for signed limit multipliers (the inverse map)."""
+        z6, z_box = to_rows(lam)
+        return {"y": None, "z": z6, "z_box": z_box}
 
 
 def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> OperatorQP:

@@ -21,6 +21,8 @@ def instance_table(frame: pd.DataFrame) -> pd.DataFrame:
     grouped = data.groupby(["backend", "solver", "form", "accuracy", "scenario", "N"], sort=True)
     out = grouped.agg(
         success=("success", "all"),
+        success_qpbenchmark=("success_qpbenchmark", "all"),
+        found=("found", "all"),
         repeats=("success", "size"),
         solve_time_s=("solve_time_s", "median"),
         total_time_s=("total_time_s", "median"),
@@ -59,30 +61,41 @@ def comparison_set(
     return common, inside, sorted(set(sets) - set(inside))
 
 
-def shgeom_table(instances: pd.DataFrame, accuracy: str) -> tuple[pd.DataFrame, int]:
+def shgeom_table(instances: pd.DataFrame, accuracy: str, rule: str = "qpwash") -> tuple[pd.DataFrame, int]:
     """Qpbenchmark's table for one profile over its test set (see :func:`comparison_set`).
+
+    Parameters
+    ----------
+    rule
+        ``qpwash``: success is qpwash's verdict and every run that did not
+        succeed is charged the time limit; ``qpbenchmark``: success is
+        qpbenchmark's rule (``success_qpbenchmark``) and only runs whose
+        backend did not say found are charged the time limit.
 
     Returns
     -------
     table, n_instances
-        Columns ``success_pct``, ``runtime_rel`` (shm of the solve time, failures
-        charged the time limit, divided by the best), ``runtime_s`` (the shm in
+        Columns ``success_pct``, ``runtime_rel`` (shm of the solve time, charged
+        as the rule says, divided by the best), ``runtime_s`` (the shm in
         seconds), ``total_s`` (shm of build + setup + solve), ``primal``, ``dual``,
-        ``gap`` (shm of the absolute residuals, failures charged the tolerance);
-        and the number of instances in the test set.
+        ``gap`` (shm of the form's absolute residuals, failures charged the
+        tolerance); and the number of instances in the test set.
     """
+    if rule not in ("qpwash", "qpbenchmark"):
+        raise ValueError(f"rule must be 'qpwash' or 'qpbenchmark', got {rule!r}")
     common, inside, _ = comparison_set(instances, accuracy)
     data = instances[(instances["accuracy"] == accuracy) & instances["backend"].isin(inside)]
     pairs = zip(data["scenario"].astype(str), data["N"].astype(int), strict=True)
     keyed = data[[pair in common for pair in pairs]]
     rows: dict[str, dict[str, float]] = {}
     for backend, group in keyed.groupby("backend"):
-        ok = group["success"].to_numpy(bool)
+        ok = group["success" if rule == "qpwash" else "success_qpbenchmark"].to_numpy(bool)
+        timed = ok if rule == "qpwash" else group["found"].to_numpy(bool)
         limit = group["time_limit_s"].to_numpy(float)
         eps = group["eps_abs"].to_numpy(float)
         row = {"success_pct": 100.0 * ok.mean()}
-        row["runtime_s"] = shgeom(np.where(ok, group["solve_time_s"].fillna(0.0), limit))
-        row["total_s"] = shgeom(np.where(ok, group["total_time_s"].fillna(0.0), limit))
+        row["runtime_s"] = shgeom(np.where(timed, group["solve_time_s"].fillna(0.0), limit))
+        row["total_s"] = shgeom(np.where(timed, group["total_time_s"].fillna(0.0), limit))
         for key, column in (("primal", "primal_residual"), ("dual", "dual_residual"), ("gap", "duality_gap")):
             row[key] = shgeom(np.where(ok, group[column].abs().fillna(0.0), eps))
         rows[str(backend)] = row

@@ -80,6 +80,10 @@ def solve_row(job: SolveJob) -> dict[str, Any]:
         "message",
     ):
         row[key] = summary[key]
+    row["found"] = summary["found"]
+    for key, value in (summary["certificate"] or {}).items():
+        if key not in ("cost", "excess_rel"):
+            row[key] = value
     row["eps_abs"] = get_profile(job.accuracy).eps_abs
     row["solver_version"] = get_backend(job.solver).version
     row["runner_event"] = "memory_limit" if is_memory_message(str(summary["message"])) else ""

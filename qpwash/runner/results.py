@@ -1,11 +1,28 @@
 """The tidy results table: one row per run, rebuilt from the journal, written as CSV and Parquet.
 
 Solver grids give :data:`SOLVE_COLUMNS`, Table 1 grids :data:`TABLE1_COLUMNS`.
-Two columns are derived here, from the table alone:
+The columns derived here, from the table alone:
 
-* ``success`` (as qpbenchmark): ``status == "optimal"`` (the backend said so
-  and the recomputed limits hold within the profile's tolerance) and the
-  primal residual, dual residual and duality gap all below ``eps_abs``;
+* ``success``, qpwash's verdict, one yardstick for every form
+  (:mod:`qpwash.certificate`): the backend said optimal, and the largest
+  relative limit excess, the relative dual residual (``stationarity_rel``) and
+  the relative duality gap (``gap_rel``), all computed in the physical
+  variables whatever form the backend took, are at most ``eps_abs``. A row
+  without multipliers (``has_multipliers`` false) is judged on its excess and
+  on ``cost_gap_cert`` instead;
+* ``best_lower_bound``: the largest certified lower bound on the optimum of
+  the instance (scenario, N) over all its rows (each row's bound is valid
+  whatever its status), and ``cost_gap_cert = (cost - best_lower_bound) /
+  max(1, |cost|)``, a certified bound on the relative suboptimality of a
+  feasible answer;
+* ``success_qpbenchmark``, qpbenchmark's own rule, for comparison with
+  published qpbenchmark results: the backend said found and the primal
+  residual, dual residual and duality gap of the form it solved (absolute,
+  qpsolvers' formulas, infinite bounds ignored) are all below ``eps_abs``;
+* ``charged_time_s`` (qpwash: a run that did not succeed is charged the time
+  limit) and ``charged_time_qpbenchmark_s`` (qpbenchmark: only a run whose
+  backend did not say found is charged the time limit; a "found" that fails
+  the residual test counts at its real time);
 * ``cost_rel_gap``: ``(cost - best) / |best|`` where ``best`` is the lowest
   cost among the successful rows of the same scenario and N in the strictest
   profile that has a successful row there (``high`` before ``mid`` before
@@ -64,6 +81,8 @@ SOLVE_COLUMNS: tuple[str, ...] = (
     "repeat",
     "status",
     "success",
+    "success_qpbenchmark",
+    "found",
     "native_status",
     "backend_status",
     "runner_event",
@@ -71,6 +90,16 @@ SOLVE_COLUMNS: tuple[str, ...] = (
     "cost_rel_gap",
     "max_violation_rel",
     *(f"violation_{name}" for name in LIMIT_NAMES),
+    "has_multipliers",
+    "stationarity",
+    "stationarity_rel",
+    "complementarity",
+    "gap",
+    "gap_rel",
+    "lower_bound",
+    "bound_gap_rel",
+    "best_lower_bound",
+    "cost_gap_cert",
     "primal_residual",
     "dual_residual",
     "duality_gap",
@@ -80,6 +109,8 @@ SOLVE_COLUMNS: tuple[str, ...] = (
     "setup_time_s",
     "solve_time_s",
     "total_time_s",
+    "charged_time_s",
+    "charged_time_qpbenchmark_s",
     "wall_time_s",
     "peak_rss_mb",
     "baseline_rss_mb",
@@ -125,6 +156,13 @@ _NUMERIC_SOLVE = (
     "cost",
     "max_violation_rel",
     *(f"violation_{name}" for name in LIMIT_NAMES),
+    "stationarity",
+    "stationarity_rel",
+    "complementarity",
+    "gap",
+    "gap_rel",
+    "lower_bound",
+    "bound_gap_rel",
     "primal_residual",
     "dual_residual",
     "duality_gap",
@@ -169,29 +207,53 @@ def _frame(rows: Sequence[dict[str, Any]], columns: Sequence[str], numeric: Sequ
             frame[column] = np.nan
     for column in numeric:
         frame[column] = pd.to_numeric(frame[column], errors="coerce").astype(float)
-    text = [c for c in columns if c not in numeric and c != "success"]
+    text = [c for c in columns if c not in numeric and c not in _BOOLEAN]
     for column in text:
         frame[column] = frame[column].astype(object).where(frame[column].notna(), "").astype(str)
     return frame
+
+
+_BOOLEAN = ("success", "success_qpbenchmark", "found", "has_multipliers")
+
+
+def _flag(frame: pd.DataFrame, column: str) -> pd.Series:
+    """A boolean column from JSON rows (missing -> False)."""
+    values = frame[column]
+    if values.dtype == bool:
+        return values
+    return values.map(lambda v: str(v).strip().lower() in ("true", "1", "1.0")).astype(bool)
 
 
 def _solve_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
     frame = _frame(rows, SOLVE_COLUMNS, _NUMERIC_SOLVE)
     eps = frame["accuracy"].map({name: p.eps_abs for name, p in PROFILES.items()}).astype(float)
     frame["eps_abs"] = frame["eps_abs"].fillna(eps)
-    frame["success"] = (
-        (frame["status"] == "optimal")
-        & (frame["primal_residual"] < frame["eps_abs"])
-        & (frame["dual_residual"] < frame["eps_abs"])
-        & (frame["duality_gap"] < frame["eps_abs"])
-    )
+    frame["found"] = _flag(frame, "found")
+    frame["has_multipliers"] = _flag(frame, "has_multipliers")
     groups = [frame["scenario"], frame["N"]]
+    frame["best_lower_bound"] = frame["lower_bound"].groupby(groups).transform("max")
+    frame["cost_gap_cert"] = (frame["cost"] - frame["best_lower_bound"]) / frame["cost"].abs().clip(lower=1.0)
+    eps_abs = frame["eps_abs"]
+    excess_ok = frame["max_violation_rel"] <= eps_abs
+    certified = (frame["stationarity_rel"] <= eps_abs) & (frame["gap_rel"] <= eps_abs)
+    uncertified = ~frame["has_multipliers"] & (frame["cost_gap_cert"] <= eps_abs)
+    frame["success"] = (frame["status"] == "optimal") & excess_ok & (certified | uncertified)
+    frame["success_qpbenchmark"] = (
+        frame["found"]
+        & (frame["primal_residual"] < eps_abs)
+        & (frame["dual_residual"] < eps_abs)
+        & (frame["duality_gap"] < eps_abs)
+    )
     strictest = frame["eps_abs"].where(frame["success"]).groupby(groups).transform("min")
     reference = frame["success"] & (frame["eps_abs"] == strictest)
     best = frame["cost"].where(reference).groupby(groups).transform("min")
     frame["cost_rel_gap"] = (frame["cost"] - best) / best.abs().clip(lower=1e-300)
     parts = frame[["build_time_s", "setup_time_s", "solve_time_s"]]
     frame["total_time_s"] = parts.sum(axis=1, min_count=3)
+    limit = frame["time_limit_s"]
+    solve_time = frame["solve_time_s"].fillna(limit)
+    frame["charged_time_s"] = solve_time.where(frame["success"], limit)
+    frame["charged_time_qpbenchmark_s"] = solve_time.where(frame["found"], limit)
     frame["N"] = frame["N"].astype("int64")
     frame["repeat"] = frame["repeat"].astype("int64")
     frame = frame.sort_values(["scenario", "N", "solver", "form", "accuracy", "repeat"], kind="stable")
@@ -254,8 +316,9 @@ def load_results(directory: str | Path) -> pd.DataFrame:
         return pd.read_parquet(parquet_path)
     if not stale and csv_path.is_file():
         frame = pd.read_csv(csv_path, keep_default_na=False, na_values=[""])
-        if "success" in frame.columns:
-            frame["success"] = frame["success"].astype(str).str.lower() == "true"
+        for column in _BOOLEAN:
+            if column in frame.columns:
+                frame[column] = frame[column].astype(str).str.lower() == "true"
         return frame
     rows = Journal(directory).rows()
     if rows:

@@ -1,0 +1,392 @@
+r"""One yardstick for every run: the optimality certificate in the physical variables.
+
+Whatever form a backend solved (condensed, lifted, operator), its answer is
+judged in the same variables: the simulator input ``u`` (N+1, 2) and the
+physical limit rows, which are the same rows in every form,
+
+.. math::
+    -\ell_i \le y_{k,i}(u) \le \ell_i, \qquad
+    y_k = (\dot\theta_k, a_{x,k}, \theta_k, v_k, d_k),
+
+with ``theta, v, d`` the platform states (exact ZOH kinematics from rest).
+A backend's multipliers are mapped onto these rows by its form
+(``form.limit_multipliers``) as one signed multiplier ``lambda_{k,i}`` per row
+(positive where the upper limit is active, negative at the lower one; the
+lifted form's equality multipliers are eliminated, they do not appear), and
+rows whose limit is infinite are ignored, multiplier and all, as qpsolvers
+ignores infinite bounds. Then, with ``J`` the cost of the problem:
+
+* **primal**: the largest excess of a limit, relative to the limit
+  (``excess_rel``, from :func:`qpwash.trajectory.evaluate`'s kinematics);
+* **dual**: the stationarity residual ``r = grad J(u) + C^T lambda``, with
+  ``grad J`` evaluated accurately by the state-space recursion and its
+  adjoint with compensated (Neumaier) sums, not by FFT or dense products,
+  and ``C^T lambda`` by compensated reversed running sums. ``stationarity``
+  is ``||r||_inf``; ``stationarity_rel`` divides it by the size of its terms,
+  ``max(1, ||2 K^T Q K u||, ||2 K^T Q K u_a||, ||2 R u||, ||C^T lambda||)``
+  (infinity norms);
+* **gap**: the complementarity ``sum_i |lambda_i| ell_i - lambda_i y_i``
+  (``>= 0`` for a feasible ``u``) and the duality gap
+  ``|complementarity + r^T u|`` (qpsolvers' formula written in these
+  variables), ``gap_rel = gap / max(1, |J|)``;
+* **certified lower bound** on the optimum ``J*``, valid for any ``u`` and any
+  ``lambda`` (weak duality with the residual accounted for):
+
+  .. math::
+      J^* \ge J(u) - \text{complementarity} - \sum_j \delta_j, \qquad
+      \delta_j = \min\Big(\frac{r_j^2}{4 R_j},\; |r_j| u_{\max,j} + r_j u_j\Big),
+
+  the first term from the strong convexity ``H >= 2 R`` (when ``R_j > 0``),
+  the second from the input box (when the input limit is finite); a
+  coordinate with neither gives no bound (``-inf``) unless ``r_j = 0``.
+
+A run **passes** a profile with tolerance ``eps`` when ``excess_rel``,
+``stationarity_rel`` and ``gap_rel`` are all at most ``eps``. A run without
+multipliers can only be judged on its excess and on its cost against the
+best certified lower bound of its instance (done by the results table).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from .problem import WashoutProblem
+from .simulator import LIMIT_NAMES, platform_states
+
+__all__ = ["Certificate", "certify", "cost_and_gradient", "limit_adjoint", "limit_quantities"]
+
+FloatArray = NDArray[np.float64]
+
+_MEASURES = (
+    ("excess_rel", "largest relative limit excess"),
+    ("stationarity_rel", "relative dual residual"),
+    ("gap_rel", "relative duality gap"),
+)
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The yardstick's figures for one answer ``(u, lambda)``; see the module docstring.
+
+    Attributes
+    ----------
+    cost
+        ``J(u)`` by the compensated state-space recursion.
+    excess_rel
+        Largest limit excess relative to its limit (>= 0).
+    has_multipliers
+        Whether the run gave multipliers (else the dual figures are ``inf``
+        and ``lower_bound`` is ``-inf``).
+    stationarity, stationarity_rel
+        ``||grad J(u) + C^T lambda||_inf``, absolute and over the size of its terms.
+    complementarity
+        ``sum |lambda| ell - lambda y`` over the finite limit rows.
+    gap, gap_rel
+        ``|complementarity + r^T u|``, absolute and over ``max(1, |J|)``.
+    lower_bound
+        Certified lower bound on the optimal cost.
+    bound_gap_rel
+        ``(J - lower_bound) / max(1, |J|)``: an upper bound on the relative
+        suboptimality of ``u`` when ``u`` is feasible.
+    """
+
+    cost: float
+    excess_rel: float
+    has_multipliers: bool
+    stationarity: float = math.inf
+    stationarity_rel: float = math.inf
+    complementarity: float = math.inf
+    gap: float = math.inf
+    gap_rel: float = math.inf
+    lower_bound: float = -math.inf
+    bound_gap_rel: float = math.inf
+
+    def failures(self, eps: float) -> list[str]:
+        """The measures above ``eps``, in words with the numbers (``[]`` if it passes)."""
+        out = []
+        for name, label in _MEASURES:
+            value = getattr(self, name)
+            if not value <= eps:
+                if math.isinf(value) and not self.has_multipliers and name != "excess_rel":
+                    out.append(f"{label} not defined (no multipliers)")
+                else:
+                    out.append(f"{label} {value:.2g} > {eps:g}")
+        return out
+
+    def passes(self, eps: float) -> bool:
+        """Whether excess, relative dual residual and relative gap are all at most ``eps``."""
+        return not self.failures(eps)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The figures as a plain dictionary (field names as keys)."""
+        return asdict(self)
+
+
+# ---------------------------------------------------------------- kernels
+@njit(cache=True, inline="always")
+def _two_sum(s, c, x):  # pragma: no cover - compiled
+    """Neumaier's step: ``s + x`` with the rounding error accumulated in ``c``."""
+    t = s + x
+    if abs(s) >= abs(x):
+        c += (s - t) + x
+    else:
+        c += (x - t) + s
+    return t, c
+
+
+@njit(cache=True)
+def _forward(A, B, C, D, w, x0, e):  # pragma: no cover - compiled
+    """``e_k = C x_k + D w_k``, ``x_{k+1} = A x_k + B w_k`` from ``x_0 = x0``, state in double-double."""
+    n, m = w.shape
+    nx = A.shape[0]
+    p = C.shape[0]
+    hi = x0.copy()
+    lo = np.zeros(nx)
+    new_hi = np.empty(nx)
+    new_lo = np.empty(nx)
+    for k in range(n):
+        for i in range(p):
+            s = 0.0
+            c = 0.0
+            for j in range(nx):
+                if C[i, j] != 0.0:
+                    s, c = _two_sum(s, c, C[i, j] * hi[j])
+                    c += C[i, j] * lo[j]
+            for j in range(m):
+                if D[i, j] != 0.0:
+                    s, c = _two_sum(s, c, D[i, j] * w[k, j])
+            e[k, i] = s + c
+        for i in range(nx):
+            s = 0.0
+            c = 0.0
+            for j in range(nx):
+                if A[i, j] != 0.0:
+                    s, c = _two_sum(s, c, A[i, j] * hi[j])
+                    c += A[i, j] * lo[j]
+            for j in range(m):
+                if B[i, j] != 0.0:
+                    s, c = _two_sum(s, c, B[i, j] * w[k, j])
+            t = s + c
+            new_hi[i] = t
+            new_lo[i] = c - (t - s)
+        hi[:] = new_hi
+        lo[:] = new_lo
+
+
+@njit(cache=True)
+def _adjoint(A, B, C, D, q2, e, g):  # pragma: no cover - compiled
+    """``g_k = D^T q2 e_k + B^T mu_{k+1}``, ``mu_k = C^T q2 e_k + A^T mu_{k+1}``, ``mu_n = 0``."""
+    n, m = g.shape
+    nx = A.shape[0]
+    p = C.shape[0]
+    hi = np.zeros(nx)
+    lo = np.zeros(nx)
+    new_hi = np.empty(nx)
+    new_lo = np.empty(nx)
+    qe = np.empty(p)
+    for k in range(n - 1, -1, -1):
+        for i in range(p):
+            qe[i] = q2[i] * e[k, i]
+        for j in range(m):
+            s = 0.0
+            c = 0.0
+            for i in range(p):
+                if D[i, j] != 0.0:
+                    s, c = _two_sum(s, c, D[i, j] * qe[i])
+            for i in range(nx):
+                if B[i, j] != 0.0:
+                    s, c = _two_sum(s, c, B[i, j] * hi[i])
+                    c += B[i, j] * lo[i]
+            g[k, j] = s + c
+        for j in range(nx):
+            s = 0.0
+            c = 0.0
+            for i in range(p):
+                if C[i, j] != 0.0:
+                    s, c = _two_sum(s, c, C[i, j] * qe[i])
+            for i in range(nx):
+                if A[i, j] != 0.0:
+                    s, c = _two_sum(s, c, A[i, j] * hi[i])
+                    c += A[i, j] * lo[i]
+            t = s + c
+            new_hi[j] = t
+            new_lo[j] = c - (t - s)
+        hi[:] = new_hi
+        lo[:] = new_lo
+
+
+@njit(cache=True)
+def _weighted_sum(e, q):  # pragma: no cover - compiled
+    """``sum_k sum_i q_i e_{k,i}^2``, compensated."""
+    s = 0.0
+    c = 0.0
+    for k in range(e.shape[0]):
+        for i in range(e.shape[1]):
+            s, c = _two_sum(s, c, q[i] * e[k, i] * e[k, i])
+    return s + c
+
+
+@njit(cache=True)
+def _limit_adjoint(lam, dt, out):  # pragma: no cover - compiled
+    """``out = C^T lam`` for the rows (theta_dot, a_x, theta, v, d), compensated running sums."""
+    n = lam.shape[0]
+    h = 0.5 * dt * dt
+    st = ct = sv = cv = sw = cw = 0.0
+    for j in range(n - 1, -1, -1):
+        w = sw + cw
+        out[j, 0] = lam[j, 0] + dt * (st + ct)
+        out[j, 1] = lam[j, 1] + dt * (sv + cv) + h * w
+        st, ct = _two_sum(st, ct, lam[j, 2])
+        sv, cv = _two_sum(sv, cv, lam[j, 3] + dt * w)
+        sw, cw = _two_sum(sw, cw, lam[j, 4])
+
+
+@njit(cache=True)
+def _complementarity(lam, y, lim):  # pragma: no cover - compiled
+    """``sum |lam| lim - lam y`` over the finite limits, compensated."""
+    s = 0.0
+    c = 0.0
+    for k in range(lam.shape[0]):
+        for i in range(lam.shape[1]):
+            if lam[k, i] != 0.0:
+                s, c = _two_sum(s, c, abs(lam[k, i]) * lim[i])
+                s, c = _two_sum(s, c, -lam[k, i] * y[k, i])
+    return s + c
+
+
+# ---------------------------------------------------------------- public
+def cost_and_gradient(
+    problem: WashoutProblem, u: FloatArray, x0: FloatArray | None = None
+) -> tuple[float, FloatArray, float, float]:
+    """``J(u)`` and ``grad J(u)`` by the compensated state-space recursion and its adjoint.
+
+    Returns
+    -------
+    cost, grad, sensation_term, ride_term
+        ``J``, its gradient (N+1, 2), and the infinity norms of the two parts
+        of the gradient ``2 K^T Q K u`` and ``2 K^T Q K u_a`` (the scale of
+        the dual residual).
+    """
+    m = problem.model
+    A, B, C, D = (np.ascontiguousarray(x, dtype=float) for x in (m.A, m.B, m.C, m.D))
+    u = np.ascontiguousarray(u, dtype=float)
+    x0 = np.zeros(A.shape[0]) if x0 is None else np.ascontiguousarray(x0, dtype=float)
+    q2 = 2.0 * np.asarray(problem.Q, dtype=float)
+    e = np.empty((u.shape[0], C.shape[0]))
+    grad = np.empty_like(u)
+    norms = []
+    for w, start in ((u, np.zeros_like(x0)), (np.ascontiguousarray(problem.u_a), np.zeros_like(x0))):
+        _forward(A, B, C, D, w, start, e)
+        _adjoint(A, B, C, D, q2, e, grad)
+        norms.append(float(np.max(np.abs(grad), initial=0.0)))
+    _forward(A, B, C, D, u - problem.u_a, x0, e)
+    cost = _weighted_sum(e, np.asarray(problem.Q, dtype=float)) + _weighted_sum(u, np.asarray(problem.R))
+    _adjoint(A, B, C, D, q2, e, grad)
+    grad += 2.0 * np.asarray(problem.R) * u
+    return float(cost), grad, norms[0], norms[1]
+
+
+def limit_quantities(problem: WashoutProblem, u: FloatArray) -> FloatArray:
+    """The limited quantities ``y`` (N+1, 5) in :data:`~qpwash.simulator.LIMIT_NAMES` order."""
+    theta, v, d = platform_states(u, problem.dt)
+    return np.column_stack([u[:, 0], u[:, 1], theta, v, d])
+
+
+def limit_adjoint(problem: WashoutProblem, lam: FloatArray) -> FloatArray:
+    """``C^T lambda`` (N+1, 2) for multipliers ``lambda`` (N+1, 5) on the limit rows."""
+    out = np.empty((lam.shape[0], 2))
+    _limit_adjoint(np.ascontiguousarray(lam, dtype=float), float(problem.dt), out)
+    return out
+
+
+def certify(
+    problem: WashoutProblem,
+    u: FloatArray,
+    lam: FloatArray | None,
+    *,
+    excess_rel: float | None = None,
+) -> Certificate:
+    """Judge the answer ``(u, lambda)`` by the yardstick of the module docstring.
+
+    Parameters
+    ----------
+    problem
+        The washout problem.
+    u
+        Simulator input (N+1, 2).
+    lam
+        Signed multipliers (N+1, 5) on the limit rows, or ``None``.
+    excess_rel
+        The largest relative limit excess if already known (from the judged
+        trajectory); computed here otherwise.
+    """
+    u = np.ascontiguousarray(u, dtype=float)
+    if u.shape != problem.u_a.shape:
+        raise ValueError(f"u must have shape {problem.u_a.shape}, got {u.shape}")
+    lim = problem.limit_vector()
+    finite = np.isfinite(lim)
+    y = limit_quantities(problem, u)
+    if excess_rel is None:
+        excess = np.max(np.abs(y), axis=0) - lim
+        excess_rel = float(max(0.0, *(excess[i] / lim[i] for i in range(len(lim)) if finite[i])))
+    cost, grad, t_sens, t_ride = cost_and_gradient(problem, u)
+    if lam is None:
+        return Certificate(cost=cost, excess_rel=excess_rel, has_multipliers=False)
+    lam = np.array(lam, dtype=float)
+    if lam.shape != (problem.n, len(LIMIT_NAMES)):
+        raise ValueError(f"multipliers must have shape {(problem.n, len(LIMIT_NAMES))}, got {lam.shape}")
+    if not np.all(np.isfinite(lam)):
+        return Certificate(cost=cost, excess_rel=excess_rel, has_multipliers=True)
+    lam[:, ~finite] = 0.0  # infinite limits are ignored, as qpsolvers does
+    ct_lam = limit_adjoint(problem, lam)
+    R = np.asarray(problem.R, dtype=float)
+    scale = max(
+        1.0,
+        t_sens,
+        t_ride,
+        float(np.max(np.abs(2.0 * R * u), initial=0.0)),
+        float(np.max(np.abs(ct_lam), initial=0.0)),
+    )
+    r = grad + ct_lam
+    del grad, ct_lam
+    stationarity = float(np.max(np.abs(r), initial=0.0))
+    compl = float(_complementarity(lam, y, np.where(finite, lim, 0.0)))
+    gap = abs(compl + float(np.sum(r * u)))
+    lower = cost - compl - _residual_slack(r, u, R, lim[:2])
+    denominator = max(1.0, abs(cost))
+    return Certificate(
+        cost=cost,
+        excess_rel=excess_rel,
+        has_multipliers=True,
+        stationarity=stationarity,
+        stationarity_rel=stationarity / scale,
+        complementarity=compl,
+        gap=gap,
+        gap_rel=gap / denominator,
+        lower_bound=lower,
+        bound_gap_rel=(cost - lower) / denominator,
+    )
+
+
+def _residual_slack(r: FloatArray, u: FloatArray, R: FloatArray, u_max: FloatArray) -> float:
+    """``sum_j delta_j`` of the lower bound (module docstring); ``inf`` where no bound applies."""
+    total = 0.0
+    for j in range(r.shape[1]):
+        rj, uj = r[:, j], u[:, j]
+        candidates = []
+        if R[j] > 0:
+            candidates.append(rj * rj / (4.0 * R[j]))
+        if math.isfinite(u_max[j]):
+            candidates.append(np.abs(rj) * u_max[j] + rj * uj)
+        if not candidates:
+            if np.any(rj != 0):
+                return math.inf
+            continue
+        total += float(np.sum(np.minimum.reduce(candidates)))
+    return total
