@@ -54,6 +54,11 @@ def solve_row(
         "primal_residual": 1e-12,
         "dual_residual": 1e-12,
         "duality_gap": 1e-12,
+        "found": True,
+        "has_multipliers": True,
+        "stationarity_rel": 1e-12,
+        "gap_rel": 1e-12,
+        "lower_bound": 100.0 - 1e-9,
         "iterations": 10,
         "build_time_s": 0.0,
         "setup_time_s": 0.0,
@@ -124,9 +129,23 @@ def test_table_derives_success_and_cost_gap() -> None:
     gaps = assemble(rows, "solvers").set_index(["solver", "accuracy", "N", "repeat"])["cost_rel_gap"]
     assert gaps.loc[("fast", "low", 1000, 0)] == pytest.approx(-1e-3)
     assert gaps.loc[("fast", "mid", 1000, 0)] == 0.0
-    # a residual above the profile's tolerance is not a success (qpbenchmark's rule)
-    bad = assemble([solve_row("x", "lifted", 10, dual_residual=1e-5, solve_time_s=1.0)], "solvers")
-    assert not bad["success"].iloc[0] and bad["eps_abs"].iloc[0] == 1e-6
+    # a form residual above the tolerance fails qpbenchmark's rule, not qpwash's yardstick
+    form = assemble([solve_row("x", "lifted", 10, dual_residual=1e-5, solve_time_s=1.0)], "solvers")
+    assert form["success"].iloc[0] and not form["success_qpbenchmark"].iloc[0]
+    assert form["eps_abs"].iloc[0] == 1e-6
+    # a relative dual residual or gap above the tolerance fails the yardstick
+    for column in ("stationarity_rel", "gap_rel", "max_violation_rel"):
+        bad = assemble([solve_row("x", "lifted", 10, solve_time_s=1.0, **{column: 2e-6})], "solvers")
+        assert not bad["success"].iloc[0], column
+    # without multipliers: judged on the cost against the best certified lower bound
+    rows = [
+        solve_row("cert", "lifted", 10, solve_time_s=1.0),
+        solve_row("nomult", "operator", 10, has_multipliers=False, cost=100.0 + 1e-3, lower_bound=np.nan),
+        solve_row("nomult2", "operator", 10, has_multipliers=False, cost=100.0, lower_bound=np.nan),
+    ]
+    judged = assemble(rows, "solvers").set_index("solver")
+    assert not judged.loc["nomult", "success"] and judged.loc["nomult2", "success"]
+    assert judged.loc["nomult", "cost_gap_cert"] == pytest.approx(1e-5, rel=1e-3)
 
 
 def test_shgeom_table_charges_failures_the_time_limit() -> None:
@@ -219,7 +238,7 @@ def test_recommend_measured_interpolated_extrapolated_and_rejected(tmp_path: Pat
     assert beyond.best is not None and beyond.best.solver == "fast" and beyond.best.basis == "extrapolated"
     assert beyond.best.time_s == pytest.approx(1e-6 * 8000**2, rel=1e-6)
     rejected = {c.solver: c.reason for c in beyond.rejected}
-    assert "0/3 runs succeeded at N = 4000 (time_limit 3)" in rejected["slow"]
+    assert "0/3 runs succeeded at N = 4000 (time_limit 3): status time_limit at N = 4000" in rejected["slow"]
     far = recommend([tmp_path], N=10**6, accuracy="mid")
     assert far.best is None
     assert far.best is None and "not measured near" in far.rejected[0].reason

@@ -15,8 +15,14 @@ for each backend and form at the requested accuracy:
   1/:data:`EXTRAPOLATE_FACTOR` of it); the smallest size's figures are used,
   an upper bound.
 
-Reliable means a success rate (the ``success`` column, as qpbenchmark) of at
-least ``min_success`` at every size used. The reliable candidates measured
+Reliable means a success rate (the ``success`` column: qpwash's verdict, the
+same yardstick for every form, :mod:`qpwash.certificate`) of at least
+``min_success`` at every size used. Backends are compared on equal terms: at
+each recorded size only the instances (scenarios) that every backend recorded
+at that size ran are used, so an instance that one backend never ran counts
+for nobody (it is never a success, nor a failure that another backend is
+charged alone). A rejection says why in words, with the measured number and
+the tolerance of the first failed run. The reliable candidates measured
 or interpolated at N rank first, by estimated time (build + setup + solve);
 extrapolated or nearest-size ones follow, by time, and are chosen only when
 no backend was recorded around N. The answer lists every candidate with its
@@ -39,6 +45,7 @@ from ..solvers import get_profile
 from .reportlib import grid_meta
 from .results import load_results, table_kind
 from .stats import fit_slope, format_number
+from .verdict import failure_reason
 
 __all__ = [
     "EXTRAPOLATE_FACTOR",
@@ -226,9 +233,10 @@ def _judge(solver: str, form: str, group: pd.DataFrame, N: int, min_success: flo
         reliable = bool(used) and all(ok >= min_success * total and ok > 0 for ok, total in success)
         if not reliable and not reason:
             worst = min(used, key=lambda n: oks[n] / runs[n])
-            failed = group[(group["N"] == worst) & ~group["success"]]["status"].value_counts()
-            said = ", ".join(f"{k} {v}" for k, v in failed.items())
-            reason = f"{oks[worst]}/{runs[worst]} runs succeeded at N = {worst} ({said})"
+            failed = group[(group["N"] == worst) & ~group["success"]]
+            statuses = ", ".join(f"{k} {v}" for k, v in failed["status"].value_counts().items())
+            first = failure_reason(failed.iloc[0].to_dict()) if len(failed) else ""
+            reason = f"{oks[worst]}/{runs[worst]} runs succeeded at N = {worst} ({statuses}): {first}"
         return Candidate(
             solver, form, basis, tuple(used), success, time_s, baseline + extra, reliable, reason
         )
@@ -271,6 +279,16 @@ def _judge(solver: str, form: str, group: pd.DataFrame, N: int, min_success: flo
     return make("nearest", [bottom], *at(bottom))
 
 
+def _common_instances(data: pd.DataFrame) -> pd.DataFrame:
+    """Keep, at each N, the scenarios that every backend recorded at that N ran (equal terms)."""
+    keep = []
+    for _, at_n in data.groupby("N"):
+        sets = [set(g["scenario"].astype(str)) for _, g in at_n.groupby(["solver", "form"])]
+        common = set.intersection(*sets)
+        keep.append(at_n[at_n["scenario"].astype(str).isin(common)])
+    return pd.concat(keep) if keep else data
+
+
 def recommend(
     directories: list[Path], *, N: int, accuracy: str = "mid", min_success: float = 1.0
 ) -> Recommendation:
@@ -297,6 +315,7 @@ def recommend(
     data = data[data["accuracy"] == accuracy]
     if data.empty:
         raise InputError(f"the results hold no run at accuracy {accuracy!r}")
+    data = _common_instances(data)
     judged = [
         _judge(str(solver), str(form), group, N, min_success)
         for (solver, form), group in data.groupby(["solver", "form"])
