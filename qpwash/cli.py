@@ -13,6 +13,7 @@ import json
 import logging
 import math
 import os
+import secrets
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -22,10 +23,25 @@ from typing import Any, NoReturn
 from . import __version__
 from .errors import QpwashError
 
-__all__ = ["UsageError", "main", "write_atomic"]
+__all__ = [
+    "EXIT_FAILED",
+    "EXIT_PIPE",
+    "EXIT_USAGE",
+    "UsageError",
+    "created_note",
+    "json_text",
+    "main",
+    "prepare_output_folder",
+    "write_atomic",
+    "write_json",
+]
 
 EXIT_USAGE = 2
+"""Bad input: one line on stderr, nothing written."""
 EXIT_FAILED = 1
+"""The command ran but did not succeed (``qpwash solve``: the judged status is not ``optimal``)."""
+EXIT_PIPE = 141
+"""stdout was closed early (``qpwash solvers | head -3``): 128 + SIGPIPE, what a shell reports."""
 
 # Modules that add subcommands: each has register(subparsers) -> None.
 _EXTENSIONS: tuple[str, ...] = ("qpwash.runner.cli", "qpwash.baselines.cli")
@@ -43,11 +59,22 @@ class _Parser(argparse.ArgumentParser):
 
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``."""
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``.
+
+    The temporary file is created with mode ``0o666`` less the umask (``0644``
+    under the usual umask ``022``), as ``open(path, "w")`` would create
+    ``path``, so the renamed file is readable by others (``tempfile.mkstemp``
+    would make it ``0600``).
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:  # pragma: no cover - a 32-bit name collision
+            continue
+        break
     os.close(fd)
-    tmp = Path(tmp_name)
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -56,16 +83,60 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
             tmp.unlink()
 
 
+def prepare_output_folder(folder: Path, option: str) -> bool:
+    """Make sure files can be written in ``folder``, creating it if missing; return whether it was created.
+
+    Called before any work, so that an unwritable output path is a usage
+    error (one line, exit status 2, nothing written) and not a failure after
+    the solve.
+
+    Raises
+    ------
+    UsageError
+        If ``folder`` (or a parent) is not a directory, cannot be created, or
+        a file cannot be created in it.
+    """
+    created = False
+    if not folder.is_dir():
+        if folder.exists():
+            raise UsageError(f"{option}: {str(folder)!r} exists and is not a directory")
+        try:
+            folder.mkdir(parents=True)
+        except OSError as exc:
+            raise UsageError(f"{option}: cannot create folder {str(folder)!r}: {exc.strerror}") from None
+        created = True
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".qpwash-probe-", dir=folder)
+    except OSError as exc:
+        raise UsageError(f"{option}: cannot write in folder {str(folder)!r}: {exc.strerror}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return created
+
+
+def created_note(folder: Path, created: bool) -> str:
+    """``" (created folder out/)"`` if ``created``, else ``""``."""
+    return f" (created folder {folder}{os.sep})" if created else ""
+
+
 def _json_default(value: Any) -> Any:
     if hasattr(value, "item"):
-        return value.item()
+        return _clean(value.item())
     return str(value)
 
 
 def _clean(value: Any) -> Any:
-    """Replace non-finite floats by strings so the JSON is standard."""
+    """Make ``value`` standard JSON: NaN and +-inf become ``None`` (``null``), NumPy values plain ones.
+
+    A missing number (NaN: a timing of a run that failed before it, a
+    residual without an answer) and an infinite one (an unbounded limit such
+    as ``theta_max``, an infinite duality gap) are both written as ``null``;
+    the README's Output format says which fields can be ``null``.
+    """
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        value = value.tolist()  # NumPy scalars and arrays
     if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
+        return None
     if isinstance(value, dict):
         return {k: _clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -73,9 +144,14 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def json_text(data: Any, indent: int | None = 2) -> str:
+    """``data`` as standard JSON text: no ``NaN`` or ``Infinity`` (those become ``null``)."""
+    return json.dumps(_clean(data), indent=indent, default=_json_default, allow_nan=False)
+
+
 def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write ``data`` as indented JSON, atomically."""
-    text = json.dumps(_clean(data), indent=2, default=_json_default) + "\n"
+    """Write ``data`` as indented standard JSON (NaN and +-inf as ``null``), atomically."""
+    text = json_text(data) + "\n"
 
     def write(tmp: Path) -> None:
         tmp.write_text(text)
@@ -88,9 +164,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     import numpy as np
     import pandas as pd
 
-    from .pipeline import solve
+    from . import watchdog
     from .scenario import load_scenario
-    from .solvers import get_backend, get_profile, resolve_form
+    from .solvers import Status, get_backend, get_profile, preferred_form, resolve_form
     from .trajectory import CSV_COLUMNS
 
     out_csv = Path(args.output)
@@ -102,11 +178,16 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         raise UsageError(f"--time-limit must be > 0, got {args.time_limit}")
     # Validate everything before any work or any write.
     backend = get_backend(args.solver)
-    resolve_form(backend, args.form)
-    get_profile(args.accuracy)
+    form = preferred_form(backend) if args.form is None else args.form
+    resolve_form(backend, form)
+    profile = get_profile(args.accuracy)
     scenario = load_scenario(args.scenario)
+    created = prepare_output_folder(out_csv.parent, "-o/--output")
 
-    outcome = solve(scenario, args.solver, args.form, args.accuracy, time_limit_s=args.time_limit)
+    time_limit = profile.time_limit_s if args.time_limit is None else args.time_limit
+    outcome = watchdog.solve_with_watchdog(
+        scenario, args.solver, form, profile, time_limit_s=time_limit, grace_s=watchdog.DEFAULT_GRACE_S
+    )
     summary = outcome.summary()
     summary["scenario"] = str(args.scenario)
     out_json = out_csv.with_suffix(".json")
@@ -116,23 +197,40 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         frame = frame[list(CSV_COLUMNS)]
         write_atomic(out_csv, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.15g"))
     write_json(out_json, summary)
+    note = created_note(out_csv.parent, created)
     line = (
         f"{args.solver} ({outcome.form}, {outcome.accuracy}): status {outcome.status}"
         f" (backend: {outcome.native_status})"
     )
-    if traj is not None:
-        line += f", J = {traj.cost:.10g}, max relative violation {traj.max_violation_rel:.1e}"
-        line += f", solve {outcome.solve_time_s:.3g} s"
-        print(line)
-        print(f"wrote {out_csv} and {out_json}")
-        return 0
-    print(line, file=sys.stderr)
-    print(
-        f"qpwash: error: {args.solver} returned no solution: {outcome.message or outcome.native_status}"
-        f"; wrote {out_json} only",
-        file=sys.stderr,
-    )
-    return EXIT_FAILED
+    if traj is None:
+        print(line, file=sys.stderr)
+        print(
+            f"qpwash: error: {args.solver} returned no solution: {outcome.message or outcome.native_status}"
+            f"; wrote {out_json} only{note}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    line += f", J = {traj.cost:.10g}, max relative violation {traj.max_violation_rel:.1e}"
+    line += f", solve {outcome.solve_time_s:.3g} s"
+    print(line)
+    print(f"wrote {out_csv} and {out_json}{note}")
+    if outcome.status is not Status.OPTIMAL:
+        print(
+            f"qpwash: warning: the judged status is {outcome.status}, not optimal"
+            f" (backend: {outcome.native_status}); exit status {EXIT_FAILED}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    return 0
+
+
+_SOLVE_EPILOG = (
+    "Exit status: 0 when the judged status is optimal; 1 when it is not (inaccurate, max_iter, "
+    "time_limit, infeasible or error), with OUT.csv and OUT.json still written (OUT.json only when "
+    "there is no solution); 2 for bad input, with nothing written; 141 when stdout was closed early. "
+    "Every backend honours the time limit: the solve runs in a forked child process that is killed "
+    "10 s after the limit (status time_limit, backend status watchdog)."
+)
 
 
 def _add_solve(sub: Any) -> None:
@@ -146,14 +244,18 @@ def _add_solve(sub: Any) -> None:
             "(status, recomputed cost J, limit violations, residuals, timings, peak memory). "
             "The cost and violations are recomputed by simulation, never taken from the solver."
         ),
+        epilog=_SOLVE_EPILOG,
     )
     p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file (see README)")
     p.add_argument("--solver", required=True, metavar="NAME", help="backend (list: qpwash solvers)")
     p.add_argument(
         "--form",
-        default="lifted",
+        default=None,
         metavar="FORM",
-        help="QP form: condensed, lifted or operator (or condensed-dense / condensed-sparse); default lifted",
+        help=(
+            "QP form: condensed, lifted or operator (or condensed-dense / condensed-sparse); default: "
+            "the backend's preferred form (lifted if it takes it, else operator, else condensed)"
+        ),
     )
     p.add_argument(
         "--accuracy",
@@ -166,7 +268,10 @@ def _add_solve(sub: Any) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="time limit passed to backends that support one [s]",
+        help=(
+            "time limit [s], passed to backends that support one and enforced for all by killing the "
+            "solve 10 s past it (default: the accuracy profile's, 600 s)"
+        ),
     )
     p.add_argument(
         "-o",
@@ -184,18 +289,22 @@ def _cmd_solvers(args: argparse.Namespace) -> int:
 
     backends = sorted(all_backends().values(), key=lambda b: (b.family != "qpwash", b.family, b.name))
     if args.markdown:
-        header = "| backend | family | " + " | ".join(FORM_KINDS) + " | version | algorithm |"
+        header = "| backend | family | installed | " + " | ".join(FORM_KINDS) + " | version | algorithm |"
         print(header)
-        print("|" + "---|" * (4 + len(FORM_KINDS)))
+        print("|" + "---|" * (5 + len(FORM_KINDS)))
         for b in backends:
             marks = " | ".join("yes" if k in b.forms else "" for k in FORM_KINDS)
-            version = b.version if b.installed else "not installed"
-            print(f"| `{b.name}` | {b.family} | {marks} | {version} | {b.description} |")
+            installed = "yes" if b.installed else "no"
+            version = b.version if b.installed else f"(install: {b.install})"
+            print(f"| `{b.name}` | {b.family} | {installed} | {marks} | {version} | {b.description} |")
         return 0
-    width = max(len(b.name) for b in backends)
+    rows = [("backend", "family", "installed", "forms", "version")]
     for b in backends:
-        state = b.version or "installed" if b.installed else f"not installed ({b.install})"
-        print(f"{b.name:<{width}}  {b.family:<9}  {','.join(b.forms):<50}  {state}")
+        version = b.version if b.installed else f"(install: {b.install})"
+        rows.append((b.name, b.family, "yes" if b.installed else "no", ",".join(b.forms), version))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]) - 1)]
+    for row in rows:
+        print("  ".join(f"{cell:<{w}}" for cell, w in zip(row, widths, strict=False)) + "  " + row[-1])
     return 0
 
 
@@ -203,9 +312,10 @@ def _add_solvers(sub: Any) -> None:
     p = sub.add_parser(
         "solvers",
         help="list solver backends, the forms they take and their versions",
-        description="List every backend qpwash knows: family, accepted forms "
-        f"({', '.join(('condensed-dense', 'condensed-sparse', 'lifted', 'operator'))}), "
-        "version, and whether it is installed.",
+        description="List every backend qpwash knows, one row each under a header row: family, "
+        "whether it is installed, accepted forms "
+        f"({', '.join(('condensed-dense', 'condensed-sparse', 'lifted', 'operator'))}) and "
+        "version (for a backend that is not installed, the command that installs it).",
     )
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     p.set_defaults(func=_cmd_solvers)
@@ -234,7 +344,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``qpwash`` console script; returns the exit status."""
+    """Entry point of the ``qpwash`` console script; returns the exit status.
+
+    Exit statuses: 0 success; 1 the command ran but did not succeed (see each
+    command's ``--help``); 2 bad input, one line on stderr and nothing
+    written; 130 interrupted; 141 (:data:`EXIT_PIPE`, 128 + SIGPIPE) when
+    stdout was closed before everything was printed (``qpwash solvers | head
+    -3``): the rest of the output is dropped quietly, without a traceback.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
@@ -242,13 +359,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's last flush
+        return code
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_PIPE
     except QpwashError as exc:
         print(f"qpwash: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("qpwash: interrupted", file=sys.stderr)
         return 130
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of a closed pipe is quiet.
+
+    The recipe of the Python documentation (``signal``, "Note on SIGPIPE").
+    """
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):  # stdout is not a file (tests capture it)
+        pass
+    finally:
+        os.close(devnull)
 
 
 if __name__ == "__main__":  # pragma: no cover

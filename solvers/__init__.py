@@ -36,6 +36,7 @@ __all__ = [
     "get_backend",
     "get_profile",
     "installed_backends",
+    "preferred_form",
     "register_backend",
     "resolve_form",
 ]
@@ -98,6 +99,30 @@ def get_backend(name: str) -> Backend:
             f"installed solvers: {installed}"
         )
     return backend
+
+
+def preferred_form(backend: Backend) -> str:
+    """The form used when none is asked for: ``lifted``, else ``operator``, else ``condensed``.
+
+    The lifted form (sparse, stage-ordered) is the one most backends solve
+    fastest; a backend that does not take it gets its operator form (fftcg) or
+    its condensed form (dense active-set backends such as DAQP and quadprog).
+
+    Parameters
+    ----------
+    backend
+        A registered backend.
+
+    Returns
+    -------
+    str
+        A form request that :func:`resolve_form` accepts for ``backend``.
+    """
+    if "lifted" in backend.forms:
+        return "lifted"
+    if "operator" in backend.forms:
+        return "operator"
+    return "condensed"
 
 
 def resolve_form(backend: Backend, form: str) -> str:

@@ -33,24 +33,29 @@ def _write_csv(path: Path, trajectory: Trajectory) -> None:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from ..cli import EXIT_FAILED, UsageError, write_atomic, write_json
+    from ..cli import EXIT_FAILED, UsageError, created_note, prepare_output_folder, write_atomic, write_json
     from ..scenario import load_scenario
-    from ..solvers import get_backend, get_profile, resolve_form
+    from ..solvers import get_backend, get_profile, preferred_form, resolve_form
     from .compare import compare
     from .figure import comparison_figure
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o/--output {str(out)!r} exists and is not a directory")
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise UsageError(f"--time-limit must be > 0, got {args.time_limit}")
     # Validate everything before any work or any write.
-    resolve_form(get_backend(args.solver), args.form)
-    get_profile(args.accuracy)
+    backend = get_backend(args.solver)
+    form = preferred_form(backend) if args.form is None else args.form
+    resolve_form(backend, form)
+    profile = get_profile(args.accuracy)
     scenario = load_scenario(args.scenario)
+    created = prepare_output_folder(out, "-o/--output")
 
-    result = compare(scenario, solver=args.solver, form=args.form, accuracy=args.accuracy)
+    time_limit = profile.time_limit_s if args.time_limit is None else args.time_limit
+    result = compare(scenario, solver=args.solver, form=form, accuracy=args.accuracy, time_limit_s=time_limit)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
-    out.mkdir(parents=True, exist_ok=True)
     trajectories = result.trajectories()
     for name, trajectory in trajectories.items():
         _write_csv(out / f"{name}.csv", trajectory)
@@ -68,16 +73,32 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         trials = {"lqr": summary["tuning_trials"]["lqr"], "classical": summary["tuning_trials"]["classical"]}
         extra = f", {trials[name]} tuning trials" if name in trials else f", status {methods[name]['status']}"
         print(f"{name:<9} J = {m['cost']:.6g}, max relative violation {m['max_violation_rel']:.1e}{extra}")
-    if result.qp.trajectory is None:
+    qp = result.qp
+    if qp.trajectory is None:
         print(
-            f"qpwash: error: {args.solver} returned no solution ({result.qp.native_status}); "
-            f"wrote the baselines only to {out}",
+            f"qpwash: error: {args.solver} returned no solution ({qp.native_status}); "
+            f"wrote the baselines only to {out}{created_note(out, created)}",
             file=sys.stderr,
         )
         return EXIT_FAILED
     ratios = summary["ratios"]
-    print(f"J_lqr/J_qp = {ratios['J_lqr/J_qp']:.4g}, J_classical/J_qp = {ratios['J_classical/J_qp']:.4g}")
-    print(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}")
+    mark = "" if result.ratios_valid else "*"
+    print(
+        f"J_lqr/J_qp = {ratios['J_lqr/J_qp']:.4g}{mark}, "
+        f"J_classical/J_qp = {ratios['J_classical/J_qp']:.4g}{mark}"
+    )
+    if not result.ratios_valid:
+        print(
+            f"* the QP run ({args.solver}, {qp.form}, {qp.accuracy}) is {qp.status}, not optimal: "
+            "J_qp is not the optimum, so these ratios are not those of the QP washout "
+            "(summary.json: ratios_valid = false)"
+        )
+        print(
+            f"qpwash: warning: the QP run is {qp.status} (backend: {qp.native_status}), not optimal; "
+            "its J ratios are marked invalid",
+            file=sys.stderr,
+        )
+    print(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}{created_note(out, created)}")
     return 0
 
 
@@ -99,6 +120,21 @@ def register(sub: Any) -> None:
     p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file; [lqr] and [classical] optional")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--solver", default="piqp", metavar="NAME", help="QP backend (default piqp)")
-    p.add_argument("--form", default="lifted", metavar="FORM", help="QP form (default lifted)")
+    p.add_argument(
+        "--form",
+        default=None,
+        metavar="FORM",
+        help="QP form (default: the backend's preferred form: lifted, else operator, else condensed)",
+    )
     p.add_argument("--accuracy", default="high", metavar="PROFILE", help="QP accuracy profile (default high)")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        metavar="S",
+        help=(
+            "time limit of the QP solve [s], enforced for every backend by killing it 10 s past it "
+            "(default: the accuracy profile's, 600 s)"
+        ),
+    )
     p.set_defaults(func=_cmd_compare)

@@ -16,7 +16,9 @@ from typing import Any
 from ..pipeline import SolveOutcome, solve
 from ..problem import build_problem
 from ..scenario import Scenario
+from ..solvers import Status
 from ..trajectory import Trajectory
+from ..watchdog import solve_with_watchdog
 from .classical import ClassicalWashout, classical_washout
 from .lqr import LQRWashout, lqr_washout
 from .metrics import metrics
@@ -55,8 +57,19 @@ class Comparison:
         out = {"qp": self.qp.trajectory, "lqr": self.lqr.trajectory, "classical": self.classical.trajectory}
         return {k: v for k, v in out.items() if v is not None}
 
+    @property
+    def ratios_valid(self) -> bool:
+        """Whether the J ratios compare with the optimal QP: its judged status is ``optimal``."""
+        return self.qp.trajectory is not None and self.qp.status is Status.OPTIMAL
+
     def summary(self) -> dict[str, Any]:
-        """JSON-ready summary: metrics per method, tuning, ratios of J."""
+        """JSON-ready summary: metrics per method, tuning, ratios of J.
+
+        ``qp_status`` is the QP's judged status and ``ratios_valid`` says
+        whether it is ``optimal``: if not, ``J_qp`` is not the optimum and the
+        ratios (``null`` without a QP solution) understate what the QP washout
+        gains over the baselines.
+        """
         limits = self.scenario.limits
         qp_summary = self.qp.summary()
         methods: dict[str, Any] = {
@@ -89,6 +102,8 @@ class Comparison:
             "dt": self.scenario.dt,
             "limits": limits.as_dict(),
             "methods": methods,
+            "qp_status": qp_summary["status"],
+            "ratios_valid": self.ratios_valid,
             "ratios": ratios,
             "tuning_trials": {"lqr": self.lqr.tuning.trials, "classical": self.classical.trials},
         }
@@ -100,18 +115,25 @@ def compare(
     solver: str = "piqp",
     form: str = "lifted",
     accuracy: str = "high",
+    time_limit_s: float | None = None,
 ) -> Comparison:
     """Run the QP (``solver``, ``form``, ``accuracy``), the LQR and the classical washout.
 
     The baselines' parameters come from the scenario's ``[lqr]`` and
     ``[classical]`` tables (see :mod:`~.tables`), validated before any work.
+    With ``time_limit_s`` [s] the QP runs under
+    :func:`~qpwash.watchdog.solve_with_watchdog` with that limit (killed past
+    it, status ``time_limit``); without, in this process.
     """
     lqr_params = lqr_parameters(scenario)
     classical_params = classical_parameters(scenario)
     problem = build_problem(scenario)
     times: dict[str, float] = {}
     t0 = time.perf_counter()
-    qp = solve(problem, solver, form, accuracy)
+    if time_limit_s is None:
+        qp = solve(problem, solver, form, accuracy)
+    else:
+        qp = solve_with_watchdog(problem, solver, form, accuracy, time_limit_s=time_limit_s)
     times["qp"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     lqr = lqr_washout(scenario, lqr_params, problem=problem)

@@ -10,7 +10,8 @@ scenario x N x solver:form x accuracy x repeat:
     name = "main"                                # default: the file stem
     description = "one line for the report"
     scenarios = ["scenarios/pitch-surge.toml"]   # relative to the grid file
-    durations_s = [4, 40, 400]                   # each gives N = duration/dt (or: N = [...])
+    durations_s = [4, 40, 400]                   # each gives N = duration/dt (or: N = [...];
+                                                 # neither: each scenario as written, its own N)
     solvers = ["piqp:lifted", "daqp:condensed"]  # NAME:FORM, see ``qpwash solvers``
     accuracy = ["mid"]                           # low, mid, high (a string or a list)
     repeats = 3
@@ -29,7 +30,9 @@ scenario x N x solver:form x accuracy x repeat:
     reason = "hits the 60 s time limit at N = 400"
 
 When ``[[runs]]`` is present the top-level keys are defaults for the blocks
-and not a run of their own.
+and not a run of their own. A block (or a ``[methods.*]`` table of Table 1)
+with neither ``durations_s`` nor ``N`` runs each scenario as written: the
+file unchanged, at its own ``duration / dt`` (or the length of its CSV ride).
 
 ``kind = "table1"`` measures the paper's Table 1 (see :mod:`qpwash.runner.table1`):
 
@@ -297,7 +300,7 @@ def _table1_jobs(data: Mapping[str, Any], base: Path, where: str) -> list[Job]:
         if method not in TABLE1_METHODS:
             raise fail(here, f"unknown method {method!r}{did_you_mean(method, TABLE1_METHODS)}")
         if not isinstance(table, Mapping):
-            raise fail(here, "expected a table with key 'N' or 'durations_s'")
+            raise fail(here, "expected a table (with key 'N' or 'durations_s', or empty)")
         check_keys(table, ("N", "durations_s"), here)
         for N in sizes(table, ref, here):
             for repeat in range(repeats):

@@ -32,6 +32,8 @@ class ScenarioRef:
         Sample period [s].
     csv_N
         For a CSV ride, the only N it can give; ``None`` for builtin and random rides.
+    N
+        The N of the file as written (its own ``duration / dt``); ``None`` if not known.
     """
 
     name: str
@@ -39,6 +41,7 @@ class ScenarioRef:
     text: str
     dt: float
     csv_N: int | None
+    N: int | None = None
 
 
 def read_scenario(entry: Any, base: Path, where: str, cache: dict[Path, ScenarioRef]) -> ScenarioRef:
@@ -56,7 +59,9 @@ def read_scenario(entry: Any, base: Path, where: str, cache: dict[Path, Scenario
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:  # pragma: no cover - raced
         raise fail(where, f"cannot read {path}: {exc}") from None
     csv_N = scenario.N if "csv" in data.get("trajectory", {}) else None
-    ref = ScenarioRef(name=scenario.name, path=str(path), text=text, dt=scenario.dt, csv_N=csv_N)
+    ref = ScenarioRef(
+        name=scenario.name, path=str(path), text=text, dt=scenario.dt, csv_N=csv_N, N=scenario.N
+    )
     cache[path] = ref
     return ref
 
@@ -65,7 +70,9 @@ def scenario_at(ref: ScenarioRef, N: int) -> Scenario:
     """The scenario of ``ref`` with its ride rebuilt at length ``N``.
 
     Builtin rides are the same builtin over ``N dt`` seconds, random rides keep
-    their seed and options; a CSV ride only gives its own N.
+    their seed and options; a CSV ride only gives its own N. At the N of the
+    file as written (``round(duration / dt)``) the scenario is the file
+    unchanged, its own ``duration`` included.
 
     Raises
     ------
@@ -77,16 +84,37 @@ def scenario_at(ref: ScenarioRef, N: int) -> Scenario:
             raise GridError(f"{ref.path}: a CSV ride gives only N = {ref.csv_N}, the grid asks N = {N}")
         return load_scenario(ref.path)
     data = tomllib.loads(ref.text)
-    data["trajectory"]["duration"] = N * ref.dt
+    if _written_N(data, ref.dt) != N:
+        data["trajectory"]["duration"] = N * ref.dt
     source = Path(ref.path)
     return scenario_from_dict(data, base_dir=source.parent, source=ref.path, default_name=source.stem)
 
 
+def _written_N(data: Mapping[str, Any], dt: float) -> int | None:
+    """``round(duration / dt)`` of a scenario's parsed TOML, or ``None`` if it has no usable duration."""
+    duration = data.get("trajectory", {}).get("duration")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)):
+        return None
+    try:
+        return n_samples(float(duration), dt)
+    except InputError:
+        return None
+
+
 def sizes(block: Mapping[str, Any], ref: ScenarioRef, where: str) -> list[int]:
-    """The sorted N values of ``block`` (its ``N`` or ``durations_s``) for scenario ``ref``."""
+    """The sorted N values of ``block`` (its ``N`` or ``durations_s``) for scenario ``ref``.
+
+    A block with neither runs the scenario as written: its own N (``duration
+    / dt``, or the length of its CSV ride).
+    """
     has_d, has_n = "durations_s" in block, "N" in block
-    if has_d == has_n:
-        raise fail(where, "needs exactly one of 'durations_s' or 'N'")
+    if has_d and has_n:
+        raise fail(where, "has both 'durations_s' and 'N'; give at most one")
+    if not has_d and not has_n:
+        own = ref.csv_N if ref.csv_N is not None else ref.N
+        if own is None:  # pragma: no cover - read_scenario always records N
+            raise fail(where, f"scenario {ref.name!r}: its own N is not known; give 'durations_s' or 'N'")
+        return [own]
     if has_n:
         sizes = [
             integer(v, f"{where}: N[{i}]", 2) for i, v in enumerate(nonempty_list(block["N"], f"{where}: N"))
