@@ -28,10 +28,10 @@ __all__ = [
     "EXIT_PIPE",
     "EXIT_USAGE",
     "UsageError",
+    "check_output_folder",
     "created_note",
     "json_text",
     "main",
-    "prepare_output_folder",
     "write_atomic",
     "write_json",
 ]
@@ -83,35 +83,33 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
             tmp.unlink()
 
 
-def prepare_output_folder(folder: Path, option: str) -> bool:
-    """Make sure files can be written in ``folder``, creating it if missing; return whether it was created.
+def check_output_folder(folder: Path, option: str) -> bool:
+    """Check, before any work, that files can be written in ``folder``; return whether it is missing.
 
-    Called before any work, so that an unwritable output path is a usage
-    error (one line, exit status 2, nothing written) and not a failure after
-    the solve.
+    A missing folder is not created here (nothing is written before the
+    inputs are known to be valid): the nearest existing ancestor must be a
+    directory in which a file can be created, and the writers create the
+    folder. An unwritable output path is so a usage error (one line, exit
+    status 2, nothing written) and not a failure after the solve.
 
     Raises
     ------
     UsageError
-        If ``folder`` (or a parent) is not a directory, cannot be created, or
-        a file cannot be created in it.
+        If ``folder`` or an ancestor is not a directory, or no file can be
+        created in the nearest existing one.
     """
-    created = False
-    if not folder.is_dir():
-        if folder.exists():
-            raise UsageError(f"{option}: {str(folder)!r} exists and is not a directory")
-        try:
-            folder.mkdir(parents=True)
-        except OSError as exc:
-            raise UsageError(f"{option}: cannot create folder {str(folder)!r}: {exc.strerror}") from None
-        created = True
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{option}: {str(existing)!r} exists and is not a directory")
     try:
-        fd, probe = tempfile.mkstemp(prefix=".qpwash-probe-", dir=folder)
+        fd, probe = tempfile.mkstemp(prefix=".qpwash-probe-", dir=existing)
     except OSError as exc:
-        raise UsageError(f"{option}: cannot write in folder {str(folder)!r}: {exc.strerror}") from None
+        raise UsageError(f"{option}: cannot write in folder {str(existing)!r}: {exc.strerror}") from None
     os.close(fd)
     os.unlink(probe)
-    return created
+    return existing != folder
 
 
 def created_note(folder: Path, created: bool) -> str:
@@ -182,7 +180,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     resolve_form(backend, form)
     profile = get_profile(args.accuracy)
     scenario = load_scenario(args.scenario)
-    created = prepare_output_folder(out_csv.parent, "-o/--output")
+    created = check_output_folder(out_csv.parent, "-o/--output")
 
     time_limit = profile.time_limit_s if args.time_limit is None else args.time_limit
     outcome = watchdog.solve_with_watchdog(

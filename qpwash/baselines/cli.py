@@ -33,7 +33,7 @@ def _write_csv(path: Path, trajectory: Trajectory) -> None:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from ..cli import EXIT_FAILED, UsageError, created_note, prepare_output_folder, write_atomic, write_json
+    from ..cli import EXIT_FAILED, UsageError, check_output_folder, created_note, write_atomic, write_json
     from ..scenario import load_scenario
     from ..solvers import get_backend, get_profile, preferred_form, resolve_form
     from .compare import compare
@@ -50,12 +50,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     resolve_form(backend, form)
     profile = get_profile(args.accuracy)
     scenario = load_scenario(args.scenario)
-    created = prepare_output_folder(out, "-o/--output")
+    created = check_output_folder(out, "-o/--output")
 
     time_limit = profile.time_limit_s if args.time_limit is None else args.time_limit
     result = compare(scenario, solver=args.solver, form=form, accuracy=args.accuracy, time_limit_s=time_limit)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
+    out.mkdir(parents=True, exist_ok=True)
     trajectories = result.trajectories()
     for name, trajectory in trajectories.items():
         _write_csv(out / f"{name}.csv", trajectory)
@@ -81,12 +82,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILED
-    ratios = summary["ratios"]
     mark = "" if result.ratios_valid else "*"
-    print(
-        f"J_lqr/J_qp = {ratios['J_lqr/J_qp']:.4g}{mark}, "
-        f"J_classical/J_qp = {ratios['J_classical/J_qp']:.4g}{mark}"
-    )
+    ratios = {k: "n/a (J_qp = 0)" if v is None else f"{v:.4g}{mark}" for k, v in summary["ratios"].items()}
+    print(f"J_lqr/J_qp = {ratios['J_lqr/J_qp']}, J_classical/J_qp = {ratios['J_classical/J_qp']}")
     if not result.ratios_valid:
         print(
             f"* the QP run ({args.solver}, {qp.form}, {qp.accuracy}) is {qp.status}, not optimal: "

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 from pathlib import Path
 from typing import Any
 
-from ..cli import UsageError
+from ..cli import UsageError, json_text
 
 __all__ = ["register"]
 
@@ -68,7 +67,7 @@ def _cmd_recommend(args: argparse.Namespace) -> int:
     dirs = [Path(d) for d in args.results] if args.results else default_results_dirs()
     choice = recommend(dirs, N=args.N, accuracy=args.accuracy, min_success=args.min_success)
     if args.json:
-        print(json.dumps(choice.as_dict(), indent=2))
+        print(json_text(choice.as_dict()))  # standard JSON: a missing figure is null
     else:
         print(choice.text())
     return 0 if choice.best is not None else 1

@@ -70,9 +70,7 @@ def scenario_at(ref: ScenarioRef, N: int) -> Scenario:
     """The scenario of ``ref`` with its ride rebuilt at length ``N``.
 
     Builtin rides are the same builtin over ``N dt`` seconds, random rides keep
-    their seed and options; a CSV ride only gives its own N. At the N of the
-    file as written (``round(duration / dt)``) the scenario is the file
-    unchanged, its own ``duration`` included.
+    their seed and options; a CSV ride only gives its own N.
 
     Raises
     ------
@@ -84,21 +82,9 @@ def scenario_at(ref: ScenarioRef, N: int) -> Scenario:
             raise GridError(f"{ref.path}: a CSV ride gives only N = {ref.csv_N}, the grid asks N = {N}")
         return load_scenario(ref.path)
     data = tomllib.loads(ref.text)
-    if _written_N(data, ref.dt) != N:
-        data["trajectory"]["duration"] = N * ref.dt
+    data["trajectory"]["duration"] = N * ref.dt
     source = Path(ref.path)
     return scenario_from_dict(data, base_dir=source.parent, source=ref.path, default_name=source.stem)
-
-
-def _written_N(data: Mapping[str, Any], dt: float) -> int | None:
-    """``round(duration / dt)`` of a scenario's parsed TOML, or ``None`` if it has no usable duration."""
-    duration = data.get("trajectory", {}).get("duration")
-    if isinstance(duration, bool) or not isinstance(duration, (int, float)):
-        return None
-    try:
-        return n_samples(float(duration), dt)
-    except InputError:
-        return None
 
 
 def sizes(block: Mapping[str, Any], ref: ScenarioRef, where: str) -> list[int]:
