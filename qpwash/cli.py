@@ -209,7 +209,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         )
         return EXIT_FAILED
     line += f", J = {traj.cost:.10g}, max relative violation {traj.max_violation_rel:.1e}"
-    line += f", solve {outcome.solve_time_s:.3g} s"
+    if math.isfinite(outcome.solve_time_s):
+        line += f", solve {outcome.solve_time_s:.3g} s"
     print(line)
     print(f"wrote {out_csv} and {out_json}{note}")
     if outcome.status is not Status.OPTIMAL:

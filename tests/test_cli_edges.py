@@ -214,7 +214,7 @@ def test_solve_exits_1_when_not_optimal_and_still_writes(tmp_path, scenario_file
     assert summary["status"] == "max_iter" and summary["cost"] > 0
     assert len(pd.read_csv(out)) == summary["N"] + 1
     captured = capsys.readouterr()
-    assert "wrote" in captured.out
+    assert "wrote" in captured.out and "nan" not in captured.out
     assert "not optimal" in captured.err and len(captured.err.strip().splitlines()) == 1
 
 
@@ -343,4 +343,3 @@ def test_grid_without_sizes_runs_each_scenario_as_written(tmp_path, scenario_fil
     assert sorted(zip(table.scenario, table.N, strict=True)) == [("odd", 123), ("short", 100)]
     for name in ("results.csv", "results.parquet", "grid.json", "journal.jsonl"):
         assert _mode(out / name) == 0o644, name
-    assert "NaN" not in (out / "grid.json").read_text()

@@ -88,7 +88,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not result.ratios_valid:
         print(
             f"* the QP run ({args.solver}, {qp.form}, {qp.accuracy}) is {qp.status}, not optimal: "
-            "J_qp is not the optimum, so these ratios are not those of the QP washout "
+            "J_qp is not the optimum, so these ratios do not compare with the optimal QP washout "
             "(summary.json: ratios_valid = false)"
         )
         print(
