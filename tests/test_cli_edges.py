@@ -59,6 +59,14 @@ def _raise(form: Any, profile: AccuracyProfile) -> BackendResult:
     raise RuntimeError("deliberate failure")
 
 
+def _abort(form: Any, profile: AccuracyProfile) -> BackendResult:
+    """Abort (SIGABRT) as a crashing native backend would; quietly: no faulthandler dump in the child."""
+    import faulthandler
+
+    faulthandler.disable()
+    os.abort()
+
+
 def _fake(name: str, solve: Any) -> Backend:
     return Backend(name, "test", ("condensed-dense",), True, "0", "(test only)", solve, "test backend")
 
@@ -67,7 +75,12 @@ def _fake(name: str, solve: Any) -> Backend:
 def fakes(monkeypatch) -> None:
     """The misbehaving backends, in the registry for this test only (forked children inherit it)."""
     registry = all_backends()
-    for backend in [*fake_backends(), _fake("fake-rest", _at_rest), _fake("fake-raise-dense", _raise)]:
+    for backend in [
+        *fake_backends(),
+        _fake("fake-rest", _at_rest),
+        _fake("fake-raise-dense", _raise),
+        _fake("fake-abort", _abort),
+    ]:
         monkeypatch.setitem(registry, backend.name, backend)
 
 
@@ -117,7 +130,7 @@ def test_watchdog_kills_a_backend_past_the_time_limit(fakes) -> None:
 
 def test_watchdog_names_the_signal_of_a_crashed_child(fakes) -> None:
     scenario = make_scenario(trajectory={"duration": 1.0})
-    outcome = watchdog.solve_with_watchdog(scenario, "fake-crash", "lifted", "mid", time_limit_s=60)
+    outcome = watchdog.solve_with_watchdog(scenario, "fake-abort", "condensed", "mid", time_limit_s=60)
     assert outcome.status is Status.ERROR and outcome.trajectory is None
     assert "SIGABRT" in outcome.message
 
@@ -158,6 +171,18 @@ def test_solve_cli_honours_the_time_limit_of_every_backend(
     assert "killed by the watchdog" in summary["message"]
     assert not out.exists()
     assert "no solution" in capsys.readouterr().err
+
+
+def test_compare_cli_honours_the_time_limit(tmp_path, scenario_file, fakes, monkeypatch, capsys) -> None:
+    monkeypatch.setattr(watchdog, "DEFAULT_GRACE_S", 0.5)
+    out = tmp_path / "cmp"
+    argv = ["compare", str(scenario_file), "-o", str(out), "--solver", "fake-sleep", "--time-limit", "0.5"]
+    assert main(argv) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["qp_status"] == "time_limit" and summary["ratios_valid"] is False
+    assert "killed by the watchdog" in summary["methods"]["qp"]["message"]
+    assert summary["ratios"] == {"J_lqr/J_qp": None, "J_classical/J_qp": None}
+    assert "returned no solution (watchdog)" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------ 3. pipes and output paths
