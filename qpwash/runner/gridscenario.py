@@ -32,6 +32,8 @@ class ScenarioRef:
         Sample period [s].
     csv_N
         For a CSV ride, the only N it can give; ``None`` for builtin and random rides.
+    N
+        The N of the file as written (its own ``duration / dt``); ``None`` if not known.
     """
 
     name: str
@@ -39,6 +41,7 @@ class ScenarioRef:
     text: str
     dt: float
     csv_N: int | None
+    N: int | None = None
 
 
 def read_scenario(entry: Any, base: Path, where: str, cache: dict[Path, ScenarioRef]) -> ScenarioRef:
@@ -56,7 +59,9 @@ def read_scenario(entry: Any, base: Path, where: str, cache: dict[Path, Scenario
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:  # pragma: no cover - raced
         raise fail(where, f"cannot read {path}: {exc}") from None
     csv_N = scenario.N if "csv" in data.get("trajectory", {}) else None
-    ref = ScenarioRef(name=scenario.name, path=str(path), text=text, dt=scenario.dt, csv_N=csv_N)
+    ref = ScenarioRef(
+        name=scenario.name, path=str(path), text=text, dt=scenario.dt, csv_N=csv_N, N=scenario.N
+    )
     cache[path] = ref
     return ref
 
@@ -83,10 +88,19 @@ def scenario_at(ref: ScenarioRef, N: int) -> Scenario:
 
 
 def sizes(block: Mapping[str, Any], ref: ScenarioRef, where: str) -> list[int]:
-    """The sorted N values of ``block`` (its ``N`` or ``durations_s``) for scenario ``ref``."""
+    """The sorted N values of ``block`` (its ``N`` or ``durations_s``) for scenario ``ref``.
+
+    A block with neither runs the scenario as written: its own N (``duration
+    / dt``, or the length of its CSV ride).
+    """
     has_d, has_n = "durations_s" in block, "N" in block
-    if has_d == has_n:
-        raise fail(where, "needs exactly one of 'durations_s' or 'N'")
+    if has_d and has_n:
+        raise fail(where, "has both 'durations_s' and 'N'; give at most one")
+    if not has_d and not has_n:
+        own = ref.csv_N if ref.csv_N is not None else ref.N
+        if own is None:  # pragma: no cover - read_scenario always records N
+            raise fail(where, f"scenario {ref.name!r}: its own N is not known; give 'durations_s' or 'N'")
+        return [own]
     if has_n:
         sizes = [
             integer(v, f"{where}: N[{i}]", 2) for i, v in enumerate(nonempty_list(block["N"], f"{where}: N"))
