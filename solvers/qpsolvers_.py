@@ -161,7 +161,10 @@ def _make_solve(solver: str, extra: dict[str, Any] | None = None) -> Any:
             y=solution.y,
             z=solution.z,
             z_box=solution.z_box,
-            extras={"options": {k: v for k, v in options.items() if k != "backend"}},
+            extras={
+                "options": {k: v for k, v in options.items() if k != "backend"},
+                "found": bool(solution.found),  # qpsolvers' own flag, qpbenchmark's "found"
+            },
         )
 
     return solve
