@@ -72,7 +72,9 @@ def test_gradient_and_adjoint_equal_the_dense_matrices() -> None:
     cost, grad, _, _ = cost_and_gradient(problem, u)
     x = u.reshape(-1)
     assert cost == pytest.approx(dense.objective(x), rel=1e-11)
-    np.testing.assert_allclose(grad.reshape(-1), dense.H @ x + dense.c, rtol=0, atol=1e-9 * np.abs(dense.c).max())
+    np.testing.assert_allclose(
+        grad.reshape(-1), dense.H @ x + dense.c, rtol=0, atol=1e-9 * np.abs(dense.c).max()
+    )
     lam = rng.standard_normal((problem.n, 5))
     lam[0, 2:] = 0.0
     z6 = np.zeros(6 * problem.n)
@@ -151,7 +153,9 @@ def test_without_multipliers_only_the_excess_is_known(exact) -> None:
 
 def test_infinite_bounds_are_ignored_in_the_form_gap() -> None:
     # qpsolvers' convention: a multiplier of 5e-18 on a bound that does not exist changes nothing
-    qp = StandardQP(P=np.eye(2), q=np.array([-1.0, 0.0]), lb=np.array([-np.inf, -1.0]), ub=np.array([np.inf, 1.0]))
+    qp = StandardQP(
+        P=np.eye(2), q=np.array([-1.0, 0.0]), lb=np.array([-np.inf, -1.0]), ub=np.array([np.inf, 1.0])
+    )
     x = np.array([1.0, 0.0])
     clean = residuals(qp, x, z_box=np.zeros(2))
     dirty = residuals(qp, x, z_box=np.array([5e-18, 0.0]))

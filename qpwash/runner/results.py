@@ -235,7 +235,8 @@ def _solve_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
     frame["cost_gap_cert"] = (frame["cost"] - frame["best_lower_bound"]) / frame["cost"].abs().clip(lower=1.0)
     eps_abs = frame["eps_abs"]
     excess_ok = frame["max_violation_rel"] <= eps_abs
-    certified = frame["has_multipliers"] & (frame["stationarity_rel"] <= eps_abs) & (frame["gap_rel"] <= eps_abs)
+    dual_ok = (frame["stationarity_rel"] <= eps_abs) & (frame["gap_rel"] <= eps_abs)
+    certified = frame["has_multipliers"] & dual_ok
     uncertified = ~frame["has_multipliers"] & (frame["cost_gap_cert"] <= eps_abs)
     frame["success"] = (frame["status"] == "optimal") & excess_ok & (certified | uncertified)
     frame["success_qpbenchmark"] = (
