@@ -63,6 +63,11 @@ EXPECTED_NON_OPTIMAL: dict[tuple[str, str], tuple[tuple[str, ...], set[str], str
     ("cvxpy-daqp", "condensed-sparse"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
     ("cvxpy-daqp", "lifted"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
     ("daqp", "condensed-dense"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
+    ("paper-cg", "operator"): (
+        ANY,
+        {"inaccurate"},
+        "the paper's CG ignores the limits: it stops at the unconstrained minimiser, limits violated",
+    ),
 }
 
 
