@@ -42,6 +42,13 @@ tolerances come from the accuracy profile's ``eps``:
 * limit test ``max_j max(F u - g~, 0)_j / g~_j <= tau = eps`` (the largest
   excess relative to its limit; rows with an infinite limit never exceed).
 
+The gradient test bounds the cost only loosely: at a point with gradient
+``g`` the unconstrained cost exceeds its minimum by
+``1/2 g^T H^{-1} g <= ||g||_2^2 / (4 min R_s)``, and ``R_s`` is small (1e-4 in
+the paper's weights). Measured on unlimited random rides (N = 401 and 1001),
+the cost gap to PIQP at ``high`` was 2e-6 to 7e-3 at ``eps = 1e-6`` and below
+3e-11 at ``eps = 1e-9``.
+
 Outcomes (native status)
 ------------------------
 ``optimal``
