@@ -164,17 +164,27 @@ class PaperCGResult:
         )
 
 
+def _excess_scales(g: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(g0, w)`` with ``(Fu - g0) w`` the excess over ``g~`` relative to it (0 where infinite)."""
+    finite = np.isfinite(g)
+    w = np.where(finite & (g > 0), 1.0 / np.where(finite & (g > 0), g, 1.0), 1.0)
+    w[~finite] = 0.0
+    return np.where(finite, g, 0.0), w
+
+
+def _max_excess(Fu: FloatArray, g0: FloatArray, w: FloatArray) -> float:
+    r = Fu - g0
+    r *= w
+    return max(float(np.max(r, initial=0.0)), 0.0)
+
+
 def limit_excess(Fu: FloatArray, g: FloatArray) -> float:
     r"""Largest limit excess relative to its limit, ``max_j max(Fu - g~, 0)_j / g~_j``.
 
     Rows with an infinite limit contribute 0; a zero limit (not produced by a
     validated simulator) is taken as absolute.
     """
-    with np.errstate(invalid="ignore"):
-        excess = np.maximum(Fu - g, 0.0)
-    excess[~np.isfinite(g)] = 0.0
-    scale = np.where(np.isfinite(g) & (g > 0), g, 1.0)
-    return float(np.max(excess / scale, initial=0.0))
+    return _max_excess(np.asarray(Fu, dtype=float), *_excess_scales(np.asarray(g, dtype=float)))
 
 
 def paper_cg(op: Any, settings: PaperCGSettings | None = None, *, record_every: int = 0) -> PaperCGResult:
@@ -200,7 +210,7 @@ def paper_cg(op: Any, settings: PaperCGSettings | None = None, *, record_every: 
     settings = settings or PaperCGSettings()
     t0 = time.perf_counter()
     c = np.asarray(op.c, dtype=float)
-    g_lim = np.asarray(op.g, dtype=float)
+    g0, w = _excess_scales(np.asarray(op.g, dtype=float))
     n_var = int(c.size)
     max_iter = settings.max_iter if settings.max_iter is not None else MAX_ITER_FACTOR * n_var
     zeta = settings.eps * max(1.0, float(np.max(np.abs(c), initial=0.0)))
@@ -213,7 +223,7 @@ def paper_cg(op: Any, settings: PaperCGSettings | None = None, *, record_every: 
 
     def excess(v: FloatArray) -> float:
         counts["F"] += 1
-        return limit_excess(np.asarray(op.F.matvec(v), dtype=float), g_lim)
+        return _max_excess(np.asarray(op.F.matvec(v), dtype=float), g0, w)
 
     # Step 1.
     u = np.zeros(n_var)
