@@ -55,9 +55,10 @@ Outcomes (native status)
     Both tests hold (the backend's own claim; qpwash's judge re-checks it).
 ``converged, limits violated``
     The gradient test holds but the limit test does not: CG has reached the
-    unconstrained minimiser of ``q``, where ``d^T H d`` is of rounding size
-    and no step can move it, so the run stops instead of idling to
-    ``max_iter``. This is the expected outcome wherever a limit binds.
+    unconstrained minimiser of ``q``, where the gradient is at rounding
+    level and further steps cannot reduce the excess (steps 3-7 do not look
+    at ``F``), so the run stops instead of idling to ``max_iter``. This is
+    the expected outcome wherever a limit binds.
 ``breakdown``
     ``d^T H d <= 0`` in step 3 before the gradient test holds (rounding; no
     NaN is produced, the last iterate is returned).
