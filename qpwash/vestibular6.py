@@ -277,7 +277,7 @@ class Vestibular6:
             value = getattr(self, f.name)
             if not isinstance(value, kind):
                 raise ModelError(
-                    f"Vestibular6 field {f.name!r} must be a {kind.__name__}, got {type(value).__name__}"
+                    f"Vestibular6 field {f.name!r} must be {kind.__name__}, got {type(value).__name__}"
                 )
 
     @classmethod
@@ -412,6 +412,8 @@ class Vestibular6:
         :math:`\hat r = S_\psi \dot\psi`. ``s`` must be nonzero (tilt integrator).
         """
         s = complex(s)
+        if s == 0:
+            raise ModelError("transfer_matrix needs s != 0 (the tilt term g/s has a pole at 0)")
         tilt = GRAVITY / s - head_offset * s
         G = np.zeros((6, 6), dtype=complex)
         G[0, 0] = self.roll.response(s)

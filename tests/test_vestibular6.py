@@ -291,12 +291,14 @@ def test_invalid_axis_parameters(cls: type, field: str, value: object, match: st
 
 def test_invalid_vestibular6_and_names() -> None:
     tc = vestibular6_preset("telban-cardullo")
-    with pytest.raises(ModelError, match="field 'yaw' must be a CanalParams, got OtolithParams"):
+    with pytest.raises(ModelError, match="field 'yaw' must be CanalParams, got OtolithParams"):
         dataclasses.replace(tc, yaw=tc.x)
-    with pytest.raises(ModelError, match="field 'z' must be a OtolithParams, got float"):
+    with pytest.raises(ModelError, match="field 'z' must be OtolithParams, got float"):
         dataclasses.replace(tc, z=1.0)
     with pytest.raises(ModelError, match=r"unknown plane 'roll'.*did you mean 'roll-sway'"):
         tc.plane_state_space("roll")
+    with pytest.raises(ModelError, match="needs s != 0"):
+        tc.transfer_matrix(0.0)
     with pytest.raises(ModelError, match="head_offset must be finite"):
         tc.plane_state_space("pitch-surge", math.nan)
     with pytest.raises(ModelError, match="did you mean 'reid-nahon'"):
