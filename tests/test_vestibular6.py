@@ -233,9 +233,8 @@ def test_active_channel_restriction(active: tuple[str, ...], outputs: tuple[str,
 def test_invalid_active(active: object, match: str) -> None:
     with pytest.raises(ModelError, match=match):
         mixed_model().state_space(0.0, active)  # type: ignore[arg-type]
-    if active != "a_x":
-        with pytest.raises(ModelError, match=match):
-            layout(active)  # type: ignore[arg-type]
+    with pytest.raises(ModelError, match=match):
+        layout(active)  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------- presets and validation
