@@ -40,6 +40,14 @@ ignores infinite bounds. Then, with ``J`` the cost of the problem:
   the second from the input box (when the input limit is finite); a
   coordinate with neither gives no bound (``-inf``) unless ``r_j = 0``.
 
+A receding-horizon window (:meth:`qpwash.problem.WashoutProblem.window`)
+starts from a vestibular error state and a platform state, which enter ``J``
+and the limited quantities; its terminal condition adds one more sample of
+rows, the platform state after the last input: ``theta`` and ``d`` inside
+their limits and ``v`` equal to 0 (an equality row: its multiplier is free,
+its complementarity is ``-lambda (y - 0)``). Complementarity in general is
+``sum lambda^+ (hi - y) + lambda^- (y - lo)``.
+
 A run **passes** a profile with tolerance ``eps`` when ``excess_rel``,
 ``stationarity_rel`` and ``gap_rel`` are all at most ``eps``. A run without
 multipliers can only be judged on its excess and on its cost against the
@@ -57,9 +65,9 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .problem import WashoutProblem
-from .simulator import LIMIT_NAMES, platform_states
+from .simulator import platform_states
 
-__all__ = ["Certificate", "certify", "cost_and_gradient", "limit_adjoint", "limit_quantities"]
+__all__ = ["Certificate", "certify", "cost_and_gradient", "limit_adjoint", "limit_bounds", "limit_quantities"]
 
 FloatArray = NDArray[np.float64]
 
@@ -248,15 +256,19 @@ def _limit_adjoint(lam, dt, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _complementarity(lam, y, lim):  # pragma: no cover - compiled
-    """``sum |lam| lim - lam y`` over the finite limits, compensated."""
+def _complementarity(lam, y, lo, hi):  # pragma: no cover - compiled
+    """``sum lam^+ (hi - y) + lam^- (y - lo)`` (multipliers of infinite bounds are 0), compensated."""
     s = 0.0
     c = 0.0
     for k in range(lam.shape[0]):
         for i in range(lam.shape[1]):
-            if lam[k, i] != 0.0:
-                s, c = _two_sum(s, c, abs(lam[k, i]) * lim[i])
-                s, c = _two_sum(s, c, -lam[k, i] * y[k, i])
+            x = lam[k, i]
+            if x > 0.0:
+                s, c = _two_sum(s, c, x * hi[k, i])
+                s, c = _two_sum(s, c, -x * y[k, i])
+            elif x < 0.0:
+                s, c = _two_sum(s, c, -x * y[k, i])
+                s, c = _two_sum(s, c, x * lo[k, i])
     return s + c
 
 
@@ -276,6 +288,8 @@ def cost_and_gradient(
     m = problem.model
     A, B, C, D = (np.ascontiguousarray(x, dtype=float) for x in (m.A, m.B, m.C, m.D))
     u = np.ascontiguousarray(u, dtype=float)
+    if x0 is None:
+        x0 = problem.x0
     x0 = np.zeros(A.shape[0]) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     q2 = 2.0 * np.asarray(problem.Q, dtype=float)
     e = np.empty((u.shape[0], C.shape[0]))
@@ -293,16 +307,41 @@ def cost_and_gradient(
 
 
 def limit_quantities(problem: WashoutProblem, u: FloatArray) -> FloatArray:
-    """The limited quantities ``y`` (N+1, 5) in :data:`~qpwash.simulator.LIMIT_NAMES` order."""
-    theta, v, d = platform_states(u, problem.dt)
-    return np.column_stack([u[:, 0], u[:, 1], theta, v, d])
+    """The limited quantities ``y`` in :data:`~qpwash.simulator.LIMIT_NAMES` order.
+
+    Shape (N+1, 5); with a terminal condition one more row, the platform state
+    after the last input (its input columns 0). The platform starts at ``p0``.
+    """
+    u = np.asarray(u, dtype=float)
+    rows = problem.n + int(problem.terminal)
+    padded = np.zeros((rows, 2))
+    padded[: problem.n] = u
+    theta, v, d = platform_states(padded, problem.dt)
+    y = np.column_stack([padded[:, 0], padded[:, 1], theta, v, d])
+    if problem.p0 is not None:
+        y[:, 2:] += problem.platform_offsets()[:rows]
+    return y
+
+
+def limit_bounds(problem: WashoutProblem) -> tuple[FloatArray, FloatArray]:
+    """Lower and upper bounds of the rows of :func:`limit_quantities` (``+-inf``: no row)."""
+    lim = problem.limit_vector()
+    rows = problem.n + int(problem.terminal)
+    hi = np.tile(lim, (rows, 1))
+    if problem.terminal:
+        hi[-1, :2] = np.inf  # no input after the last one
+        hi[-1, 3] = 0.0  # v = 0: an equality
+    lo = -hi
+    if problem.terminal:
+        lo[-1, 3] = 0.0
+    return lo, hi
 
 
 def limit_adjoint(problem: WashoutProblem, lam: FloatArray) -> FloatArray:
-    """``C^T lambda`` (N+1, 2) for multipliers ``lambda`` (N+1, 5) on the limit rows."""
+    """``C^T lambda`` (N+1, 2) for multipliers on the limit rows (one more row with a terminal condition)."""
     out = np.empty((lam.shape[0], 2))
     _limit_adjoint(np.ascontiguousarray(lam, dtype=float), float(problem.dt), out)
-    return out
+    return out[: problem.n]
 
 
 def certify(
@@ -330,20 +369,22 @@ def certify(
     if u.shape != problem.u_a.shape:
         raise ValueError(f"u must have shape {problem.u_a.shape}, got {u.shape}")
     lim = problem.limit_vector()
-    finite = np.isfinite(lim)
     y = limit_quantities(problem, u)
+    lo, hi = limit_bounds(problem)
     if excess_rel is None:
-        excess = np.max(np.abs(y), axis=0) - lim
-        excess_rel = float(max(0.0, *(excess[i] / lim[i] for i in range(len(lim)) if finite[i])))
+        units = np.where(np.isfinite(lim), lim, 1.0)
+        over = np.maximum(np.where(np.isfinite(hi), y - hi, 0.0), np.where(np.isfinite(lo), lo - y, 0.0))
+        excess_rel = float(max(0.0, float(np.max(over / units, initial=0.0))))
     cost, grad, t_sens, t_ride = cost_and_gradient(problem, u)
     if lam is None:
         return Certificate(cost=cost, excess_rel=excess_rel, has_multipliers=False)
     lam = np.array(lam, dtype=float)
-    if lam.shape != (problem.n, len(LIMIT_NAMES)):
-        raise ValueError(f"multipliers must have shape {(problem.n, len(LIMIT_NAMES))}, got {lam.shape}")
+    if lam.shape != y.shape:
+        raise ValueError(f"multipliers must have shape {y.shape}, got {lam.shape}")
     if not np.all(np.isfinite(lam)):
         return Certificate(cost=cost, excess_rel=excess_rel, has_multipliers=True)
-    lam[:, ~finite] = 0.0  # infinite limits are ignored, as qpsolvers does
+    lam[~np.isfinite(hi) & (lam > 0)] = 0.0  # infinite limits are ignored, as qpsolvers does
+    lam[~np.isfinite(lo) & (lam < 0)] = 0.0
     ct_lam = limit_adjoint(problem, lam)
     R = np.asarray(problem.R, dtype=float)
     scale = max(
@@ -356,7 +397,8 @@ def certify(
     r = grad + ct_lam
     del grad, ct_lam
     stationarity = float(np.max(np.abs(r), initial=0.0))
-    compl = float(_complementarity(lam, y, np.where(finite, lim, 0.0)))
+    finite_lo = np.where(np.isfinite(lo), lo, 0.0)
+    compl = float(_complementarity(lam, y, finite_lo, np.where(np.isfinite(hi), hi, 0.0)))
     gap = abs(compl + float(np.sum(r * u)))
     lower = cost - compl - _residual_slack(r, u, R, lim[:2])
     denominator = max(1.0, abs(cost))
@@ -365,7 +407,7 @@ def certify(
         excess_rel=excess_rel,
         has_multipliers=True,
         stationarity=stationarity,
-        stationarity_rel=stationarity / scale,
+        stationarity_rel=float(stationarity / scale),
         complementarity=compl,
         gap=gap,
         gap_rel=gap / denominator,

@@ -183,6 +183,11 @@ def solve(
 
     t0 = time.perf_counter()
     problem = scenario if isinstance(scenario, WashoutProblem) else build_problem(scenario)
+    if not problem.at_rest:
+        raise ValueError(
+            "solve() judges a whole ride from rest; a receding-horizon window (initial state or terminal "
+            "condition) is judged by qpwash.certificate.certify, see qpwash.mpc"
+        )
     qp = build_form(problem, kind.split("-")[0], dense=kind == "condensed-dense")
     build_time = time.perf_counter() - t0
     n_var, n_con, nnz = problem_size(qp)

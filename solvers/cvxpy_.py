@@ -71,9 +71,10 @@ def _make_solve(solver: str) -> Any:
 
         t0 = time.perf_counter()
         if form.form == "lifted":
-            P, q, A, b, G, h = form.P, form.q, form.A, form.b, None, None
+            P, q, A, b, G, h = form.P, form.q, form.A, form.b, form.G, form.h
         elif form.form == "condensed":
-            P, q, A, b, G, h = sp.csc_matrix(form.H), form.c, None, None, sp.csc_matrix(form.G), form.h
+            A_eq = None if form.A_eq is None else sp.csc_matrix(form.A_eq)
+            P, q, A, b, G, h = sp.csc_matrix(form.H), form.c, A_eq, form.b_eq, sp.csc_matrix(form.G), form.h
         else:
             raise ValueError(f"cvxpy backends do not take the {form.form!r} form")
         n = form.n_var

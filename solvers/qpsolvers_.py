@@ -118,15 +118,17 @@ def _problem(solver: str, form: Any, dense: bool) -> Any:
         return sp.csc_matrix(M)
 
     if form.form == "condensed":
-        return qpsolvers.Problem(mat(form.H), form.c, mat(form.G), form.h, lb=form.lb, ub=form.ub)
+        return qpsolvers.Problem(
+            mat(form.H), form.c, mat(form.G), form.h, mat(form.A_eq), form.b_eq, lb=form.lb, ub=form.ub
+        )
     if form.form == "lifted":
         lb, ub = form.lb, form.ub
-        return qpsolvers.Problem(mat(form.P), form.q, None, None, mat(form.A), form.b, lb=lb, ub=ub)
+        return qpsolvers.Problem(mat(form.P), form.q, mat(form.G), form.h, mat(form.A), form.b, lb=lb, ub=ub)
     raise ValueError(f"qpsolvers backends do not take the {form.form!r} form")
 
 
 def _make_solve(solver: str, extra: dict[str, Any] | None = None) -> Any:
-    def solve(form: Any, profile: AccuracyProfile) -> BackendResult:
+    def solve(form: Any, profile: AccuracyProfile, initvals: Any = None) -> BackendResult:
         import qpsolvers
 
         dense = solver in _DENSE_ONLY or (form.form == "condensed" and getattr(form, "dense", False))
@@ -140,7 +142,9 @@ def _make_solve(solver: str, extra: dict[str, Any] | None = None) -> Any:
         t1 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            solution = qpsolvers.solve_problem(problem, solver=solver, verbose=False, **options)
+            solution = qpsolvers.solve_problem(
+                problem, solver=solver, initvals=initvals, verbose=False, **options
+            )
         elapsed = time.perf_counter() - t1
         native, iterations = _native_status(solver, solution)
         status = _map_status(native, bool(solution.found))

@@ -47,7 +47,9 @@ def _dense_qp(n: int, seed: int, g: float = INF) -> _DenseQP:
 
 
 def test_unlimited_ride_reaches_the_unconstrained_optimum() -> None:
-    scenario = make_scenario(simulator=UNLIMITED, trajectory={"builtin": "random", "duration": 4.0, "seed": 1})
+    scenario = make_scenario(
+        simulator=UNLIMITED, trajectory={"builtin": "random", "duration": 4.0, "seed": 1}
+    )
     reference = solve(scenario, "piqp", "lifted", "high")
     outcome = solve(scenario, "paper-cg", "operator", "high")
     assert reference.status is Status.OPTIMAL and reference.trajectory is not None
@@ -101,7 +103,9 @@ def test_unconstrained_minimiser_outside_the_limits_stops_as_converged() -> None
 
 def test_breakdown_returns_the_iterate_without_nan() -> None:
     n = 5
-    qp = _DenseQP(aslinearoperator(np.zeros((n, n))), aslinearoperator(np.eye(n)), np.ones(n), np.full(n, INF))
+    qp = _DenseQP(
+        aslinearoperator(np.zeros((n, n))), aslinearoperator(np.eye(n)), np.ones(n), np.full(n, INF)
+    )
     result = paper_cg(qp)
     assert result.status == "breakdown"
     assert np.all(np.isfinite(result.x)) and result.iterations == 0

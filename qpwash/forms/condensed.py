@@ -73,7 +73,17 @@ class CondensedQP:
         The non-box rows of ``F`` with a finite limit and a nonzero row,
         i.e. what a solver needs besides ``lb <= x <= ub``.
     g_rows
-        Which of the 6 (N+1) non-box rows of ``F`` the rows of ``G`` are.
+        Which of the non-box rows the rows of ``G`` are: the 6 (N+1) rows of
+        ``F[4n:]``, then, with a terminal condition, ``theta`` and ``d`` after
+        the last input (upper, lower, upper, lower: indices 6n .. 6n + 3).
+    A_eq, b_eq
+        With a terminal condition, the row ``v(after the last input) = 0``
+        (``None`` otherwise).
+
+    A window that starts from a vestibular error state ``x0`` has the free
+    response ``f = C A^k x0`` in its error, ``e = K (u - u_a) + f``, so ``c``
+    and the constant change; a platform state ``p0`` shifts the limits of the
+    rows of ``M`` and ``L`` by its free motion (``G`` is the same, ``h`` not).
     """
 
     H: Matrix
@@ -91,6 +101,8 @@ class CondensedQP:
     n_samples: int
     dense: bool
     g_rows: NDArray[np.int64]
+    A_eq: Matrix | None = None
+    b_eq: NDArray[np.float64] | None = None
 
     form = "condensed"
 
@@ -115,17 +127,31 @@ class CondensedQP:
         self, y: NDArray[np.float64] | None, z: NDArray[np.float64] | None, z_box: NDArray[np.float64] | None
     ) -> NDArray[np.float64] | None:
         """Signed multipliers (N+1, 5) on the physical limit rows, or ``None`` without multipliers."""
-        if z_box is None or (z is None and self.g_rows.size):
+        if z_box is None or (z is None and self.g_rows.size) or (y is None and self.A_eq is not None):
             return None
-        z6 = np.zeros(6 * self.n_samples)
+        n = self.n_samples
+        terminal = self.A_eq is not None
+        zall = np.zeros(6 * n + (4 if terminal else 0))
         if z is not None:
-            z6[self.g_rows] = z
-        return from_rows(z6, z_box, self.n_samples)
+            zall[self.g_rows] = z
+        lam = from_rows(zall[: 6 * n], z_box, n)
+        if not terminal:
+            return lam
+        last = np.zeros((1, 5))
+        last[0, 2] = zall[6 * n] - zall[6 * n + 1]
+        last[0, 3] = float(np.asarray(y)[0])
+        last[0, 4] = zall[6 * n + 2] - zall[6 * n + 3]
+        return np.vstack([lam, last])
 
     def form_multipliers(self, lam: NDArray[np.float64]) -> dict[str, NDArray[np.float64] | None]:
         """The form's ``y, z, z_box`` for signed limit multipliers (the inverse map)."""
-        z6, z_box = to_rows(lam)
-        return {"y": None, "z": z6[self.g_rows], "z_box": z_box}
+        n = self.n_samples
+        z6, z_box = to_rows(lam[:n])
+        if self.A_eq is None:
+            return {"y": None, "z": z6[self.g_rows], "z_box": z_box}
+        t = lam[n]
+        z4 = np.array([max(t[2], 0.0), max(-t[2], 0.0), max(t[4], 0.0), max(-t[4], 0.0)])
+        return {"y": np.array([t[3]]), "z": np.concatenate([z6, z4])[self.g_rows], "z_box": z_box}
 
 
 def condensed_form(problem: WashoutProblem, *, dense: bool = False) -> CondensedQP:
@@ -146,6 +172,11 @@ def condensed_form(problem: WashoutProblem, *, dense: bool = False) -> Condensed
     KQKua = KQK @ ua
     c = -2.0 * KQKua
     constant = float(ua @ KQKua)
+    if problem.x0 is not None:  # e = K (u - u_a) + f, f the free response of x0
+        f = problem.free_response().reshape(-1)
+        KtQf = K.T @ (Qe * f)
+        c += 2.0 * KtQf
+        constant += float(f @ (Qe * f)) - 2.0 * float(ua @ KtQf)
 
     M1 = kinematic_M(n, dt)
     L1 = kinematic_L(n, dt)
@@ -161,7 +192,26 @@ def condensed_form(problem: WashoutProblem, *, dense: bool = False) -> Condensed
     g = np.concatenate([g1, g1, g2, g2, g3, g3])
 
     rest = F[4 * n :]
-    h_rest = g[4 * n :]
+    h_rest = g[4 * n :].copy()
+    if problem.p0 is not None:  # the platform's free motion from p0 shifts the limits
+        off = problem.platform_offsets()[:n]
+        shift = np.concatenate([off[:, :2].reshape(-1), off[:, :2].reshape(-1) * -1, off[:, 2], -off[:, 2]])
+        h_rest -= shift
+    A_eq = b_eq = None
+    if problem.terminal:
+        end = problem.platform_offsets()[n]
+        r_theta = np.zeros(2 * n)
+        r_theta[0::2] = dt
+        r_v = np.zeros(2 * n)
+        r_v[1::2] = dt
+        r_d = np.zeros(2 * n)
+        r_d[1::2] = 0.5 * dt**2 * (2 * (n - np.arange(n)) - 1)
+        rest = sp.vstack([rest, sp.csr_matrix(np.vstack([r_theta, -r_theta, r_d, -r_d]))], format="csr")
+        h_rest = np.concatenate(
+            [h_rest, [lim[2] - end[0], lim[2] + end[0], lim[4] - end[2], lim[4] + end[2]]]
+        )
+        A_eq = r_v[None, :] if dense else sp.csc_matrix(r_v[None, :])
+        b_eq = np.array([-end[1]])
     keep = np.isfinite(h_rest) & (np.diff(rest.indptr) > 0)
     G_sparse = rest[np.flatnonzero(keep)]
     G: Matrix = G_sparse.toarray() if dense else G_sparse.tocsc()
@@ -181,4 +231,6 @@ def condensed_form(problem: WashoutProblem, *, dense: bool = False) -> Condensed
         n_samples=n,
         dense=dense,
         g_rows=np.flatnonzero(keep).astype(np.int64),
+        A_eq=A_eq,
+        b_eq=b_eq,
     )

@@ -37,7 +37,12 @@ _LIMIT_COLUMNS = [11, 12, 8, 9, 10]
 
 @dataclass(frozen=True, eq=False)
 class LiftedQP:
-    """The lifted washout QP ``min 1/2 x'Px + q'x  s.t.  Ax = b, lb <= x <= ub``."""
+    """The lifted washout QP ``min 1/2 x'Px + q'x  s.t.  Ax = b, Gx <= h, lb <= x <= ub``.
+
+    ``G`` and ``h`` exist only with a terminal condition (``theta`` and ``d``
+    after the last input inside their limits; ``v = 0`` there is the last row
+    of ``A``). A window's initial states are the first rows of ``b``.
+    """
 
     P: sp.csc_matrix
     q: NDArray[np.float64]
@@ -47,6 +52,10 @@ class LiftedQP:
     lb: NDArray[np.float64]
     ub: NDArray[np.float64]
     n_samples: int
+    problem: WashoutProblem | None = None
+    G: sp.csc_matrix | None = None
+    h: NDArray[np.float64] | None = None
+    g_rows: NDArray[np.int64] | None = None
 
     form = "lifted"
 
@@ -72,16 +81,49 @@ class LiftedQP:
         eliminated: the bounds on ``theta, v, d`` are the rows ``M u``,
         ``L u`` of the condensed form, with the same multipliers.
         """
-        if z_box is None:
+        if z_box is None or (self.G is not None and (z is None or y is None)):
             return None
         stage = np.asarray(z_box, dtype=float).reshape(self.n_samples, STAGE_SIZE)
-        return np.ascontiguousarray(stage[:, _LIMIT_COLUMNS])
+        lam = np.ascontiguousarray(stage[:, _LIMIT_COLUMNS])
+        if self.G is None:
+            return lam
+        assert self.g_rows is not None and z is not None and y is not None
+        z4 = np.zeros(4)
+        z4[self.g_rows] = z
+        last = np.array([[0.0, 0.0, z4[0] - z4[1], float(np.asarray(y)[-1]), z4[2] - z4[3]]])
+        return np.vstack([lam, last])
 
     def form_multipliers(self, lam: NDArray[np.float64]) -> dict[str, NDArray[np.float64] | None]:
         """The form's ``y, z, z_box`` for signed limit multipliers (``y`` not rebuilt: ``None``)."""
-        z_box = np.zeros((self.n_samples, STAGE_SIZE))
-        z_box[:, _LIMIT_COLUMNS] = lam
-        return {"y": None, "z": None, "z_box": z_box.reshape(-1)}
+        n = self.n_samples
+        z_box = np.zeros((n, STAGE_SIZE))
+        z_box[:, _LIMIT_COLUMNS] = lam[:n]
+        if self.G is None:
+            return {"y": None, "z": None, "z_box": z_box.reshape(-1)}
+        assert self.g_rows is not None
+        t = lam[n]
+        z4 = np.array([max(t[2], 0.0), max(-t[2], 0.0), max(t[4], 0.0), max(-t[4], 0.0)])
+        y = np.zeros(self.A.shape[0])
+        y[-1] = t[3]
+        return {"y": y, "z": z4[self.g_rows], "z_box": z_box.reshape(-1)}
+
+    def from_inputs(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The stage vector of the input ``u`` (N+1, 2), its states simulated from the problem's start."""
+        if self.problem is None:
+            raise ValueError("this lifted form does not know its problem")
+        p = self.problem
+        u = np.asarray(u, dtype=float)
+        A, B, dt = p.model.A, p.model.B, p.dt
+        stage = np.zeros((self.n_samples, STAGE_SIZE))
+        x = np.zeros(A.shape[0]) if p.x0 is None else p.x0.copy()
+        theta, v, d = p.start
+        for k in range(self.n_samples):
+            stage[k, :8] = x
+            stage[k, 8:N_STATES] = (theta, v, d)
+            stage[k, N_STATES:] = u[k]
+            x = A @ x + B @ (u[k] - p.u_a[k])
+            theta, v, d = theta + dt * u[k, 0], v + dt * u[k, 1], d + dt * v + 0.5 * dt * dt * u[k, 1]
+        return stage.reshape(-1)
 
 
 def lifted_form(problem: WashoutProblem) -> LiftedQP:
@@ -116,7 +158,43 @@ def lifted_form(problem: WashoutProblem) -> LiftedQP:
     A.eliminate_zeros()
     b = np.zeros((n, N_STATES))
     b[1:, :8] = -(ua[:-1] @ Bd.T)
+    if problem.x0 is not None:
+        b[0, :8] = problem.x0
+    b[0, 8:] = problem.start
+    b_vec = b.reshape(-1)
     lim = problem.limit_vector()  # theta_dot, a_x, theta, v, d
     stage_ub = np.concatenate([np.full(8, np.inf), lim[[2, 3, 4]], lim[[0, 1]]])
     ub = np.tile(stage_ub, n)
-    return LiftedQP(P=P, q=q, constant=constant, A=A, b=b.reshape(-1), lb=-ub, ub=ub.copy(), n_samples=n)
+    lb = -ub
+    if problem.p0 is not None:  # the first stage's platform states are fixed by b: no bound there
+        ub[8:N_STATES] = np.inf
+        lb[8:N_STATES] = -np.inf
+    G = h = g_rows = None
+    if problem.terminal:
+        last = (n - 1) * STAGE_SIZE
+        v_row = sp.csr_matrix(([1.0, dt], ([0, 0], [last + 9, last + 12])), shape=(1, STAGE_SIZE * n))
+        A = sp.vstack([A, v_row], format="csc")
+        b_vec = np.concatenate([b_vec, [0.0]])
+        theta_row = np.zeros(STAGE_SIZE * n)
+        theta_row[[last + 8, last + 11]] = [1.0, dt]
+        d_row = np.zeros(STAGE_SIZE * n)
+        d_row[[last + 10, last + 9, last + 12]] = [1.0, dt, 0.5 * dt**2]
+        rows = np.vstack([theta_row, -theta_row, d_row, -d_row])
+        h_all = np.array([lim[2], lim[2], lim[4], lim[4]])
+        g_rows = np.flatnonzero(np.isfinite(h_all)).astype(np.int64)
+        G = sp.csc_matrix(rows[g_rows])
+        h = h_all[g_rows]
+    return LiftedQP(
+        P=P,
+        q=q,
+        constant=constant,
+        A=A,
+        b=b_vec,
+        lb=lb,
+        ub=ub,
+        n_samples=n,
+        problem=problem,
+        G=G,
+        h=h,
+        g_rows=g_rows,
+    )

@@ -246,7 +246,24 @@ class OperatorQP:
 
 
 def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> OperatorQP:
-    """Build the matrix-free QP in O(N log N) time and O(N) memory."""
+    """Build the matrix-free QP in O(N log N) time and O(N) memory.
+
+    A window with an initial vestibular error state is accepted (its free
+    response enters ``c``); an initial platform state or a terminal condition
+    is not (the matrix-free solvers start the platform at rest).
+
+    Raises
+    ------
+    FormError
+        For a problem with ``p0`` or a terminal condition.
+    """
+    if problem.p0 is not None or problem.terminal:
+        from ..errors import FormError
+
+        raise FormError(
+            "the operator form starts the platform at rest with no terminal condition; "
+            "a receding-horizon window needs the condensed or the lifted form"
+        )
     n, dt = problem.n, problem.dt
     model = problem.model
     T = ToeplitzFFT(model.markov_parameters(n), workers=workers)
@@ -269,6 +286,8 @@ def operator_form(problem: WashoutProblem, *, workers: int | None = None) -> Ope
     H = LinearOperator((size, size), matvec=h_matvec, rmatvec=h_matvec, dtype=np.float64)
     ua = problem.u_a.reshape(-1)
     QKua = T.matvec(ua).reshape(n, 2)
+    if problem.x0 is not None:  # e = K (u - u_a) + f: the free response enters as -f
+        QKua -= problem.free_response()
     constant = float(np.sum(QKua**2 @ Q))
     QKua *= Q
     c = T.rmatvec(QKua.reshape(-1))

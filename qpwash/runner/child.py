@@ -29,7 +29,7 @@ from ..simulator import LIMIT_NAMES
 from ..solvers import get_backend, get_profile
 from .env import cpu_model, lifetime_peak_rss, process_memory, versions
 from .gridscenario import ScenarioRef, scenario_at
-from .jobs import Job, SolveJob, Table1Job, job_from_dict
+from .jobs import Job, MPCJob, SolveJob, Table1Job, job_from_dict
 from .plugins import load_plugins
 from .table1 import measure_table1
 
@@ -90,6 +90,50 @@ def solve_row(job: SolveJob) -> dict[str, Any]:
     return row
 
 
+def mpc_row(job: MPCJob) -> dict[str, Any]:
+    """Run one receding-horizon job in this process and return its row (with every step's latency)."""
+    import json as _json
+
+    from ..mpc import MPCSettings, run_mpc
+
+    scenario = scenario_at_job(job)
+    settings = MPCSettings(horizon_s=job.horizon_s, every=job.every, preview=job.preview)
+    result = run_mpc(scenario, job.solver, job.form, job.accuracy, settings)
+    summary = result.summary()
+    row: dict[str, Any] = {**job.identity(), "dt": job.dt}
+    for key in (
+        "window_samples",
+        "steps",
+        "fallbacks",
+        "infeasible_steps",
+        "warm_start_used",
+        "certified_steps",
+        "max_window_excess_rel",
+        "J_mpc",
+        "J_offline",
+        "offline_status",
+        "J_ratio",
+        "max_violation_rel",
+        "deadline_s",
+        "deadline_misses",
+        "deadline_miss_rate",
+    ):
+        row[key] = summary[key]
+    for which in ("solve", "step"):
+        for stat, value in summary[f"{which}_latency_s"].items():
+            row[f"{which}_latency_{stat}_s"] = value
+    row["iterations_median"] = summary["iterations"]["median"]
+    row["iterations_max"] = summary["iterations"]["max"]
+    row["status"] = "optimal" if result.fallbacks == 0 else "inaccurate"
+    row["step_statuses"] = _json.dumps(summary["step_statuses"])
+    row["step_latencies_s"] = _json.dumps([float(f"{t:.6g}") for t in result.step_time_s])
+    row["solve_latencies_s"] = _json.dumps([float(f"{t:.6g}") for t in result.solve_time_s])
+    row["solver_version"] = get_backend(job.solver).version
+    row["runner_event"] = ""
+    row["message"] = ""
+    return row
+
+
 def scenario_at_job(job: Job) -> Any:
     """The job's scenario with its ride rebuilt at the job's N."""
     ref = ScenarioRef(job.scenario, job.scenario_path, job.scenario_text, job.dt, job.csv_N)
@@ -99,6 +143,8 @@ def scenario_at_job(job: Job) -> Any:
 def run_job(job: Job) -> list[dict[str, Any]]:
     """Run ``job`` in this process; a Python exception becomes a failure row."""
     try:
+        if isinstance(job, MPCJob):
+            return [mpc_row(job)]
         if isinstance(job, SolveJob):
             return [solve_row(job)]
         if isinstance(job, Table1Job):

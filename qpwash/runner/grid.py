@@ -34,6 +34,12 @@ and not a run of their own. A block (or a ``[methods.*]`` table of Table 1)
 with neither ``durations_s`` nor ``N`` runs each scenario as written: the
 file unchanged, at its own ``duration / dt`` (or the length of its CSV ride).
 
+``kind = "mpc"`` runs the washout online (:mod:`qpwash.mpc`): a solvers grid
+whose runs are receding-horizon runs, with the extra keys ``horizons_s`` (a
+list of window lengths in seconds), ``every`` (the control period in samples,
+default 1) and ``preview`` (``"perfect"``, ``"hold"`` or both in a list). Each
+run records the closed-loop and offline costs and the per-step latencies.
+
 ``kind = "table1"`` measures the paper's Table 1 (see :mod:`qpwash.runner.table1`):
 
 .. code-block:: toml
@@ -64,7 +70,7 @@ from ..errors import QpwashError
 from ..solvers import get_backend, get_profile, resolve_form
 from .gridscenario import ScenarioRef, read_scenario, scenario_at, sizes
 from .gridvalues import GridError, check_keys, fail, integer, nonempty_list, positive, string
-from .jobs import Job, SolveJob, Table1Job
+from .jobs import Job, MPCJob, SolveJob, Table1Job
 from .plugins import load_plugins
 
 __all__ = [
@@ -78,14 +84,16 @@ __all__ = [
     "scenario_at",
 ]
 
-GRID_KINDS = ("solvers", "table1")
+GRID_KINDS = ("solvers", "table1", "mpc")
 TABLE1_METHODS = ("condensed-dense", "operator")
 """Methods of Table 1: the paper's Sec. 3.1 (dense H) and Sec. 3.2 (FFT operators)."""
 
 _LIMIT_KEYS = ("time_limit_s", "memory_limit_gb", "grace_s", "threads")
 _RUN_KEYS = ("scenarios", "durations_s", "N", "solvers", "accuracy", "repeats", *_LIMIT_KEYS)
+_MPC_KEYS = ("horizons_s", "every", "preview")
 _TOP_KEYS: dict[str, tuple[str, ...]] = {
     "solvers": ("kind", "name", "description", *_RUN_KEYS, "runs", "excluded"),
+    "mpc": ("kind", "name", "description", *_RUN_KEYS, *_MPC_KEYS, "runs", "excluded"),
     "table1": ("kind", "name", "description", "scenario", "repeats", "min_time_s", "methods", *_LIMIT_KEYS),
 }
 _DEFAULTS: dict[str, Any] = {
@@ -196,10 +204,33 @@ def _limits(block: Mapping[str, Any], where: str) -> tuple[float, float, float]:
 
 
 # ----------------------------------------------------------------- kinds
+def _mpc_settings(block: Mapping[str, Any], where: str) -> list[tuple[float, int, str]]:
+    """``(horizon_s, every, preview)`` of an mpc block, validated."""
+    from ..mpc import PREVIEWS
+
+    if "horizons_s" not in block:
+        raise fail(where, "an mpc grid needs 'horizons_s' (window lengths in s)")
+    horizons = [
+        positive(v, f"{where}: horizons_s[{i}]")
+        for i, v in enumerate(nonempty_list(block["horizons_s"], f"{where}: horizons_s"))
+    ]
+    every = integer(block.get("every", 1), f"{where}: every", 1)
+    previews = []
+    for i, v in enumerate(
+        nonempty_list(block.get("preview", "perfect"), f"{where}: preview", allow_scalar=True)
+    ):
+        text = string(v, f"{where}: preview[{i}]")
+        if text not in PREVIEWS:
+            raise fail(f"{where}: preview[{i}]", f"expected one of {', '.join(PREVIEWS)}, got {text!r}")
+        previews.append(text)
+    return [(h, every, p) for h in horizons for p in previews]
+
+
 def _solver_jobs(
-    data: Mapping[str, Any], base: Path, where: str
+    data: Mapping[str, Any], base: Path, where: str, mpc: bool = False
 ) -> tuple[list[Job], list[str], list[Exclusion]]:
-    defaults = {**_DEFAULTS, **{k: v for k, v in data.items() if k in _RUN_KEYS}}
+    run_keys = (*_RUN_KEYS, *_MPC_KEYS) if mpc else _RUN_KEYS
+    defaults = {**_DEFAULTS, **{k: v for k, v in data.items() if k in run_keys}}
     runs = data.get("runs")
     if runs is None:
         blocks = [(where, defaults)]
@@ -209,7 +240,7 @@ def _solver_jobs(
         blocks = []
         for i, run in enumerate(runs):
             here = f"{where}: runs[{i}]"
-            check_keys(run, (*_RUN_KEYS, "note"), here)
+            check_keys(run, (*run_keys, "note"), here)
             merged = {**defaults, **run}
             if "N" in run:
                 merged.pop("durations_s", None)
@@ -241,31 +272,44 @@ def _solver_jobs(
         repeats = integer(block["repeats"], f"{here}: repeats", 1)
         time_limit, memory_gb, grace = _limits(block, here)
         threads = _threads(block, here)
+        settings = _mpc_settings(block, here) if mpc else [None]
+        if mpc and any(form == "operator" for _, form in specs):
+            raise fail(here, "the operator form cannot solve a receding-horizon window (it starts at rest)")
         for ref in refs:
             for N in sizes(block, ref, here):
-                for solver, form in specs:
-                    for accuracy in accuracies:
-                        for repeat in range(repeats):
-                            job = SolveJob(
-                                scenario=ref.name,
-                                scenario_path=ref.path,
-                                scenario_text=ref.text,
-                                csv_N=ref.csv_N,
-                                dt=ref.dt,
-                                N=N,
-                                solver=solver,
-                                form=form,
-                                accuracy=accuracy,
-                                repeat=repeat,
-                                time_limit_s=time_limit,
-                                memory_limit_gb=memory_gb,
-                                grace_s=grace,
-                                threads=threads,
-                            )
-                            if job.key in seen:
-                                raise fail(here, f"run {job.key} is listed by two [[runs]] blocks")
-                            seen.add(job.key)
-                            jobs.append(job)
+                combinations = [
+                    (sf, st, a, r)
+                    for sf in specs
+                    for st in settings
+                    for a in accuracies
+                    for r in range(repeats)
+                ]
+                for (solver, form), setting, accuracy, repeat in combinations:
+                    fields: dict[str, Any] = dict(
+                        scenario=ref.name,
+                        scenario_path=ref.path,
+                        scenario_text=ref.text,
+                        csv_N=ref.csv_N,
+                        dt=ref.dt,
+                        N=N,
+                        solver=solver,
+                        form=form,
+                        accuracy=accuracy,
+                        repeat=repeat,
+                        time_limit_s=time_limit,
+                        memory_limit_gb=memory_gb,
+                        grace_s=grace,
+                        threads=threads,
+                    )
+                    job: Job = (
+                        MPCJob(**fields, horizon_s=setting[0], every=setting[1], preview=setting[2])
+                        if setting is not None
+                        else SolveJob(**fields)
+                    )
+                    if job.key in seen:
+                        raise fail(here, f"run {job.key} is listed by two [[runs]] blocks")
+                    seen.add(job.key)
+                    jobs.append(job)
     excluded = []
     raw = data.get("excluded", [])
     if not isinstance(raw, list) or not all(isinstance(e, Mapping) for e in raw):
@@ -359,5 +403,5 @@ def load_grid(path: str | Path) -> Grid:
     base = path.resolve().parent
     if kind == "table1":
         return Grid(str(path), name, description, kind, tuple(_table1_jobs(data, base, where)))
-    jobs, notes, excluded = _solver_jobs(data, base, where)
+    jobs, notes, excluded = _solver_jobs(data, base, where, mpc=kind == "mpc")
     return Grid(str(path), name, description, kind, tuple(jobs), tuple(notes), tuple(excluded))

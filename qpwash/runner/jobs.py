@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 from ..errors import InputError
 
-__all__ = ["Job", "SolveJob", "Table1Job", "job_from_dict"]
+__all__ = ["Job", "MPCJob", "SolveJob", "Table1Job", "job_from_dict"]
 
 
 @dataclass(frozen=True)
@@ -165,9 +165,51 @@ class Table1Job(_JobBase):
         return {"scenario": self.scenario, "method": self.method, "N": self.N, "repeat": self.repeat}
 
 
-Job = SolveJob | Table1Job
+@dataclass(frozen=True)
+class MPCJob(SolveJob):
+    """One receding-horizon run (:func:`qpwash.mpc.run_mpc`) of a scenario by one backend.
 
-_KINDS: dict[str, type[SolveJob] | type[Table1Job]] = {"solve": SolveJob, "table1": Table1Job}
+    Parameters
+    ----------
+    horizon_s
+        Window length [s].
+    every
+        Control period in samples.
+    preview
+        ``perfect`` or ``hold``.
+    """
+
+    horizon_s: float = 1.0
+    every: int = 1
+    preview: str = "perfect"
+
+    kind: ClassVar[str] = "mpc"
+
+    @property
+    def key(self) -> str:
+        """``mpc|scenario|N=..|solver|form|accuracy|H=..|K=..|preview|repeat``."""
+        return (
+            f"mpc|{self.scenario}|N={self.N}|{self.solver}|{self.form}|{self.accuracy}"
+            f"|H={self.horizon_s:g}|K={self.every}|{self.preview}|{self.repeat}"
+        )
+
+    def identity(self) -> dict[str, Any]:
+        """The solve identity plus ``horizon_s, every, preview``."""
+        return {
+            **super().identity(),
+            "horizon_s": self.horizon_s,
+            "every": self.every,
+            "preview": self.preview,
+        }
+
+
+Job = SolveJob | Table1Job | MPCJob
+
+_KINDS: dict[str, type[SolveJob] | type[Table1Job] | type[MPCJob]] = {
+    "solve": SolveJob,
+    "table1": Table1Job,
+    "mpc": MPCJob,
+}
 
 
 def job_from_dict(data: dict[str, Any]) -> Job:

@@ -507,4 +507,8 @@ def write_report(directory: str | Path) -> Path:
         from .report_table1 import write_table1_report
 
         return write_table1_report(directory, frame)
+    if table_kind(frame) == "mpc":
+        from .report_mpc import write_mpc_report
+
+        return write_mpc_report(directory, frame)
     return write_solver_report(directory, frame)

@@ -47,6 +47,7 @@ from ..simulator import LIMIT_NAMES
 from ..solvers import PROFILES
 
 __all__ = [
+    "MPC_COLUMNS",
     "SOLVE_COLUMNS",
     "TABLE1_COLUMNS",
     "assemble",
@@ -200,6 +201,96 @@ _NUMERIC_TABLE1 = (
 )
 
 
+MPC_COLUMNS: tuple[str, ...] = (
+    "grid",
+    "scenario",
+    "N",
+    "dt",
+    "solver",
+    "form",
+    "accuracy",
+    "horizon_s",
+    "every",
+    "preview",
+    "repeat",
+    "status",
+    "runner_event",
+    "window_samples",
+    "steps",
+    "fallbacks",
+    "infeasible_steps",
+    "warm_start_used",
+    "certified_steps",
+    "J_mpc",
+    "J_offline",
+    "offline_status",
+    "J_ratio",
+    "max_violation_rel",
+    "max_window_excess_rel",
+    "deadline_s",
+    "deadline_misses",
+    "deadline_miss_rate",
+    "solve_latency_median_s",
+    "solve_latency_p95_s",
+    "solve_latency_p99_s",
+    "solve_latency_max_s",
+    "step_latency_median_s",
+    "step_latency_p95_s",
+    "step_latency_p99_s",
+    "step_latency_max_s",
+    "iterations_median",
+    "iterations_max",
+    "step_statuses",
+    "step_latencies_s",
+    "solve_latencies_s",
+    "wall_time_s",
+    "peak_rss_mb",
+    "baseline_rss_mb",
+    "solver_version",
+    *_RUN_INFO,
+    "message",
+)
+"""Columns of an mpc grid's table (the per-step latencies as JSON lists), in order."""
+
+_NUMERIC_MPC = (
+    "N",
+    "dt",
+    "horizon_s",
+    "every",
+    "repeat",
+    "window_samples",
+    "steps",
+    "fallbacks",
+    "infeasible_steps",
+    "warm_start_used",
+    "certified_steps",
+    "J_mpc",
+    "J_offline",
+    "J_ratio",
+    "max_violation_rel",
+    "max_window_excess_rel",
+    "deadline_s",
+    "deadline_misses",
+    "deadline_miss_rate",
+    "solve_latency_median_s",
+    "solve_latency_p95_s",
+    "solve_latency_p99_s",
+    "solve_latency_max_s",
+    "step_latency_median_s",
+    "step_latency_p95_s",
+    "step_latency_p99_s",
+    "step_latency_max_s",
+    "iterations_median",
+    "iterations_max",
+    "wall_time_s",
+    "peak_rss_mb",
+    "baseline_rss_mb",
+    "time_limit_s",
+    "memory_limit_gb",
+    "threads",
+)
+
+
 def _frame(rows: Sequence[dict[str, Any]], columns: Sequence[str], numeric: Sequence[str]) -> pd.DataFrame:
     frame = pd.DataFrame.from_records(list(rows))
     for column in columns:
@@ -276,7 +367,11 @@ def assemble(rows: Sequence[dict[str, Any]], kind: str) -> pd.DataFrame:
         return _solve_table(rows)
     if kind == "table1":
         return _table1_table(rows)
-    raise InputError(f"unknown table kind {kind!r}; expected 'solvers' or 'table1'")
+    if kind == "mpc":
+        frame = _frame(rows, MPC_COLUMNS, _NUMERIC_MPC)
+        frame = frame.sort_values(["scenario", "N", "solver", "form", "horizon_s", "preview", "repeat"])
+        return frame[list(MPC_COLUMNS)].reset_index(drop=True)
+    raise InputError(f"unknown table kind {kind!r}; expected 'solvers', 'table1' or 'mpc'")
 
 
 def write_results(frame: pd.DataFrame, directory: str | Path) -> tuple[Path, Path]:
@@ -289,8 +384,10 @@ def write_results(frame: pd.DataFrame, directory: str | Path) -> tuple[Path, Pat
 
 
 def table_kind(frame: pd.DataFrame) -> str:
-    """``table1`` when the table has Table 1 columns, else ``solvers``."""
-    return "table1" if "method" in frame.columns and "step" in frame.columns else "solvers"
+    """``table1`` or ``mpc`` when the table has their columns, else ``solvers``."""
+    if "method" in frame.columns and "step" in frame.columns:
+        return "table1"
+    return "mpc" if "horizon_s" in frame.columns else "solvers"
 
 
 def load_results(directory: str | Path) -> pd.DataFrame:
@@ -323,7 +420,7 @@ def load_results(directory: str | Path) -> pd.DataFrame:
         return frame
     rows = Journal(directory).rows()
     if rows:
-        kind = "table1" if "method" in rows[0] else "solvers"
+        kind = "table1" if "method" in rows[0] else "mpc" if "horizon_s" in rows[0] else "solvers"
         return assemble(rows, kind)
     if not directory.is_dir():
         raise InputError(f"{directory}: results directory not found")

@@ -1,0 +1,99 @@
+"""Subcommand ``qpwash mpc``: the washout over a receding horizon, with per-step latencies."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from .cli import EXIT_FAILED, UsageError, check_output_folder, created_note, write_atomic, write_json
+
+__all__ = ["register"]
+
+
+def _cmd_mpc(args: argparse.Namespace) -> int:
+    import numpy as np
+    import pandas as pd
+
+    from .mpc import MPCSettings, run_mpc
+    from .scenario import load_scenario
+    from .solvers import get_backend, get_profile, preferred_form, resolve_form
+    from .trajectory import CSV_COLUMNS
+
+    out_csv = Path(args.output)
+    if out_csv.suffix.lower() != ".csv":
+        raise UsageError(f"-o/--output must end in .csv, got {str(out_csv)!r}")
+    if out_csv.is_dir():
+        raise UsageError(f"-o/--output {str(out_csv)!r} is a directory")
+    settings = MPCSettings(horizon_s=args.horizon, every=args.every, preview=args.preview)
+    backend = get_backend(args.solver)
+    form = resolve_form(backend, preferred_form(backend) if args.form is None else args.form)
+    if form == "operator":
+        raise UsageError(
+            f"--solver {args.solver}: the operator form starts the platform at rest, so it cannot solve a "
+            "receding-horizon window; use a backend that takes the condensed or the lifted form"
+        )
+    get_profile(args.accuracy)
+    scenario = load_scenario(args.scenario)
+    created = check_output_folder(out_csv.parent, "-o/--output")
+    result = run_mpc(scenario, args.solver, form, args.accuracy, settings, offline=not args.no_offline)
+    summary = result.summary()
+    summary["scenario"] = str(args.scenario)
+    traj = result.trajectory
+    frame = pd.DataFrame({name: np.asarray(col) for name, col in traj.columns().items()})[list(CSV_COLUMNS)]
+    write_atomic(out_csv, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.15g"))
+    out_json = out_csv.with_suffix(".json")
+    write_json(out_json, summary)
+    lat = summary["step_latency_s"]
+    ratio = summary["J_ratio"]
+    print(
+        f"{args.solver} ({result.form}, {result.accuracy}), horizon {settings.horizon_s:g} s, every "
+        f"{settings.every}, preview {settings.preview}: {result.steps} steps, J_mpc = {traj.cost:.10g}"
+        + (f", J_offline = {result.J_offline:.10g} (ratio {ratio:.6g})" if math.isfinite(ratio) else "")
+        + f"; step latency median {1e3 * lat['median']:.3g} ms, p99 {1e3 * lat['p99']:.3g} ms, "
+        f"{summary['deadline_misses']} deadline misses ({1e3 * summary['deadline_s']:.3g} ms budget); "
+        f"max relative violation {traj.max_violation_rel:.1e}, {result.fallbacks} fallback step(s)"
+    )
+    print(f"wrote {out_csv} and {out_json}{created_note(out_csv.parent, created)}")
+    if result.fallbacks or traj.max_violation_rel > get_profile(args.accuracy).eps_abs:
+        print(
+            f"qpwash: warning: {result.fallbacks} step(s) fell back to the previous plan; "
+            f"max relative violation {traj.max_violation_rel:.1e}; exit status {EXIT_FAILED}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add ``mpc`` to the ``qpwash`` subcommands."""
+    p = sub.add_parser(
+        "mpc",
+        help="run the washout online over a receding horizon, with per-step latencies",
+        description=(
+            "At every control step (every K samples) solve the washout QP over the window [k, k + H] from "
+            "the current vestibular and platform states, apply the first K inputs and carry the states. "
+            "Windows that end before the ride does require the platform at rest in velocity after their "
+            "last input (so the previous plan shifted is always feasible). Writes the closed-loop "
+            "trajectory to OUT.csv (the columns of qpwash solve) and to OUT.json the closed-loop and "
+            "offline J, limit excess, per-step latency (median, p95, p99, max), deadline misses, "
+            "iterations and warm starts."
+        ),
+        epilog=(
+            "Exit status: 0 when every step was solved and no limit is exceeded beyond the profile's "
+            "tolerance; 1 when a step fell back to its previous plan or a limit is exceeded (files still "
+            "written); 2 for bad input."
+        ),
+    )
+    p.add_argument("scenario", metavar="SCENARIO.toml")
+    p.add_argument("--solver", required=True, metavar="NAME")
+    p.add_argument("--form", default=None, metavar="FORM", help="condensed or lifted (default: preferred)")
+    p.add_argument("--accuracy", default="mid", metavar="PROFILE", help="low, mid or high (default mid)")
+    p.add_argument("--horizon", type=float, required=True, metavar="SECONDS", help="window length H [s]")
+    p.add_argument("--every", type=int, default=1, metavar="K", help="control period in samples (default 1)")
+    p.add_argument("--preview", default="perfect", choices=("perfect", "hold"), help="ride over the window")
+    p.add_argument("--no-offline", action="store_true", help="skip the offline solve of the whole ride")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    p.set_defaults(func=_cmd_mpc)

@@ -1,0 +1,106 @@
+"""The receding horizon: windows from a state, never infeasible, and the principle of optimality."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpwash.certificate import certify
+from qpwash.cli import main
+from qpwash.errors import FormError, InputError
+from qpwash.forms import build_form
+from qpwash.mpc import MPCSettings, run_mpc
+from qpwash.pipeline import solve
+from qpwash.problem import build_problem
+
+from .conftest import make_scenario
+
+DT = 0.02  # N = 200 for the 4 s builtins: short tests
+
+
+def builtin(name: str):
+    return make_scenario(dt=DT, trajectory={"builtin": name, "duration": 4.0})
+
+
+@pytest.mark.parametrize("ride", ["doublet-pitch", "surge-ramp", "pitch-surge"])
+@pytest.mark.parametrize("solver, form", [("piqp", "lifted"), ("clarabel", "lifted"), ("daqp", "condensed")])
+def test_a_horizon_as_long_as_the_ride_gives_the_offline_optimum(ride: str, solver: str, form: str) -> None:
+    # Principle of optimality: every window is the tail of the offline problem from the current state.
+    result = run_mpc(builtin(ride), solver, form, "high", MPCSettings(horizon_s=4.0, every=20))
+    assert result.offline_status == "optimal"
+    assert result.trajectory.cost == pytest.approx(result.J_offline, rel=1e-6)
+    assert result.fallbacks == 0 and result.steps == 11
+
+
+@pytest.mark.parametrize("ride", ["doublet-pitch", "surge-ramp", "pitch-surge", "random"])
+def test_short_horizons_are_never_infeasible_and_cost_more_when_shorter(ride: str) -> None:
+    sections = {"trajectory": {"builtin": ride, "duration": 4.0 if ride != "random" else 10.0, "seed": 5}}
+    if ride != "random":
+        sections["trajectory"].pop("seed")
+    scenario = make_scenario(dt=DT, **sections)
+    ratios = []
+    for horizon in (0.5, 1.0, 2.0, 4.0):
+        result = run_mpc(scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=horizon, every=5))
+        summary = result.summary()
+        assert summary["infeasible_steps"] == 0, (horizon, summary["step_statuses"])
+        # a plan 2e-9 over a limit at `high` is not applied: the shifted previous plan is (rare)
+        assert result.fallbacks <= result.steps // 10, (horizon, summary["step_statuses"])
+        assert result.trajectory.max_violation_rel <= 1e-9, horizon
+        ratios.append(summary["J_ratio"])
+    assert all(r >= 1 - 1e-6 for r in ratios)
+    assert all(a >= b * (1 - 1e-6) for a, b in zip(ratios, ratios[1:], strict=False)), ratios
+
+
+def test_a_window_from_a_state_is_the_same_problem_in_every_form() -> None:
+    problem = build_problem(
+        make_scenario(dt=DT, trajectory={"builtin": "random", "duration": 3.0, "seed": 2})
+    )
+    rng = np.random.default_rng(0)
+    window = problem.window(
+        np.ascontiguousarray(problem.u_a[20:120]),
+        x0=0.1 * rng.standard_normal(8),
+        p0=np.array([0.05, 0.02, 0.01]),
+        terminal=True,
+    )
+    costs = {}
+    for solver, kind in [("piqp", "lifted"), ("piqp", "condensed-dense"), ("clarabel", "condensed-sparse")]:
+        qp = build_form(window, kind.split("-")[0], dense=kind == "condensed-dense")
+        from qpwash.solvers import get_backend, get_profile
+
+        result = get_backend(solver).solve(qp, get_profile("high"))  # type: ignore[misc]
+        u = qp.to_inputs(result.x)
+        cert = certify(window, u, qp.limit_multipliers(result.y, result.z, result.z_box))
+        assert cert.passes(1e-8), (solver, kind, cert)
+        costs[kind] = cert.cost
+        # the terminal condition: at rest in velocity after the last input
+        from qpwash.certificate import limit_quantities
+
+        assert abs(limit_quantities(window, u)[-1, 3]) <= 1e-9
+    assert max(costs.values()) - min(costs.values()) <= 1e-7 * max(costs.values())
+    with pytest.raises(FormError, match="operator form starts the platform at rest"):
+        build_form(window, "operator")
+
+
+def test_settings_and_cli_errors(tmp_path) -> None:
+    for bad in ({"horizon_s": 0.0}, {"horizon_s": 1.0, "every": 0}, {"horizon_s": 1.0, "preview": "psychic"}):
+        with pytest.raises(InputError):
+            MPCSettings(**bad)  # type: ignore[arg-type]
+    scenario = "experiments/scenarios/doublet-pitch.toml"
+    out = tmp_path / "m.csv"
+    assert main(["mpc", scenario, "--solver", "fftcg", "--horizon", "1", "-o", str(out)]) == 2
+    assert main(["mpc", scenario, "--solver", "piqp", "--horizon", "-1", "-o", str(out)]) == 2
+    assert not out.exists()
+    assert main(["mpc", scenario, "--solver", "piqp", "--horizon", "4", "--every", "50", "-o", str(out)]) == 0
+    import json
+
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["J_ratio"] == pytest.approx(1.0, abs=1e-6) and summary["steps"] == 9
+    for key in ("solve_latency_s", "step_latency_s", "deadline_misses", "warm_start_used", "iterations"):
+        assert key in summary
+
+
+def test_the_offline_pipeline_refuses_a_window() -> None:
+    problem = build_problem(builtin("doublet-pitch"))
+    window = problem.window(np.ascontiguousarray(problem.u_a[:50]), p0=np.array([0.0, 0.01, 0.0]))
+    with pytest.raises(ValueError, match="window"):
+        solve(window, "piqp", "lifted")
