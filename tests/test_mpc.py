@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -48,7 +50,7 @@ def test_short_horizons_are_never_infeasible_and_cost_more_when_shorter(ride: st
         assert result.trajectory.max_violation_rel <= 1e-9, horizon
         ratios.append(summary["J_ratio"])
     assert all(r >= 1 - 1e-6 for r in ratios)
-    assert all(a >= b * (1 - 1e-6) for a, b in zip(ratios, ratios[1:], strict=False)), ratios
+    assert all(a >= b * (1 - 1e-6) for a, b in itertools.pairwise(ratios)), ratios
 
 
 def test_a_window_from_a_state_is_the_same_problem_in_every_form() -> None:
