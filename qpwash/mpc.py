@@ -23,10 +23,12 @@ instead and the step is counted as a fallback.
 
 Warm start
 ----------
-The previous solution, shifted by ``K`` (and extended by zero inputs), is
-passed as the initial point in the form's variables to backends whose
-qpsolvers interface uses one (``WARM_START`` : OSQP, ProxQP, QPALM, SCS);
-the others start cold, which the result records.
+OSQP and PIQP are kept alive across the windows (:mod:`qpwash.mpc_sessions`):
+set up once per window length, then updated (OSQP also warm-started from the
+previous plan shifted by ``K``, extended by zero inputs). Other backends get
+that shifted plan as the initial point in the form's variables where their
+qpsolvers interface uses one (``WARM_START``: ProxQP, QPALM, SCS); the rest
+start cold each window. The result counts the warm starts and the updates.
 
 Latency is wall time in this process, measured after one warm-up window: the
 backend's own solve call, and the whole step (building the window's problem
@@ -47,6 +49,7 @@ from numpy.typing import NDArray
 from .certificate import certify
 from .errors import InputError
 from .forms import build_form
+from .mpc_sessions import make_session
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
 from .solvers import AccuracyProfile, Status, get_backend, get_profile, resolve_form
@@ -141,6 +144,8 @@ class MPCResult:
             "infeasible_steps": counts.get(str(Status.INFEASIBLE), 0),
             "warm_start_used": self.warm_started,
             "certified_steps": self.extras.get("certified_steps"),
+            "session_setups": self.extras.get("session_setups"),
+            "session_updates": self.extras.get("session_updates"),
             "max_window_excess_rel": self.extras.get("max_window_excess_rel"),
             "J_mpc": traj.cost,
             "J_offline": self.J_offline,
@@ -212,6 +217,7 @@ def run_mpc(
     settings: MPCSettings | None = None,
     *,
     offline: bool = True,
+    native: bool = True,
 ) -> MPCResult:
     """Run the receding-horizon washout over the whole ride; see the module docstring.
 
@@ -225,6 +231,8 @@ def run_mpc(
         :class:`MPCSettings`.
     offline
         Also solve the whole ride at once with the same backend, for ``J_offline``.
+    native
+        Use the backend's session (update interface) where :mod:`qpwash.mpc_sessions` has one.
     """
     from .solvers import preferred_form
 
@@ -240,8 +248,13 @@ def run_mpc(
     base = kind.split("-")[0]
     dense = kind == "condensed-dense"
 
+    session = make_session(solver, profile) if native else None
+
     def solve_window(wp: WashoutProblem, plan: FloatArray | None) -> tuple[Any, Any, float, bool]:
         qp = build_form(wp, base, dense=dense)
+        if session is not None:
+            result, used = session.solve(qp, _initial_point(qp, plan) if solver == "osqp" else None)
+            return qp, result, float(result.solve_time_s), used
         start = _initial_point(qp, plan) if solver in WARM_START else None
         solve = backend.solve
         assert solve is not None
@@ -311,7 +324,12 @@ def run_mpc(
         statuses=statuses,
         fallbacks=fallbacks,
         warm_started=warm_started,
-        extras={"certified_steps": certified, "max_window_excess_rel": worst_excess},
+        extras={
+            "certified_steps": certified,
+            "max_window_excess_rel": worst_excess,
+            "session_setups": session.setups if session is not None else None,
+            "session_updates": session.updates if session is not None else None,
+        },
     )
     if offline:
         from .pipeline import solve
