@@ -25,8 +25,10 @@ is (:func:`kinematic_acceleration`)
 
 with the full attitude ``phi, theta`` from JSBSim and ``g`` JSBSim's local
 gravity (``accelerations/gravity-ft_sec2``, about 9.82 m/s^2). Steady level
-flight, steady climb and rest on the ground give ``a = 0``; a take-off roll
-gives ``a_x > 0``. ``a_z = f_z + g cos phi cos theta`` is the deviation of the
+flight, steady climb and rest on the ground give ``a = 0`` (up to about
+0.03 m/s^2 in cruise: JSBSim flies over the rotating Earth, and the Coriolis
+acceleration ``2 Omega x v`` at 230 m/s is 0.034 m/s^2 at most); a take-off
+roll gives ``a_x > 0``. ``a_z = f_z + g cos phi cos theta`` is the deviation of the
 body-z specific force from its value in unaccelerated flight at the same
 attitude (``-g cos phi cos theta``); to first order in ``phi, theta`` (the
 order of the washout model) it is the deviation of the vertical specific force

@@ -36,8 +36,8 @@ def _cmd_jsbsim(args: argparse.Namespace) -> int:
         raise UsageError(f"--duration must be finite and > 0, got {args.duration}")
     if not (math.isfinite(args.start) and args.start >= 0):
         raise UsageError(f"--start must be finite and >= 0, got {args.start}")
-    require_jsbsim()  # jsbsim missing: one line naming the install command, before anything else
     created = check_output_folder(out.parent, "-o/--output")
+    require_jsbsim()  # jsbsim missing: one line naming the install command, before any work
     frame = jsbsim_ride(args.script, args.dt, root=args.root, duration=args.duration, start=args.start)
     write_ride_csv(frame, out)
     peaks = ", ".join(f"{c} {np.max(np.abs(frame[c].to_numpy())):.3g}" for c in COLUMNS[1:])
