@@ -60,7 +60,9 @@ RIDES = (
     RideSpec(
         "c1722",
         "scripts/c1722.xml",
-        "Cessna 172 in the air: trim, then banked turns with roll reversals (from 1 s, after the trim)",
+        "Cessna 172 at altitude: after the trim it rolls off until the roll autopilot levels the wings"
+        " at 5 s (roll rate 0.9 rad/s); the engine stops at 55.8 s (out of usable fuel), a phugoid"
+        " follows (from 1 s, after the trim)",
         start=1.0,
         duration=199.0,
     ),
