@@ -48,12 +48,16 @@ class RideSpec:
 
 RIDES = (
     RideSpec(
-        "c1723", "scripts/c1723.xml", "Cessna 172: engine start, ground roll with a turn, take-off, climb"
+        "c1723",
+        "scripts/c1723.xml",
+        "Cessna 172: engine start, take-off roll (a_x up to 1.6 m/s^2, turning left on the ground),"
+        " take-off near 25 s, climb with a phugoid, a turn to heading 100 deg near 155 s",
     ),
     RideSpec(
         "b737-runway",
         "scripts/B737_Runway.xml",
-        "Boeing 737 runway run (from 2.5 s: the first 2.5 s drop the aircraft onto its gear)",
+        "Boeing 737 on the runway: at rest, then take-off thrust near 40 s (a_x up to 1.2 m/s^2) and a"
+        " yaw pulse near 48 s; it stays on the ground (from 2.5 s: the first 2.5 s drop it onto its gear)",
         start=2.5,
         duration=97.5,
     ),
@@ -69,7 +73,8 @@ RIDES = (
     RideSpec(
         "rudder-kick",
         "scripts/rudder_kick.xml",
-        "Boeing 737 rudder kick at cruise: sideslip and Dutch roll (from 0.5 s, after the trim)",
+        "Boeing 737 at cruise: trim, then a rudder kick and an aileron input: sideslip, yaw and roll"
+        " (from 0.5 s, after the trim)",
         start=0.5,
         duration=19.5,
     ),
@@ -129,6 +134,7 @@ def make_ride(spec: RideSpec) -> dict[str, object]:
         "N": len(frame) - 1,
         "dt": DT,
         "size_mb": round(csv.stat().st_size / 1e6, 2),
+        "what": spec.what,
     }
     for column in COLUMNS[1:]:
         row[f"max_abs_{column}"] = float(np.max(np.abs(frame[column].to_numpy())))
@@ -235,6 +241,8 @@ def readme(rides: pd.DataFrame, solves: pd.DataFrame | None, versions: str) -> s
             f"| `{r['ride']}` | `{r['script']}` | {fmt(r['start_s'], 'g')} | {fmt(r['duration_s'], 'g')} |"
             f" {r['N']} | {rates} | {accs} | {fmt(r['size_mb'])} | [png]({r['ride']}.png) |"
         )
+    lines += [""]
+    lines += [f"- `{r['ride']}`: {r['what']}." for r in rides.to_dict("records")]
     lines += ["", "Commands:", "", "```bash"]
     lines += [str(c) for c in rides["command"]]
     lines += ["```", ""]
