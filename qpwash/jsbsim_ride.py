@@ -25,10 +25,11 @@ is (:func:`kinematic_acceleration`)
 
 with the full attitude ``phi, theta`` from JSBSim and ``g`` JSBSim's local
 gravity (``accelerations/gravity-ft_sec2``, about 9.82 m/s^2). Steady level
-flight, steady climb and rest on the ground give ``a = 0`` (up to about
-0.03 m/s^2 in cruise: JSBSim flies over the rotating Earth, and the Coriolis
-acceleration ``2 Omega x v`` at 230 m/s is 0.034 m/s^2 at most); a take-off
-roll gives ``a_x > 0``. ``a_z = f_z + g cos phi cos theta`` is the deviation of the
+flight, steady climb and rest on the ground give ``a = 0`` up to the Earth's
+rotation (JSBSim's ground turns with the Earth: its centripetal acceleration,
+at most 0.034 m/s^2, and the Coriolis acceleration ``2 Omega x v``, at most
+0.034 m/s^2 at 230 m/s, remain; 0.02 to 0.03 m/s^2 in the committed rides); a
+take-off roll gives ``a_x > 0``. ``a_z = f_z + g cos phi cos theta`` is the deviation of the
 body-z specific force from its value in unaccelerated flight at the same
 attitude (``-g cos phi cos theta``); to first order in ``phi, theta`` (the
 order of the washout model) it is the deviation of the vertical specific force
@@ -39,9 +40,10 @@ ground and ``a = 0``.
 
 The samples of JSBSim's own step (about 1/120 s) are interpolated linearly
 onto ``t_k = k dt``, ``k = 0..N``, from ``t = 0`` (the state after
-``run_ic``, or script time ``start``) to the end of the script or ``duration``. The CSV written by
-:func:`write_ride_csv` has the header :data:`COLUMNS` in SI units; the 2-DOF
-reader (:func:`qpwash.ride.ride_from_csv`) reads its ``t, theta_dot, a_x`` as a
+``run_ic``, or script time ``start``) to the end of the script or
+``duration``. The CSV written by :func:`write_ride_csv` has the header
+:data:`COLUMNS` in SI units; the 2-DOF reader
+(:func:`qpwash.ride.ride_from_csv`) reads its ``t, theta_dot, a_x`` as a
 pitch-surge ride and ignores the other columns.
 """
 
@@ -425,10 +427,10 @@ def jsbsim_ride(
         raise RideError(f"JSBSim root {str(base)!r} is not a folder")
     path = resolve_script(script, base)
     raw = _run_script(path, base, None if duration is None else start + duration)
-    held = raw["hold_down"] > 0.5
-    g = raw["g"]
-    f = {axis: np.where(held, 0.0, raw[f"f_{axis}"]) for axis in "xyz"}
-    a_x, a_y, a_z = kinematic_acceleration(f["x"], f["y"], f["z"], raw["phi"], raw["theta"], g)
+    a_x, a_y, a_z = kinematic_acceleration(
+        raw["f_x"], raw["f_y"], raw["f_z"], raw["phi"], raw["theta"], raw["g"]
+    )
+    held = raw["hold_down"] > 0.5  # held to the ground: JSBSim reports f = 0, the vehicle does not move
     a_x, a_y, a_z = (np.where(held, 0.0, a) for a in (a_x, a_y, a_z))
     channels = {
         "phi_dot": raw["p"],
