@@ -41,7 +41,7 @@ ground and ``a = 0``.
 The samples of JSBSim's own step (about 1/120 s) are interpolated linearly
 onto ``t_k = k dt``, ``k = 0..N``, from ``t = 0`` (the state after
 ``run_ic``, or script time ``start``) to the end of the script or
-``duration``. The CSV written by :func:`write_ride_csv` has the header
+``duration``. The CSV written by :func:`qpwash.ride_cli.write_ride_csv` has the header
 :data:`COLUMNS` in SI units; the 2-DOF reader
 (:func:`qpwash.ride.ride_from_csv`) reads its ``t, theta_dot, a_x`` as a
 pitch-surge ride and ignores the other columns.
@@ -78,7 +78,6 @@ __all__ = [
     "resample",
     "resolve_script",
     "shipped_scripts",
-    "write_ride_csv",
 ]
 
 COLUMNS = ("t", "phi_dot", "theta_dot", "psi_dot", "a_x", "a_y", "a_z")
@@ -452,20 +451,3 @@ def jsbsim_ride(
     frame = pd.DataFrame({"t": t, **out})
     frame.attrs["script"] = str(path)
     return frame[list(COLUMNS)]
-
-
-def write_ride_csv(frame: pd.DataFrame, path: str | Path) -> None:
-    """Write a ride with the header :data:`COLUMNS` (SI units), atomically.
-
-    Raises
-    ------
-    RideError
-        If a column of :data:`COLUMNS` is missing.
-    """
-    from .cli import write_atomic
-
-    missing = [c for c in COLUMNS if c not in frame.columns]
-    if missing:
-        raise RideError(f"ride frame lacks the columns {', '.join(missing)} (need {','.join(COLUMNS)})")
-    data = frame[list(COLUMNS)]
-    write_atomic(Path(path), lambda tmp: data.to_csv(tmp, index=False, float_format="%.9g"))

@@ -14,16 +14,19 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["register"]
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["register", "write_ride_csv"]
 
 
 def _cmd_jsbsim(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .cli import UsageError, check_output_folder, created_note
-    from .jsbsim_ride import COLUMNS, jsbsim_ride, require_jsbsim, write_ride_csv
+    from .jsbsim_ride import COLUMNS, jsbsim_ride, require_jsbsim
 
     out = Path(args.output)
     if out.suffix.lower() != ".csv":
@@ -46,6 +49,27 @@ def _cmd_jsbsim(args: argparse.Namespace) -> int:
     print(f"max |.|: {peaks} (rad/s, m/s^2)")
     print(f"wrote {out}{created_note(out.parent, created)}")
     return 0
+
+
+def write_ride_csv(frame: pd.DataFrame, path: str | Path) -> None:
+    """Write a ride with the header ``t,phi_dot,theta_dot,psi_dot,a_x,a_y,a_z`` (SI units), atomically.
+
+    Values are written with 9 significant digits; nothing is left behind on failure.
+
+    Raises
+    ------
+    RideError
+        If a column of :data:`qpwash.jsbsim_ride.COLUMNS` is missing.
+    """
+    from .cli import write_atomic
+    from .errors import RideError
+    from .jsbsim_ride import COLUMNS
+
+    missing = [c for c in COLUMNS if c not in frame.columns]
+    if missing:
+        raise RideError(f"ride frame lacks the columns {', '.join(missing)} (need {','.join(COLUMNS)})")
+    data = frame[list(COLUMNS)]
+    write_atomic(Path(path), lambda tmp: data.to_csv(tmp, index=False, float_format="%.9g"))
 
 
 def register(sub: Any) -> None:

@@ -22,9 +22,9 @@ from qpwash.jsbsim_ride import (
     require_jsbsim,
     resample,
     resolve_script,
-    write_ride_csv,
 )
 from qpwash.ride import ride_from_csv
+from qpwash.ride_cli import write_ride_csv
 from qpwash.scenario import load_scenario
 
 G = 9.81
