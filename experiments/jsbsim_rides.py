@@ -251,7 +251,9 @@ def readme(rides: pd.DataFrame, solves: pd.DataFrame | None, versions: str) -> s
         "",
         "Scenario `experiments/scenarios/jsbsim-<ride>.toml` (telban-cardullo, eclipse-ii,",
         "Q = [1, 1], R = [1e-4, 1e-4]), `qpwash solve` at the default accuracy (mid); J is the cost",
-        "recomputed by simulation. The 6-DOF solve will come with the 6-DOF model.",
+        "recomputed by simulation, the lower bound certified from the multipliers (`qpwash/certificate.py`).",
+        "Solve times come from a shared 2-core machine and are indicative only. The 6-DOF solve will",
+        "come with the 6-DOF model.",
         "",
     ]
     if solves is None or solves.empty:
