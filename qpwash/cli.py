@@ -44,7 +44,12 @@ EXIT_PIPE = 141
 """stdout was closed early (``qpwash solvers | head -3``): 128 + SIGPIPE, what a shell reports."""
 
 # Modules that add subcommands: each has register(subparsers) -> None.
-_EXTENSIONS: tuple[str, ...] = ("qpwash.runner.cli", "qpwash.baselines.cli", "qpwash.mpc_cli", "qpwash.ride_cli")
+_EXTENSIONS: tuple[str, ...] = (
+    "qpwash.runner.cli",
+    "qpwash.baselines.cli",
+    "qpwash.mpc_cli",
+    "qpwash.ride_cli",
+)
 
 
 class UsageError(QpwashError, ValueError):
