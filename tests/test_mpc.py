@@ -106,3 +106,15 @@ def test_the_offline_pipeline_refuses_a_window() -> None:
     window = problem.window(np.ascontiguousarray(problem.u_a[:50]), p0=np.array([0.0, 0.01, 0.0]))
     with pytest.raises(ValueError, match="window"):
         solve(window, "piqp", "lifted")
+
+
+@pytest.mark.slow
+def test_a_60_s_random_ride_at_four_horizons() -> None:
+    scenario = make_scenario(dt=0.01, trajectory={"builtin": "random", "duration": 60.0, "seed": 0})
+    ratios = []
+    for horizon in (0.5, 1.0, 2.0, 4.0):
+        result = run_mpc(scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=horizon, every=5))
+        assert result.summary()["infeasible_steps"] == 0
+        assert result.trajectory.max_violation_rel <= 1e-9
+        ratios.append(result.summary()["J_ratio"])
+    assert all(a >= b * (1 - 1e-6) for a, b in itertools.pairwise(ratios)), ratios
