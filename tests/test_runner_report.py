@@ -292,3 +292,45 @@ def test_a_journal_newer_than_the_table_wins(tmp_path: Path) -> None:
     later = (tmp_path / "results.parquet").stat().st_mtime + 5
     os.utime(journal.path, (later, later))
     assert len(load_results(tmp_path)) == len(rows)
+
+
+def test_disagreeing_claims_are_flagged_and_the_bound_decides(tmp_path: Path) -> None:
+    from qpwash.runner.verdict import disagreements, return_code_table
+
+    rows = [
+        solve_row("right", "lifted", 1000, cost=880.153, lower_bound=880.1529995, solve_time_s=1.0),
+        # says optimal, its own certificate passes, but its cost is 1.6e-5 above a certified bound
+        solve_row("wrong", "operator", 1000, cost=880.167, lower_bound=880.10, solve_time_s=0.5),
+    ]
+    frame = assemble(rows, "solvers")
+    flagged = disagreements(frame)
+    assert len(flagged) == 1 and flagged[0]["N"] == 1000
+    text = " ".join(flagged[0]["claims"])
+    assert "right (lifted, mid) J = 880.153: confirmed" in text
+    assert "wrong (operator, mid) J = 880.167: shown wrong" in text
+    codes = return_code_table(frame).set_index("backend")
+    assert codes.loc["wrong (operator)", "found"] == 1
+    write_results(frame, tmp_path)
+    report = write_report(tmp_path).read_text()
+    assert "## Claims of optimality that disagree" in report and "shown wrong" in report
+    assert report.index("## Which backend?") < report.index("## How a run is judged")
+
+
+def test_rank_at_compares_on_common_instances_and_explains(tmp_path: Path) -> None:
+    from qpwash.runner.verdict import rank_at
+
+    rows = [
+        solve_row("a", "lifted", 100, scenario="s1", solve_time_s=1.0),
+        solve_row(
+            "a", "lifted", 100, scenario="s2", solve_time_s=1.0, status="max_iter", backend_status="max_iter"
+        ),
+        solve_row("b", "lifted", 100, scenario="s1", solve_time_s=2.0),
+        solve_row("c", "lifted", 100, scenario="s1", solve_time_s=0.5, stationarity_rel=3e-6),
+    ]
+    ranking = rank_at(assemble(rows, "solvers"), "mid", 100)
+    assert ranking.common == ("s1",)  # s2 was run by 'a' only: left out for everybody
+    assert [r.backend for r in ranking.winners] == ["a (lifted)", "b (lifted)"]
+    (c,) = ranking.rejected
+    assert "relative dual residual 3.0e-06 > 1e-06 at N = 100" in c.reason
+    assert ranking.left_out == {"b (lifted)": ("s2",), "c (lifted)": ("s2",)}
+    assert "**a (lifted)**" in ranking.line() and "b (lifted) 2x slower" in ranking.line()
