@@ -281,9 +281,10 @@ def cost_and_gradient(
     Returns
     -------
     cost, grad, sensation_term, ride_term
-        ``J``, its gradient (N+1, 2), and the infinity norms of the two parts
-        of the gradient ``2 K^T Q K u`` and ``2 K^T Q K u_a`` (the scale of
-        the dual residual).
+        ``J``, its gradient (N+1, 2), and the infinity norms of the parts of
+        the gradient ``2 K^T Q K u`` and ``2 K^T Q K u_a`` (the larger of it
+        and the free response's term ``2 K^T Q f`` for a window that starts
+        from a vestibular state): the scale of the dual residual.
     """
     m = problem.model
     A, B, C, D = (np.ascontiguousarray(x, dtype=float) for x in (m.A, m.B, m.C, m.D))
@@ -295,10 +296,14 @@ def cost_and_gradient(
     e = np.empty((u.shape[0], C.shape[0]))
     grad = np.empty_like(u)
     norms = []
-    for w, start in ((u, np.zeros_like(x0)), (np.ascontiguousarray(problem.u_a), np.zeros_like(x0))):
+    starts = [(u, np.zeros_like(x0)), (np.ascontiguousarray(problem.u_a), np.zeros_like(x0))]
+    if np.any(x0):  # a window's free response is a term of the gradient too
+        starts.append((np.zeros_like(u), x0))
+    for w, start in starts:
         _forward(A, B, C, D, w, start, e)
         _adjoint(A, B, C, D, q2, e, grad)
         norms.append(float(np.max(np.abs(grad), initial=0.0)))
+    norms[1] = max(norms[1:])
     _forward(A, B, C, D, u - problem.u_a, x0, e)
     cost = _weighted_sum(e, np.asarray(problem.Q, dtype=float)) + _weighted_sum(u, np.asarray(problem.R))
     _adjoint(A, B, C, D, q2, e, grad)

@@ -300,7 +300,9 @@ def run_mpc(
         if status is not Status.OPTIMAL or u_plan is None:
             fallbacks += 1  # the shifted previous plan is feasible by the terminal condition
             u_plan = shifted if shifted is not None else np.zeros((size, 2))
-        apply = u_plan[: min(K, n - k0)]
+        apply = np.zeros((min(K, n - k0), 2))  # zero past the plan (K > window): at rest by the terminal row
+        m = min(len(u_plan), len(apply))
+        apply[:m] = u_plan[:m]
         u_closed[k0 : k0 + len(apply)] = apply
         x_e, p = _step_states(problem, apply, k0, x_e, p)
         plan = np.asarray(u_plan, dtype=float)

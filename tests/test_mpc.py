@@ -118,3 +118,16 @@ def test_a_60_s_random_ride_at_four_horizons() -> None:
         assert result.trajectory.max_violation_rel <= 1e-9
         ratios.append(result.summary()["J_ratio"])
     assert all(a >= b * (1 - 1e-6) for a, b in itertools.pairwise(ratios)), ratios
+
+
+def test_a_control_period_longer_than_the_window_keeps_the_states_aligned() -> None:
+    # K > window: the inputs past the plan are 0 (the platform is at rest by the terminal row)
+    scenario = builtin("pitch-surge")
+    result = run_mpc(scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=DT, every=5), offline=False)
+    from qpwash.trajectory import evaluate
+
+    u = result.trajectory.u_s
+    steps = u[:200].reshape(-1, 5, 2)  # N + 1 = 201 samples: 40 full steps, then the last sample
+    assert np.all(steps[:, 2:] == 0.0)  # a window of 2 samples, then 3 zeros per step
+    problem = build_problem(scenario)
+    assert evaluate(problem, u).cost == pytest.approx(result.trajectory.cost, rel=1e-12)
