@@ -21,6 +21,7 @@ __all__ = [
     "Ride",
     "builtin_ride",
     "n_samples",
+    "random_attitude_ride",
     "random_ride",
     "ride_from_csv",
 ]
@@ -115,8 +116,8 @@ _BUILTINS: dict[str, Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], 
     "surge-ramp": lambda t: (np.zeros_like(t), _ramp(t)),
     "pitch-surge": lambda t: (_doublet(t), _ramp(t)),
 }
-BUILTIN_RIDES = (*_BUILTINS, "random")
-"""Names accepted by :func:`builtin_ride` (``random`` takes extra options)."""
+BUILTIN_RIDES = (*_BUILTINS, "random", "random-attitude")
+"""Names accepted in a scenario (``random`` and ``random-attitude`` take extra options)."""
 
 
 def builtin_ride(name: str, duration: float, dt: float) -> Ride:
@@ -164,23 +165,77 @@ def random_ride(
     bandwidth_hz
         Cut-off frequency of the low-pass filter [Hz], below the Nyquist frequency.
     """
+    N = n_samples(duration, dt)
+    _check_random_options(dt, bandwidth_hz, theta_dot_rms=theta_dot_rms, a_x_rms=a_x_rms)
+    rng = np.random.default_rng(seed)
+    channels = [_band_limited(rng, N + 1, dt, bandwidth_hz, rms) for rms in (theta_dot_rms, a_x_rms)]
+    return Ride(dt, channels[0], channels[1], name=f"random-{seed}")
+
+
+def _band_limited(
+    rng: np.random.Generator, n: int, dt: float, bandwidth_hz: float, rms: float
+) -> NDArray[np.float64]:
+    """White noise through a 2nd-order Butterworth low-pass, scaled to ``rms``."""
     from scipy import signal
 
-    N = n_samples(duration, dt)
+    sos = signal.butter(2, bandwidth_hz, fs=1.0 / dt, output="sos")
+    x = signal.sosfilt(sos, rng.standard_normal(n))
+    std = float(np.std(x))
+    return np.asarray(x * (rms / std) if std > 0 else x, dtype=np.float64)
+
+
+def _check_random_options(dt: float, bandwidth_hz: float, **rms: float) -> None:
     nyquist = 0.5 / dt
     if not (math.isfinite(bandwidth_hz) and 0 < bandwidth_hz < nyquist):
         raise RideError(f"bandwidth_hz must be in (0, {nyquist}) Hz for dt = {dt}, got {bandwidth_hz}")
-    for label, rms in (("theta_dot_rms", theta_dot_rms), ("a_x_rms", a_x_rms)):
-        if not (math.isfinite(rms) and rms >= 0):
-            raise RideError(f"{label} must be finite and >= 0, got {rms}")
+    for label, value in rms.items():
+        if not (math.isfinite(value) and value >= 0):
+            raise RideError(f"{label} must be finite and >= 0, got {value}")
+
+
+def random_attitude_ride(
+    duration: float,
+    dt: float,
+    *,
+    seed: int = 0,
+    theta_rms: float = 0.2,
+    a_x_rms: float = 0.5,
+    bandwidth_hz: float = 0.5,
+) -> Ride:
+    """A seeded random ride of bounded attitude: band-limited pitch *angle* and surge.
+
+    The pitch angle ``theta`` is white noise through a 2nd-order Butterworth
+    low-pass, scaled to ``theta_rms``, and the pitch rate is its exact
+    discrete difference, ``theta_dot_k = (theta_{k+1} - theta_k) / dt``
+    (``theta_0 = 0``), so that the ride's own angle ``dt sum_{j<k}
+    theta_dot_j`` is ``theta_k`` exactly (up to rounding) and stays bounded
+    over any duration, unlike :func:`random_ride`, whose angle is a random
+    walk. The surge acceleration is band-limited noise scaled to ``a_x_rms``.
+    Memory is O(N).
+
+    Parameters
+    ----------
+    duration
+        Ride length [s].
+    dt
+        Sample period [s].
+    seed
+        Seed of :func:`numpy.random.default_rng`.
+    theta_rms
+        RMS of the pitch angle [rad], >= 0.
+    a_x_rms
+        RMS of the surge acceleration [m/s^2], >= 0.
+    bandwidth_hz
+        Cut-off frequency of the low-pass filters [Hz], below the Nyquist frequency.
+    """
+    N = n_samples(duration, dt)
+    _check_random_options(dt, bandwidth_hz, theta_rms=theta_rms, a_x_rms=a_x_rms)
     rng = np.random.default_rng(seed)
-    sos = signal.butter(2, bandwidth_hz, fs=1.0 / dt, output="sos")
-    channels = []
-    for rms in (theta_dot_rms, a_x_rms):
-        x = signal.sosfilt(sos, rng.standard_normal(N + 1))
-        std = float(np.std(x))
-        channels.append(x * (rms / std) if std > 0 else x)
-    return Ride(dt, channels[0], channels[1], name=f"random-{seed}")
+    theta = np.empty(N + 2)
+    theta[0] = 0.0
+    theta[1:] = _band_limited(rng, N + 1, dt, bandwidth_hz, theta_rms)
+    a_x = _band_limited(rng, N + 1, dt, bandwidth_hz, a_x_rms)
+    return Ride(dt, np.diff(theta) / dt, a_x, name=f"random-attitude-{seed}")
 
 
 def ride_from_csv(path: str | Path, dt: float) -> Ride:

@@ -5,7 +5,7 @@
     dt = 0.01                       # sample period [s]
 
     [trajectory]                    # the real motion u_a
-    builtin = "doublet-pitch"       # or "surge-ramp", "pitch-surge", "random"
+    builtin = "doublet-pitch"       # or "surge-ramp", "pitch-surge", "random", "random-attitude"
     duration = 4.0                  # [s]
     # csv = "ride.csv"              # instead of builtin: header t,theta_dot,a_x
 
@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from ._util import did_you_mean
 from .errors import InputError, ScenarioError
-from .ride import Ride, builtin_ride, random_ride, ride_from_csv
+from .ride import Ride, builtin_ride, random_attitude_ride, random_ride, ride_from_csv
 from .simulator import SimulatorLimits, simulator_preset
 from .vestibular import VestibularModel, vestibular_preset
 
@@ -47,9 +47,15 @@ __all__ = ["Scenario", "load_scenario", "scenario_from_dict"]
 _VESTIBULAR_KEYS = tuple(f.name for f in dataclasses.fields(VestibularModel))
 _SIMULATOR_KEYS = tuple(f.name for f in dataclasses.fields(SimulatorLimits))
 _RANDOM_KEYS = ("seed", "theta_dot_rms", "a_x_rms", "bandwidth_hz")
+_ATTITUDE_KEYS = ("seed", "theta_rms", "a_x_rms", "bandwidth_hz")
+_OPTION_KEYS = tuple(dict.fromkeys((*_RANDOM_KEYS, *_ATTITUDE_KEYS)))
+_RANDOM_RIDES: dict[str, tuple[tuple[str, ...], Any]] = {
+    "random": (_RANDOM_KEYS, random_ride),
+    "random-attitude": (_ATTITUDE_KEYS, random_attitude_ride),
+}
 _SCHEMA: dict[str, tuple[str, ...]] = {
     "": ("dt", "name", "trajectory", "vestibular", "simulator", "weights", "lqr", "classical"),
-    "trajectory": ("builtin", "csv", "duration", *_RANDOM_KEYS),
+    "trajectory": ("builtin", "csv", "duration", *_OPTION_KEYS),
     "vestibular": ("preset", *_VESTIBULAR_KEYS),
     "simulator": ("preset", *_SIMULATOR_KEYS),
     "weights": ("Q", "R"),
@@ -214,7 +220,7 @@ def _ride(table: Mapping[str, Any], dt: float, base_dir: Path, where: str) -> Ri
         raise ScenarioError(f"{where}: [trajectory] needs exactly one of 'builtin' or 'csv'")
     try:
         if has_csv:
-            for key in ("duration", *_RANDOM_KEYS):
+            for key in ("duration", *_OPTION_KEYS):
                 if key in table:
                     raise ScenarioError(
                         f"{where}: [trajectory] {key!r} is not allowed with 'csv' "
@@ -231,23 +237,33 @@ def _ride(table: Mapping[str, Any], dt: float, base_dir: Path, where: str) -> Ri
         if "duration" not in table:
             raise ScenarioError(f"{where}: [trajectory] missing key 'duration' (s)")
         duration = _number(table["duration"], f"{where}: [trajectory] duration")
-        if builtin == "random":
+        if builtin in _RANDOM_RIDES:
+            allowed, make = _RANDOM_RIDES[builtin]
             options: dict[str, Any] = {}
-            for key in _RANDOM_KEYS:
-                if key in table:
-                    if key == "seed":
-                        seed = table[key]
-                        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-                            raise ScenarioError(
-                                f"{where}: [trajectory] seed: expected an integer >= 0, got {seed!r}"
-                            )
-                        options[key] = seed
-                    else:
-                        options[key] = _number(table[key], f"{where}: [trajectory] {key}")
-            return random_ride(duration, dt, **options)
-        for key in _RANDOM_KEYS:
+            for key in _OPTION_KEYS:
+                if key not in table:
+                    continue
+                if key not in allowed:
+                    raise ScenarioError(
+                        f"{where}: [trajectory] {key!r} does not apply to builtin {builtin!r} "
+                        f"(its options: {', '.join(allowed)})"
+                    )
+                if key == "seed":
+                    seed = table[key]
+                    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+                        raise ScenarioError(
+                            f"{where}: [trajectory] seed: expected an integer >= 0, got {seed!r}"
+                        )
+                    options[key] = seed
+                else:
+                    options[key] = _number(table[key], f"{where}: [trajectory] {key}")
+            ride: Ride = make(duration, dt, **options)
+            return ride
+        for key in _OPTION_KEYS:
             if key in table:
-                raise ScenarioError(f"{where}: [trajectory] {key!r} applies only to builtin 'random'")
+                raise ScenarioError(
+                    f"{where}: [trajectory] {key!r} applies only to builtins 'random' and 'random-attitude'"
+                )
         return builtin_ride(builtin, duration, dt)
     except ScenarioError:
         raise

@@ -68,7 +68,11 @@ __all__ = ["FFTCGResult", "FFTCGSettings", "fftcg"]
 FloatArray = NDArray[np.float64]
 
 _STALL = 5
-"""Iterations without a new best merit before giving up (rounding)."""
+"""Iterations without progress (see :class:`_Progress`) before giving up (rounding)."""
+_BACKTRACK = 8
+"""Halvings of a step whose recomputed slacks are not all positive before giving up."""
+_PROGRESS = 0.9
+"""A scaled measure that falls below this fraction of its value at the last progress is progress."""
 
 _NAMES = ("theta_dot", "a_x", "theta", "v", "d")
 _FIRST = (0, 0, 1, 1, 1)
@@ -152,6 +156,7 @@ class FFTCGResult:
     setup_time_s: float
     solve_time_s: float
     history: list[dict[str, float]] = field(default_factory=list)
+    message: str = ""
 
 
 class _Limits:
@@ -244,10 +249,10 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
 
     history: list[dict[str, float]] = []
     cg_counts: list[int] = []
-    status = "max_iter"
+    status, message = "max_iter", ""
     iteration = 0
     dual_res = compl = math.inf
-    best = (math.inf, 0)  # (merit, iteration)
+    progress = _Progress()
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
         # Residuals: g = H u + c, r_d = g + C'(z_h - z_l); complementarity s'z.
@@ -258,24 +263,103 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
         kern.adjoint_add(z_h, z_l, True, dt, lims.chan, lims.first, r_d)
         dual_res = float(np.max(np.abs(r_d)))
         del r_d
-        compl, _ = kern.merit(u, dt, z_l, z_h, lims.lim, lims.chan, lims.first)
+        compl, s_min = kern.merit(u, dt, z_l, z_h, lims.lim, lims.chan, lims.first)
         history.append(
-            {"iteration": iteration, "dual_residual": dual_res, "complementarity": compl, "cost": cost}
+            {
+                "iteration": iteration,
+                "dual_residual": dual_res,
+                "complementarity": compl,
+                "cost": cost,
+                "min_slack": s_min,
+            }
         )
-        merit = max(dual_res / tol_dual, compl / settings.eps)
-        if merit < best[0]:
-            best = (merit, iteration)
-        if merit <= 1.0:
+        if not (math.isfinite(dual_res) and math.isfinite(compl) and s_min > 0):
+            status, message = "error", f"iterate {iteration} is not strictly feasible or not finite"
+            break
+        rel_dual, rel_compl = dual_res / tol_dual, compl / settings.eps
+        if max(rel_dual, rel_compl) <= 1.0:
             status = "optimal"
             break
-        if iteration - best[1] >= _STALL:
+        if progress.stalled(iteration, rel_dual, rel_compl):
             status = "inaccurate"
+            message = f"no progress in {_STALL} iterations (dual residual {dual_res:.3g}, s'z {compl:.3g})"
             break
         if time.perf_counter() - t_start > settings.time_limit_s:
             status = "time_limit"
             break
-        mu = compl / max(lims.n_rows, 1)
+        try:
+            alpha = _step(op, lims, settings, model, (w_out, two_r), cg_counts, g, compl, (u, z_l, z_h))
+        except _Breakdown as exc:
+            status, message = "inaccurate", f"iteration {iteration}: {exc}; the last iterate is returned"
+            break
+        history[-1]["alpha"] = alpha
+        del g
+    solve_time = time.perf_counter() - t_solve
 
+    z_std, z_box = _multipliers(lims, z_l, z_h, n)
+    return FFTCGResult(
+        x=u.reshape(-1),
+        status=status,
+        iterations=iteration - 1,  # Newton steps taken to reach the returned iterate
+        cg_iterations=cg_counts,
+        dual_residual=dual_res,
+        complementarity=compl,
+        z=z_std,
+        message=message,
+        z_box=z_box,
+        setup_time_s=setup_time,
+        solve_time_s=solve_time,
+        history=history,
+    )
+
+
+class _Breakdown(ArithmeticError):
+    """A Newton step that cannot be taken (non-finite numbers, a slack lost to rounding)."""
+
+
+class _Progress:
+    """The stall rule: progress is a 10 % fall of either scaled measure (above 1) since the last progress.
+
+    The dual residual and the complementarity are judged apart: early on the
+    complementarity often grows while the dual residual falls by decades (a
+    start far from the central path), and one merit ``max(...)`` then reads
+    as a stall although the method is converging.
+    """
+
+    def __init__(self) -> None:
+        self.ref = (math.inf, math.inf)
+        self.iteration = 0
+
+    def stalled(self, iteration: int, rel_dual: float, rel_compl: float) -> bool:
+        """Record the scaled measures of ``iteration``; ``True`` once ``_STALL`` passed without progress."""
+        now = (max(rel_dual, 1.0), max(rel_compl, 1.0))
+        if any(x < _PROGRESS * ref and ref > 1.0 for x, ref in zip(now, self.ref, strict=True)):
+            self.ref, self.iteration = now, iteration
+        return iteration - self.iteration >= _STALL
+
+
+def _step(
+    op: Any,
+    lims: _Limits,
+    settings: FFTCGSettings,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    weights: tuple[FloatArray, FloatArray],
+    cg_counts: list[int],
+    g: FloatArray,
+    compl: float,
+    iterate: tuple[FloatArray, FloatArray, FloatArray],
+) -> float:
+    """One Mehrotra predictor-corrector step, applied to ``iterate`` in place; returns its length.
+
+    ``g`` holds ``H u + c`` and is overwritten. Raises :class:`_Breakdown`
+    (the iterate untouched) when a direction is not finite or the step would
+    leave a slack at or below the rounding of its limit.
+    """
+    u, z_l, z_h = iterate
+    n, dt, nc = op.n_samples, op.dt, len(lims.chan)
+    w_out, two_r = weights
+    mu = compl / max(lims.n_rows, 1)
+    try:
         # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion; the
         # predictor's right-hand side -(H u + c) rides along with the factor pass.
         np.negative(g, out=g)
@@ -293,6 +377,7 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
 
         # Predictor (affine) direction: S du = -(H u + c).
         du_aff = _newton(factor, g, *extra, x=factor.first_solution())
+        _finite(du_aff, "predictor")
         a_p, a_d = lims.sweep(kern.MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
         mu_aff, _ = lims.sweep(kern.MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
         smu = (mu_aff / max(lims.n_rows, 1) / mu) ** 3 * mu if mu > 0 else 0.0
@@ -303,29 +388,36 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
         kern.adjoint_add(work, work, False, dt, lims.chan, lims.first, g)
         del work
         du = _newton(factor, g, *extra)
-        del g, factor
+        _finite(du, "corrector")
+        del factor
         a_p, a_d = lims.sweep(kern.MODE_MAX_STEP, du, du_aff, smu, 0.0, *state)
-        alpha = min(1.0, settings.step_fraction * min(a_p, a_d))
-        history[-1]["alpha"] = alpha
-        lims.sweep(kern.MODE_UPDATE, du, du_aff, smu, alpha, *state)
-        u += alpha * du
-        del du, du_aff, state, extra
-    solve_time = time.perf_counter() - t_solve
+    except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:
+        raise _Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})") from None
+    alpha = min(1.0, settings.step_fraction * min(a_p, a_d))
+    if not (math.isfinite(alpha) and alpha > 0):
+        raise _Breakdown(f"no step possible (primal {a_p:.3g}, dual {a_d:.3g})")
+    # The step to the boundary is computed from C du; the new slacks are recomputed from the
+    # rounded u + alpha du, whose rounding the double integrator of d amplifies (about
+    # dt^2 N^1.5 ulp(u), 1e-13 m at N = 1e5). Near the end a slack of that size would come out
+    # zero or negative: shorten the step until every recomputed slack is positive.
+    trial = np.empty_like(u)
+    for _ in range(_BACKTRACK):
+        np.multiply(du, alpha, out=trial)
+        trial += u
+        _, s_min = kern.merit(trial, dt, z_l, z_h, lims.lim, lims.chan, lims.first)
+        if s_min > 0:
+            break
+        alpha *= 0.5
+    else:
+        raise _Breakdown(f"a slack is lost to rounding at every step length down to {alpha:.3g}")
+    lims.sweep(kern.MODE_UPDATE, du, du_aff, smu, alpha, *state)
+    u[:] = trial
+    return alpha
 
-    z_std, z_box = _multipliers(lims, z_l, z_h, n)
-    return FFTCGResult(
-        x=u.reshape(-1),
-        status=status,
-        iterations=iteration - 1,  # Newton steps taken to reach the returned iterate
-        cg_iterations=cg_counts,
-        dual_residual=dual_res,
-        complementarity=compl,
-        z=z_std,
-        z_box=z_box,
-        setup_time_s=setup_time,
-        solve_time_s=solve_time,
-        history=history,
-    )
+
+def _finite(x: FloatArray, what: str) -> None:
+    if not np.isfinite(x).all():
+        raise _Breakdown(f"the {what} direction is not finite")
 
 
 def _newton(

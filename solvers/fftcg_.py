@@ -18,6 +18,7 @@ _STATUS = {
     "inaccurate": Status.INACCURATE,
     "max_iter": Status.MAX_ITER,
     "time_limit": Status.TIME_LIMIT,
+    "error": Status.ERROR,
 }
 
 
@@ -39,6 +40,7 @@ def _solve(form: Any, profile: AccuracyProfile, segment: int | None = SEGMENT) -
         solve_time_s=result.solve_time_s,
         z=result.z,
         z_box=result.z_box,
+        message=result.message,
         extras={
             "cg_iterations_total": int(sum(result.cg_iterations)),
             "cg_iterations_max": int(max(result.cg_iterations, default=0)),
