@@ -71,6 +71,9 @@ _STALL = 5
 """Iterations without progress (see :class:`_Progress`) before giving up (rounding)."""
 _BACKTRACK = 8
 """Halvings of a step whose recomputed slacks are not all positive before giving up."""
+_FLOOR = "s'z = {:.3g} ({:.3g} of max(1, |J|)): stopped at the rounding floor of the recomputed slacks"
+_FLOOR_FACTOR = 16.0
+"""Safety factor on a channel's rounding level for the lowest slack the centring aims at."""
 _PROGRESS = 0.9
 """A scaled measure that falls below this fraction of its value at the last progress is progress."""
 
@@ -174,6 +177,37 @@ class _Limits:
         self.state_col = np.array([kept.index(k) if k in kept else -1 for k in KINEMATIC], dtype=np.int64)
         self.n_states = len(kept)
         self.n_rows = int(sum(op.n_samples - f for f in self.first))
+        self.floor = np.zeros(len(active))
+
+    def set_floor(self, u: FloatArray) -> None:
+        """Set the rounding level ``floor[c]`` of each channel's slacks (the centring keeps slacks above it).
+
+        ``floor[c]`` is ``_FLOOR_FACTOR`` times the spacing of the doubles at the
+        limit (a recomputed slack ``lim - y`` is exact only to that) plus how far
+        rounding ``u + alpha du`` to doubles (one spacing of ``max |u|`` per
+        sample, random signs) moves the channel's running sums over the horizon:
+        ``dt sqrt(N)`` for ``theta`` and ``v``, ``dt^2 N^1.5 / sqrt(3)`` for ``d``.
+        Below it a slack and its step are rounding noise, and the multiplier
+        step ``-(r_c + z ds) / s`` with it.
+        """
+        n, dt = u.shape[0], self.dt
+        ulp_u = np.spacing(np.max(np.abs(u), axis=0, initial=1.0))
+        gain = (1.0, 1.0, dt * math.sqrt(n), dt * math.sqrt(n), dt * dt * n**1.5 / math.sqrt(3.0))
+        for col, q in enumerate(self.chan):
+            level = float(np.spacing(self.lim[col])) + gain[q] * float(ulp_u[0 if q in (0, 2) else 1])
+            self.floor[col] = _FLOOR_FACTOR * level
+
+    def snap_inputs(self, u: FloatArray) -> None:
+        """Clip the limited inputs of ``u`` in place to the largest doubles strictly inside their limits.
+
+        A step that lands within rounding of an input limit (predicted slack
+        below the spacing of the doubles there) would otherwise leave a slack
+        of exactly 0; the clip moves ``u`` by at most one spacing.
+        """
+        for col, q in enumerate(self.chan):
+            if q < 2:
+                inner = float(np.nextafter(self.lim[col], 0.0))
+                np.clip(u[:, q], -inner, inner, out=u[:, q])
 
     def barrier_weights(
         self, u: FloatArray, z_l: FloatArray, z_h: FloatArray, two_r: FloatArray, segment: int | None
@@ -206,7 +240,7 @@ class _Limits:
         corr = dua is not None
         other = dua if dua is not None else du
         u, z_l, z_h, work = state
-        args = (u, z_l, z_h, self.lim, self.dt, self.chan, self.first, work)
+        args = (u, z_l, z_h, self.lim, self.floor, self.dt, self.chan, self.first, work)
         return kern.sweep(mode, du, other, corr, smu, alpha, *args)
 
 
@@ -253,6 +287,7 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     iteration = 0
     dual_res = compl = math.inf
     progress = _Progress()
+    rounded = False  # the last step was cut because rounding left a slack <= 0
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
         # Residuals: g = H u + c, r_d = g + C'(z_h - z_l); complementarity s'z.
@@ -277,20 +312,34 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             status, message = "error", f"iterate {iteration} is not strictly feasible or not finite"
             break
         rel_dual, rel_compl = dual_res / tol_dual, compl / settings.eps
-        if max(rel_dual, rel_compl) <= 1.0:
+        # At the rounding floor (a step was cut because recomputed slacks came out <= 0) the
+        # complementarity is judged relative to the cost, as the dual residual is to ||c||.
+        floor_ok = rel_dual <= 1.0 and compl <= settings.eps * max(1.0, abs(cost))
+        if max(rel_dual, rel_compl) <= 1.0 or (floor_ok and rounded):
             status = "optimal"
+            if rel_compl > 1.0:
+                message = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
             break
         if progress.stalled(iteration, rel_dual, rel_compl):
-            status = "inaccurate"
-            message = f"no progress in {_STALL} iterations (dual residual {dual_res:.3g}, s'z {compl:.3g})"
+            status = "optimal" if floor_ok else "inaccurate"
+            message = (
+                _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+                if floor_ok
+                else (f"no progress in {_STALL} iterations (dual residual {dual_res:.3g}, s'z {compl:.3g})")
+            )
             break
         if time.perf_counter() - t_start > settings.time_limit_s:
             status = "time_limit"
             break
         try:
-            alpha = _step(op, lims, settings, model, (w_out, two_r), cg_counts, g, compl, (u, z_l, z_h))
+            alpha, rounded = _step(
+                op, lims, settings, model, (w_out, two_r), cg_counts, g, compl, (u, z_l, z_h)
+            )
         except _Breakdown as exc:
-            status, message = "inaccurate", f"iteration {iteration}: {exc}; the last iterate is returned"
+            status = "optimal" if floor_ok else "inaccurate"
+            message = f"iteration {iteration}: {exc}; the last iterate is returned"
+            if floor_ok:
+                message += "; " + _FLOOR.format(compl, compl / max(1.0, abs(cost)))
             break
         history[-1]["alpha"] = alpha
         del g
@@ -348,8 +397,11 @@ def _step(
     g: FloatArray,
     compl: float,
     iterate: tuple[FloatArray, FloatArray, FloatArray],
-) -> float:
-    """One Mehrotra predictor-corrector step, applied to ``iterate`` in place; returns its length.
+) -> tuple[float, bool]:
+    """One Mehrotra predictor-corrector step, applied to ``iterate`` in place.
+
+    Returns the step length and whether it had to be cut because rounding
+    left a recomputed slack at or below 0.
 
     ``g`` holds ``H u + c`` and is overwritten. Raises :class:`_Breakdown`
     (the iterate untouched) when a direction is not finite or the step would
@@ -359,6 +411,7 @@ def _step(
     n, dt, nc = op.n_samples, op.dt, len(lims.chan)
     w_out, two_r = weights
     mu = compl / max(lims.n_rows, 1)
+    lims.set_floor(u)
     try:
         # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion; the
         # predictor's right-hand side -(H u + c) rides along with the factor pass.
@@ -401,18 +454,21 @@ def _step(
     # dt^2 N^1.5 ulp(u), 1e-13 m at N = 1e5). Near the end a slack of that size would come out
     # zero or negative: shorten the step until every recomputed slack is positive.
     trial = np.empty_like(u)
+    rounded = False
     for _ in range(_BACKTRACK):
         np.multiply(du, alpha, out=trial)
         trial += u
+        lims.snap_inputs(trial)
         _, s_min = kern.merit(trial, dt, z_l, z_h, lims.lim, lims.chan, lims.first)
         if s_min > 0:
             break
         alpha *= 0.5
+        rounded = True
     else:
         raise _Breakdown(f"a slack is lost to rounding at every step length down to {alpha:.3g}")
     lims.sweep(kern.MODE_UPDATE, du, du_aff, smu, alpha, *state)
     u[:] = trial
-    return alpha
+    return alpha, rounded
 
 
 def _finite(x: FloatArray, what: str) -> None:

@@ -216,11 +216,13 @@ def sigma(u, dt, zl, zh, lim, chan, first, state_col, k0, kin0, d_in, w_state): 
 
 
 @njit(cache=True)
-def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, dt, chan, first, out):  # pragma: no cover
+def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, floor, dt, chan, first, out):  # pragma: no cover
     """One forward pass over the slack and multiplier steps of ``du``; see the module docstring.
 
     ``corr`` selects the corrector's complementarity residual (with ``dua``
-    the predictor's ``du`` and ``smu = sigma mu``). Returns a pair whose
+    the predictor's ``du`` and ``smu = sigma mu``). The centring target of a
+    row is ``max(smu, z floor[c])``: a slack is not aimed below ``floor[c]``,
+    the rounding level of its channel. Returns a pair whose
     meaning depends on ``mode`` (:data:`MODE_MAX_STEP`: primal and dual step
     to the boundary, ``inf`` when unbounded; :data:`MODE_MU`: the
     complementarity after the step ``alpha`` and 0).
@@ -257,10 +259,12 @@ def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, dt, chan, first, out)
             cdu = _pick(chan[c], a0, a1, th, v, d)
             rl = sl * z_l
             rh = sh * z_h
+            tl = max(smu, z_l * floor[c])
+            th_ = max(smu, z_h * floor[c])
             if corr:
                 cda = _pick(chan[c], b0, b1, tha, va, da)
-                rl += cda * (-z_l - z_l * cda / sl) - smu
-                rh += -cda * (-z_h + z_h * cda / sh) - smu
+                rl += cda * (-z_l - z_l * cda / sl) - tl
+                rh += -cda * (-z_h + z_h * cda / sh) - th_
             dzl = (-rl - z_l * cdu) / sl
             dzh = (-rh + z_h * cdu) / sh
             if mode == MODE_MAX_STEP:
@@ -278,7 +282,7 @@ def sweep(mode, du, dua, corr, smu, alpha, u, zl, zh, lim, dt, chan, first, out)
                 zl[k, c] = z_l + alpha * dzl
                 zh[k, c] = z_h + alpha * dzh
             else:  # MODE_RHS, called with the predictor's du
-                out[k, c] = (-cdu * dzh - smu) / sh - (cdu * dzl - smu) / sl
+                out[k, c] = (-cdu * dzh - th_) / sh - (cdu * dzl - tl) / sl
         thu, vu, du_, cthu, cvu, cdu_ = _advance(thu, vu, du_, cthu, cvu, cdu_, dt, h, u0, u1)
         d += dt * v + h * a1
         th += dt * a0
