@@ -99,3 +99,53 @@ def test_duration_too_short_and_bad_random_options() -> None:
         random_ride(10.0, 0.01, bandwidth_hz=60.0)
     with pytest.raises(RideError, match="did you mean 'surge-ramp'"):
         builtin_ride("surge_ramp", 4.0, 0.01)
+
+
+def test_random_attitude_ride_keeps_the_angle_bounded() -> None:
+    from qpwash.ride import random_attitude_ride
+
+    a = random_attitude_ride(400.0, 0.01, seed=4, theta_rms=0.2, a_x_rms=0.6, bandwidth_hz=0.3)
+    b = random_attitude_ride(400.0, 0.01, seed=4, theta_rms=0.2, a_x_rms=0.6, bandwidth_hz=0.3)
+    np.testing.assert_array_equal(a.theta_dot, b.theta_dot)
+    assert a.N == 40000 and a.name == "random-attitude-4"
+    # The ride's own angle dt sum_{j<k} theta_dot_j is the band-limited angle: rms 0.2, bounded.
+    theta = np.concatenate([[0.0], np.cumsum(a.theta_dot) * a.dt])
+    assert np.std(theta[1:]) == pytest.approx(0.2, rel=1e-9)
+    assert np.max(np.abs(theta)) < 6 * 0.2
+    assert np.std(a.a_x) == pytest.approx(0.6)
+    # A random pitch-rate ride of the same rate drifts far further (its angle is a random walk).
+    walk = (
+        np.cumsum(random_ride(400.0, 0.01, seed=4, theta_dot_rms=float(np.std(a.theta_dot))).theta_dot) * 0.01
+    )
+    assert np.max(np.abs(walk)) > 5 * np.max(np.abs(theta))
+    with pytest.raises(RideError, match="theta_rms"):
+        random_attitude_ride(10.0, 0.01, theta_rms=-1.0)
+    with pytest.raises(RideError, match="bandwidth_hz"):
+        random_attitude_ride(10.0, 0.01, bandwidth_hz=50.0)
+
+
+def test_scenario_accepts_random_attitude_and_checks_its_keys() -> None:
+    from qpwash.errors import ScenarioError
+    from qpwash.ride import random_attitude_ride
+    from qpwash.scenario import scenario_from_dict
+
+    base = {
+        "dt": 0.02,
+        "vestibular": {"preset": "reid-nahon"},
+        "simulator": {"preset": "eclipse-ii"},
+        "weights": {"Q": [1.0, 1.0], "R": [1e-4, 1e-4]},
+    }
+    options = {"seed": 3, "theta_rms": 0.25, "a_x_rms": 0.4, "bandwidth_hz": 0.4}
+    trajectory = {"builtin": "random-attitude", "duration": 20.0, **options}
+    scenario = scenario_from_dict(base | {"trajectory": trajectory})
+    expected = random_attitude_ride(20.0, 0.02, **options)
+    np.testing.assert_array_equal(scenario.ride.theta_dot, expected.theta_dot)
+    np.testing.assert_array_equal(scenario.ride.a_x, expected.a_x)
+    with pytest.raises(ScenarioError, match="'theta_dot_rms' does not apply to builtin 'random-attitude'"):
+        scenario_from_dict(base | {"trajectory": trajectory | {"theta_dot_rms": 0.3}})
+    with pytest.raises(ScenarioError, match="'theta_rms' does not apply to builtin 'random'"):
+        scenario_from_dict(base | {"trajectory": {"builtin": "random", "duration": 2.0, "theta_rms": 0.1}})
+    with pytest.raises(ScenarioError, match="applies only to builtins"):
+        scenario_from_dict(
+            base | {"trajectory": {"builtin": "surge-ramp", "duration": 2.0, "theta_rms": 0.1}}
+        )
