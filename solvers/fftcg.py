@@ -44,9 +44,23 @@ Stopping rule
 ``optimal`` when the complementarity ``s^T z`` (which bounds the duality gap
 of the strictly feasible iterate) is at most ``eps`` and the dual residual
 ``||H u + c + C^T (z_h - z_l)||_inf`` at most ``eps max(1, ||c||_inf)`` (see
-:class:`FFTCGSettings`); ``inaccurate`` when the larger of the two, each over its
-tolerance, has not improved for ``_STALL`` iterations; ``max_iter`` or
-``time_limit`` at those limits. The last iterate is returned.
+:class:`FFTCGSettings`); ``max_iter`` or ``time_limit`` at those limits.
+``inaccurate`` when neither measure (each over its tolerance) has fallen by 10 %
+for ``_STALL`` iterations (:class:`_Progress`; judged apart, because far from
+the central path ``s^T z`` grows while the dual residual falls by decades), or
+when a step breaks down (a direction that is not finite, a division by zero,
+no step length that keeps every recomputed slack positive): the iterate
+before it is returned with the reason in ``message``, never an exception.
+
+Rounding floor: a slack is recomputed as ``lim -+ y``, so it is known only to
+the spacing of the doubles at the limit, and rounding ``u + alpha du`` moves the
+running sums of ``theta``, ``v``, ``d`` by about ``dt sqrt(N)`` and
+``dt^2 N^1.5`` spacings of ``u``. The corrector never aims a slack below that
+level (``_Limits.set_floor``), a step whose recomputed slacks are not all
+positive is halved, and inputs are snapped strictly inside their limits. Where
+steps had to be cut, or the run stalls or breaks down, with the dual test met
+and ``s^T z <= eps max(1, |J|)``, the answer is ``optimal`` with ``message``
+saying so (the floor ``sum z delta`` exceeds ``eps`` at N = 1e5 for eps = 1e-9).
 """
 
 from __future__ import annotations
@@ -140,9 +154,11 @@ class FFTCGSettings:
 class FFTCGResult:
     """Outcome of :func:`fftcg`.
 
-    ``status`` is one of ``optimal``, ``inaccurate`` (the merit stopped
-    improving above the tolerance for ``_STALL`` iterations), ``max_iter``,
-    ``time_limit``; the last iterate is returned in every case (strictly
+    ``status`` is one of ``optimal``, ``inaccurate`` (no progress for
+    ``_STALL`` iterations, or a step broke down), ``max_iter``, ``time_limit``,
+    ``error`` (a residual at the iterate is not finite: bad data); ``message``
+    gives the reason of any but a plain ``optimal``, ``max_iter`` or
+    ``time_limit``. The last iterate is returned in every case (strictly
     feasible). ``z`` and ``z_box`` are the multipliers in the layout of the
     operator form's standard view (rows ``[M; -M; L N; -L N]`` of ``F`` and the
     box).
