@@ -19,7 +19,7 @@ through :func:`qpwash.pipeline.solve`, and writes
 
 Usage::
 
-    python experiments/robustness.py --K 40 --seed 0 --n-min 1000 --n-max 20000
+    python experiments/robustness.py --K 12 --seed 0 --n-min 1000 --n-max 20000 --time-limit 60
 """
 
 from __future__ import annotations
@@ -142,7 +142,9 @@ def _row(case: str, outcome: SolveOutcome | None, solver: str, form: str, error:
     return row
 
 
-def solve_case(case: str, data: dict[str, Any], accuracy: str = "high") -> list[dict[str, Any]]:
+def solve_case(
+    case: str, data: dict[str, Any], accuracy: str = "high", time_limit_s: float | None = None
+) -> list[dict[str, Any]]:
     """Solve one scenario with every backend of :data:`SOLVERS`; one row each (never raises)."""
     scenario = scenario_from_dict(data)
     rows = []
@@ -150,7 +152,7 @@ def solve_case(case: str, data: dict[str, Any], accuracy: str = "high") -> list[
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                outcome = solve(scenario, solver, form, accuracy)
+                outcome = solve(scenario, solver, form, accuracy, time_limit_s=time_limit_s)
         except Exception as exc:  # a harness records failures, it does not stop on them
             rows.append(_row(case, None, solver, form, f"{type(exc).__name__}: {exc}"))
             continue
@@ -215,7 +217,7 @@ def _summary(table: pd.DataFrame, args: argparse.Namespace, elapsed: float) -> s
         "# fftcg robustness: agreement with PIQP and Clarabel",
         "",
         f"`python experiments/robustness.py --K {args.K} --seed {args.seed} --n-min {args.n_min} "
-        f"--n-max {args.n_max} --accuracy {args.accuracy}`: {table['case'].nunique()} scenarios, "
+        f"--n-max {args.n_max} --accuracy {args.accuracy} --time-limit {args.time_limit:g}`: {table['case'].nunique()} scenarios, "
         f"{elapsed:.0f} s. Generated from `agreement.csv`.",
         "",
         "## Statuses",
@@ -271,7 +273,7 @@ def run(args: argparse.Namespace) -> pd.DataFrame:
         case = f"s{args.seed}-{k:03d}"
         data = draw_scenario(rng, args.n_min, args.n_max)
         drawn[case] = data
-        rows += solve_case(case, data, args.accuracy)
+        rows += solve_case(case, data, args.accuracy, args.time_limit)
         if args.verbose:
             last = rows[-len(SOLVERS) :]
             print(case, [(r["solver"], r["status"], f"{r.get('cost', math.nan):.8g}") for r in last])
@@ -295,6 +297,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--n-min", type=int, default=1000, help="smallest N (log-uniform draw)")
     p.add_argument("--n-max", type=int, default=20000, help="largest N")
     p.add_argument("--accuracy", default="high", help="accuracy profile of every solve")
+    p.add_argument("--time-limit", type=float, default=60.0, help="time limit of every solve [s]")
     p.add_argument("--out", default="results/robustness", help="folder of agreement.csv and summary.md")
     p.add_argument("--cases", default="experiments/robustness/cases", help="folder of the disagreeing cases")
     p.add_argument("-v", "--verbose", action="store_true", help="print each case as it is solved")

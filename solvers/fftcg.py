@@ -195,6 +195,11 @@ class _Limits:
         self.n_rows = int(sum(op.n_samples - f for f in self.first))
         self.floor = np.zeros(len(active))
 
+    def floor_gap(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> float:
+        """``sum_c floor_c sum_k (z_l + z_h)_kc``: the share of ``s'z`` the rounding floor explains."""
+        self.set_floor(u)
+        return float(np.sum(self.floor * (z_l.sum(axis=0) + z_h.sum(axis=0))))
+
     def set_floor(self, u: FloatArray) -> None:
         """Set the rounding level ``floor[c]`` of each channel's slacks (the centring keeps slacks above it).
 
@@ -328,10 +333,12 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
             status, message = "error", f"iterate {iteration} is not strictly feasible or not finite"
             break
         rel_dual, rel_compl = dual_res / tol_dual, compl / settings.eps
-        # At the rounding floor (a step was cut because recomputed slacks came out <= 0) the
-        # complementarity is judged relative to the cost, as the dual residual is to ||c||.
+        # At the rounding floor (s'z within eps of sum z floor, or a step was cut because
+        # recomputed slacks came out <= 0) the complementarity is judged relative to the cost,
+        # as the dual residual is to ||c||.
         floor_ok = rel_dual <= 1.0 and compl <= settings.eps * max(1.0, abs(cost))
-        if max(rel_dual, rel_compl) <= 1.0 or (floor_ok and rounded):
+        at_floor = rounded or compl <= settings.eps + lims.floor_gap(u, z_l, z_h)
+        if max(rel_dual, rel_compl) <= 1.0 or (floor_ok and at_floor):
             status = "optimal"
             if rel_compl > 1.0:
                 message = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
