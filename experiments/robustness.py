@@ -217,7 +217,8 @@ def _summary(table: pd.DataFrame, args: argparse.Namespace, elapsed: float) -> s
         "# fftcg robustness: agreement with PIQP and Clarabel",
         "",
         f"`python experiments/robustness.py --K {args.K} --seed {args.seed} --n-min {args.n_min} "
-        f"--n-max {args.n_max} --accuracy {args.accuracy} --time-limit {args.time_limit:g}`: {table['case'].nunique()} scenarios, "
+        f"--n-max {args.n_max} --accuracy {args.accuracy} --time-limit {args.time_limit:g}`: "
+        f"{table['case'].nunique()} scenarios, "
         f"{elapsed:.0f} s. Generated from `agreement.csv`.",
         "",
         "## Statuses",
