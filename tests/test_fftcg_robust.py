@@ -10,6 +10,7 @@ import pytest
 from qpwash.solvers import fftcg as fftcg_module
 from qpwash.solvers import fftcg_kernels as kern
 from qpwash.solvers.fftcg import FFTCGSettings, fftcg
+from qpwash.solvers.fftcg_step import Limits
 from qpwash.solvers.riccati import RiccatiFactor
 
 from qpwash.forms import operator_form
@@ -171,7 +172,7 @@ def test_stall_rule_judges_each_measure_apart() -> None:
 
 def test_inputs_are_snapped_strictly_inside_their_limits() -> None:
     op = small_problem()
-    lims = fftcg_module._Limits(op)
+    lims = Limits(op)
     u = np.zeros((op.n_samples, 2))
     u[3] = [op.lim[0], -op.lim[1] * (1 + 1e-16)]
     u[4] = [0.5, 0.25]
