@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from .errors import InputError, QpwashError, ScenarioError, SolverNotFound
 from .problem import FORMS, WashoutProblem, build_problem
-from .ride import Ride, builtin_ride, random_ride, ride_from_csv
+from .ride import Ride, builtin_ride, random_attitude_ride, random_ride, ride_from_csv
 from .scenario import Scenario, load_scenario, scenario_from_dict
 from .simulator import SimulatorLimits, simulator_preset
 from .trajectory import Trajectory, evaluate
@@ -37,6 +37,7 @@ __all__ = [
     "builtin_ride",
     "evaluate",
     "load_scenario",
+    "random_attitude_ride",
     "random_ride",
     "ride_from_csv",
     "scenario_from_dict",
