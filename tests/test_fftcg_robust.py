@@ -106,7 +106,7 @@ def test_high_accuracy_near_the_rounding_of_the_limits(case: str) -> None:
     # The absolute targets themselves are met, not only the rounding-floor rule.
     assert result.status == "optimal" and result.message == ""
     assert result.complementarity <= 1e-9
-    assert_agrees_with_piqp(scenario, "high", ("fftcg_stored",))
+    assert_agrees_with_piqp(scenario, "high", ("fftcg", "fftcg_stored"))
 
 
 def small_problem() -> Any:
