@@ -58,9 +58,10 @@ running sums of ``theta``, ``v``, ``d`` by about ``dt sqrt(N)`` and
 ``dt^2 N^1.5`` spacings of ``u``. The corrector never aims a slack below that
 level (``fftcg_step.Limits.set_floor``), a step whose recomputed slacks are not all
 positive is halved, and inputs are snapped strictly inside their limits. Where
-steps had to be cut, or the run stalls or breaks down, with the dual test met
-and ``s^T z <= eps max(1, |J|)``, the answer is ``optimal`` with ``message``
-saying so (the floor ``sum z delta`` exceeds ``eps`` at N = 1e5 for eps = 1e-9).
+``s^T z`` is within ``eps`` of ``sum z floor`` (all the rounding leaves to
+gain), or steps had to be cut, or the run stalls or breaks down, with the dual
+test met and ``s^T z <= eps max(1, |J|)``, the answer is ``optimal`` with
+``message`` saying so (``sum z floor`` exceeds ``eps = 1e-9`` at N = 1e5).
 """
 
 from __future__ import annotations
