@@ -44,9 +44,24 @@ Stopping rule
 ``optimal`` when the complementarity ``s^T z`` (which bounds the duality gap
 of the strictly feasible iterate) is at most ``eps`` and the dual residual
 ``||H u + c + C^T (z_h - z_l)||_inf`` at most ``eps max(1, ||c||_inf)`` (see
-:class:`FFTCGSettings`); ``inaccurate`` when the larger of the two, each over its
-tolerance, has not improved for ``_STALL`` iterations; ``max_iter`` or
-``time_limit`` at those limits. The last iterate is returned.
+:class:`FFTCGSettings`); ``max_iter`` or ``time_limit`` at those limits.
+``inaccurate`` when neither measure (each over its tolerance) has fallen by 10 %
+for ``_STALL`` iterations (:class:`_Progress`; judged apart, because far from
+the central path ``s^T z`` grows while the dual residual falls by decades), or
+when a step breaks down (a direction that is not finite, a division by zero,
+no step length that keeps every recomputed slack positive): the iterate
+before it is returned with the reason in ``message``, never an exception.
+
+Rounding floor: a slack is recomputed as ``lim -+ y``, so it is known only to
+the spacing of the doubles at the limit, and rounding ``u + alpha du`` moves the
+running sums of ``theta``, ``v``, ``d`` by about ``dt sqrt(N)`` and
+``dt^2 N^1.5`` spacings of ``u``. The corrector never aims a slack below that
+level (``fftcg_step.Limits.set_floor``), a step whose recomputed slacks are not all
+positive is halved, and inputs are snapped strictly inside their limits. Where
+``s^T z`` is within ``eps`` of ``sum z floor`` (all the rounding leaves to
+gain), or steps had to be cut, or the run stalls or breaks down, with the dual
+test met and ``s^T z <= eps max(1, |J|)``, the answer is ``optimal`` with
+``message`` saying so (``sum z floor`` exceeds ``eps = 1e-9`` at N = 1e5).
 """
 
 from __future__ import annotations
@@ -58,20 +73,20 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse.linalg import LinearOperator, cg
 
 from . import fftcg_kernels as kern
-from .riccati import KINEMATIC, RiccatiFactor, Weights, augmented_model
+from .fftcg_step import Breakdown, Limits, step
+from .riccati import augmented_model
 
 __all__ = ["FFTCGResult", "FFTCGSettings", "fftcg"]
 
 FloatArray = NDArray[np.float64]
 
 _STALL = 5
-"""Iterations without a new best merit before giving up (rounding)."""
-
-_NAMES = ("theta_dot", "a_x", "theta", "v", "d")
-_FIRST = (0, 0, 1, 1, 1)
+"""Iterations without progress (see :class:`_Progress`) before giving up (rounding)."""
+_FLOOR = "s'z = {:.3g} ({:.3g} of max(1, |J|)): stopped at the rounding floor of the recomputed slacks"
+_PROGRESS = 0.9
+"""A scaled measure that falls below this fraction of its value at the last progress is progress."""
 
 
 @dataclass(frozen=True)
@@ -133,9 +148,11 @@ class FFTCGSettings:
 class FFTCGResult:
     """Outcome of :func:`fftcg`.
 
-    ``status`` is one of ``optimal``, ``inaccurate`` (the merit stopped
-    improving above the tolerance for ``_STALL`` iterations), ``max_iter``,
-    ``time_limit``; the last iterate is returned in every case (strictly
+    ``status`` is one of ``optimal``, ``inaccurate`` (no progress for
+    ``_STALL`` iterations, or a step broke down), ``max_iter``, ``time_limit``,
+    ``error`` (a residual at the iterate is not finite: bad data); ``message``
+    gives the reason of any but a plain ``optimal``, ``max_iter`` or
+    ``time_limit``. The last iterate is returned in every case (strictly
     feasible). ``z`` and ``z_box`` are the multipliers in the layout of the
     operator form's standard view (rows ``[M; -M; L N; -L N]`` of ``F`` and the
     box).
@@ -152,57 +169,7 @@ class FFTCGResult:
     setup_time_s: float
     solve_time_s: float
     history: list[dict[str, float]] = field(default_factory=list)
-
-
-class _Limits:
-    """The finite limits of the problem, in the layout of :mod:`.fftcg_kernels`."""
-
-    def __init__(self, op: Any) -> None:
-        active = [i for i in range(5) if math.isfinite(op.lim[i])]
-        self.dt = float(op.dt)
-        self.chan = np.array(active, dtype=np.int64)
-        self.lim = np.array([op.lim[i] for i in active], dtype=float)
-        self.first = np.array([_FIRST[i] for i in active], dtype=np.int64)
-        self.kinematic = tuple(KINEMATIC[i - 2] for i in active if i >= 2)
-        needed = set(self.kinematic) | ({"v"} if "d" in self.kinematic else set())
-        kept = [name for name in KINEMATIC if name in needed]
-        self.state_col = np.array([kept.index(k) if k in kept else -1 for k in KINEMATIC], dtype=np.int64)
-        self.n_states = len(kept)
-        self.n_rows = int(sum(op.n_samples - f for f in self.first))
-
-    def barrier_weights(
-        self, u: FloatArray, z_l: FloatArray, z_h: FloatArray, two_r: FloatArray, segment: int | None
-    ) -> Weights:
-        """``weights(k0, k1)`` of the Newton matrix: ``2R + Sigma`` on the inputs, ``Sigma`` on the states.
-
-        Computed per segment from the iterate (no per-sample array is kept):
-        the platform states at each segment start are stored instead.
-        """
-        n = u.shape[0]
-        step = n if segment is None else min(segment, n)
-        kin = np.empty((-(-n // step), 6))
-        kern.kinematics_at(u, self.dt, step, kin)
-        n_states = self.n_states
-
-        def weights(k0: int, k1: int) -> tuple[FloatArray, FloatArray]:
-            d_in = np.empty((k1 - k0, 2))
-            d_in[:] = two_r
-            w_state = np.zeros((k1 - k0, n_states))
-            args = (self.lim, self.chan, self.first, self.state_col, k0, kin[k0 // step])
-            kern.sigma(u, self.dt, z_l, z_h, *args, d_in, w_state)
-            return d_in, w_state
-
-        return weights
-
-    def sweep(
-        self, mode: int, du: FloatArray, dua: FloatArray | None, smu: float, alpha: float, *state: Any
-    ) -> Any:
-        """Run :func:`.fftcg_kernels.sweep` (``dua``: the predictor's step, for the corrector)."""
-        corr = dua is not None
-        other = dua if dua is not None else du
-        u, z_l, z_h, work = state
-        args = (u, z_l, z_h, self.lim, self.dt, self.chan, self.first, work)
-        return kern.sweep(mode, du, other, corr, smu, alpha, *args)
+    message: str = ""
 
 
 def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
@@ -224,7 +191,7 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     settings = settings or FFTCGSettings()
     t_start = time.perf_counter()
     n, dt = op.n_samples, op.dt
-    lims = _Limits(op)
+    lims = Limits(op)
     nc = len(lims.chan)
     A, B, C, D = op.state_space
     model = augmented_model(A, B, C, D, dt, lims.kinematic)
@@ -244,10 +211,11 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
 
     history: list[dict[str, float]] = []
     cg_counts: list[int] = []
-    status = "max_iter"
+    status, message = "max_iter", ""
     iteration = 0
     dual_res = compl = math.inf
-    best = (math.inf, 0)  # (merit, iteration)
+    progress = _Progress()
+    rounded = False  # the last step was cut because rounding left a slack <= 0
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
         # Residuals: g = H u + c, r_d = g + C'(z_h - z_l); complementarity s'z.
@@ -258,58 +226,53 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
         kern.adjoint_add(z_h, z_l, True, dt, lims.chan, lims.first, r_d)
         dual_res = float(np.max(np.abs(r_d)))
         del r_d
-        compl, _ = kern.merit(u, dt, z_l, z_h, lims.lim, lims.chan, lims.first)
+        compl, s_min = kern.merit(u, dt, z_l, z_h, lims.lim, lims.chan, lims.first)
         history.append(
-            {"iteration": iteration, "dual_residual": dual_res, "complementarity": compl, "cost": cost}
+            {
+                "iteration": iteration,
+                "dual_residual": dual_res,
+                "complementarity": compl,
+                "cost": cost,
+                "min_slack": s_min,
+            }
         )
-        merit = max(dual_res / tol_dual, compl / settings.eps)
-        if merit < best[0]:
-            best = (merit, iteration)
-        if merit <= 1.0:
-            status = "optimal"
+        if not (math.isfinite(dual_res) and math.isfinite(compl) and s_min > 0):
+            status, message = "error", f"iterate {iteration} is not strictly feasible or not finite"
             break
-        if iteration - best[1] >= _STALL:
-            status = "inaccurate"
+        rel_dual, rel_compl = dual_res / tol_dual, compl / settings.eps
+        # At the rounding floor (s'z within eps of sum z floor, or a step was cut because
+        # recomputed slacks came out <= 0) the complementarity is judged relative to the cost,
+        # as the dual residual is to ||c||.
+        floor_ok = rel_dual <= 1.0 and compl <= settings.eps * max(1.0, abs(cost))
+        at_floor = rounded or compl <= settings.eps + lims.floor_gap(u, z_l, z_h)
+        if max(rel_dual, rel_compl) <= 1.0 or (floor_ok and at_floor):
+            status = "optimal"
+            if rel_compl > 1.0:
+                message = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+            break
+        if progress.stalled(iteration, rel_dual, rel_compl):
+            status = "optimal" if floor_ok else "inaccurate"
+            message = (
+                _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+                if floor_ok
+                else (f"no progress in {_STALL} iterations (dual residual {dual_res:.3g}, s'z {compl:.3g})")
+            )
             break
         if time.perf_counter() - t_start > settings.time_limit_s:
             status = "time_limit"
             break
-        mu = compl / max(lims.n_rows, 1)
-
-        # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion; the
-        # predictor's right-hand side -(H u + c) rides along with the factor pass.
-        np.negative(g, out=g)
-        factor = RiccatiFactor.from_weights(
-            model,
-            w_out,
-            n,
-            lims.n_states,
-            lims.barrier_weights(u, z_l, z_h, two_r, settings.segment),
-            segment=settings.segment,
-            rhs=g,
-        )
-        state = (u, z_l, z_h, np.empty((1, nc)))  # MODE_RHS alone writes into the last one
-        extra = (op, lims, settings, cg_counts, (u, z_l, z_h))
-
-        # Predictor (affine) direction: S du = -(H u + c).
-        du_aff = _newton(factor, g, *extra, x=factor.first_solution())
-        a_p, a_d = lims.sweep(kern.MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
-        mu_aff, _ = lims.sweep(kern.MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
-        smu = (mu_aff / max(lims.n_rows, 1) / mu) ** 3 * mu if mu > 0 else 0.0
-
-        # Corrector: rhs = -(H u + c) + C'[(ds_h dz_h - sigma mu)/s_h - (ds_l dz_l - sigma mu)/s_l].
-        work = np.empty_like(z_l)
-        lims.sweep(kern.MODE_RHS, du_aff, None, smu, 0.0, u, z_l, z_h, work)
-        kern.adjoint_add(work, work, False, dt, lims.chan, lims.first, g)
-        del work
-        du = _newton(factor, g, *extra)
-        del g, factor
-        a_p, a_d = lims.sweep(kern.MODE_MAX_STEP, du, du_aff, smu, 0.0, *state)
-        alpha = min(1.0, settings.step_fraction * min(a_p, a_d))
+        try:
+            alpha, rounded = step(
+                op, lims, settings, model, (w_out, two_r), cg_counts, g, compl, (u, z_l, z_h)
+            )
+        except Breakdown as exc:
+            status = "optimal" if floor_ok else "inaccurate"
+            message = f"iteration {iteration}: {exc}; the last iterate is returned"
+            if floor_ok:
+                message += "; " + _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+            break
         history[-1]["alpha"] = alpha
-        lims.sweep(kern.MODE_UPDATE, du, du_aff, smu, alpha, *state)
-        u += alpha * du
-        del du, du_aff, state, extra
+        del g
     solve_time = time.perf_counter() - t_solve
 
     z_std, z_box = _multipliers(lims, z_l, z_h, n)
@@ -321,6 +284,7 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
         dual_residual=dual_res,
         complementarity=compl,
         z=z_std,
+        message=message,
         z_box=z_box,
         setup_time_s=setup_time,
         solve_time_s=solve_time,
@@ -328,63 +292,28 @@ def fftcg(op: Any, settings: FFTCGSettings | None = None) -> FFTCGResult:
     )
 
 
-def _newton(
-    factor: RiccatiFactor,
-    rhs: FloatArray,
-    op: Any,
-    lims: _Limits,
-    settings: FFTCGSettings,
-    cg_counts: list[int],
-    iterate: tuple[FloatArray, FloatArray, FloatArray],
-    x: FloatArray | None = None,
-) -> FloatArray:
-    """``S^{-1} rhs`` by the Riccati solve (or ``x``, already solved), refined by PCG if asked."""
-    if x is None:
-        x = factor.solve(rhs)
-    if settings.cg_max_iter == 0:
-        cg_counts.append(0)
-        return x
-    n, dt = op.n_samples, op.dt
-    u, z_l, z_h = iterate
-    y = np.empty_like(z_l)
-    kern.limited(u, dt, lims.chan, y)
-    sig = z_l / (y + lims.lim) + z_h / (lims.lim - y)
-    for col, first in enumerate(lims.first):
-        sig[:first, col] = 0.0
-    cx = y  # reused as the work array of the products
+class _Progress:
+    """The stall rule: progress is a 10 % fall of either scaled measure (above 1) since the last progress.
 
-    def S(v: FloatArray) -> FloatArray:
-        out = np.asarray(op.H.matvec(v)).reshape(n, 2).copy()
-        kern.limited(v.reshape(n, 2), dt, lims.chan, cx)
-        cx[:] *= sig
-        kern.adjoint_add(cx, cx, False, dt, lims.chan, lims.first, out)
-        return out.reshape(-1)
+    The dual residual and the complementarity are judged apart: early on the
+    complementarity often grows while the dual residual falls by decades (a
+    start far from the central path), and one merit ``max(...)`` then reads
+    as a stall although the method is converging.
+    """
 
-    def precondition(r: FloatArray) -> FloatArray:
-        return factor.solve(r.reshape(n, 2)).reshape(-1)
+    def __init__(self) -> None:
+        self.ref = (math.inf, math.inf)
+        self.iteration = 0
 
-    count = [0]
-
-    def callback(_: Any) -> None:
-        count[0] += 1
-
-    size = 2 * n
-    S_op = LinearOperator((size, size), matvec=S, dtype=np.float64)
-    P_op = LinearOperator((size, size), matvec=precondition, dtype=np.float64)
-    refined, _info = cg(
-        S_op,
-        rhs.reshape(-1),
-        x0=x.reshape(-1),
-        rtol=settings.cg_rtol,
-        maxiter=settings.cg_max_iter,
-        M=P_op,
-        callback=callback,
-    )
-    cg_counts.append(count[0])
-    return np.asarray(refined).reshape(n, 2)
+    def stalled(self, iteration: int, rel_dual: float, rel_compl: float) -> bool:
+        """Record the scaled measures of ``iteration``; ``True`` once ``_STALL`` passed without progress."""
+        now = (max(rel_dual, 1.0), max(rel_compl, 1.0))
+        if any(x < _PROGRESS * ref and ref > 1.0 for x, ref in zip(now, self.ref, strict=True)):
+            self.ref, self.iteration = now, iteration
+        return iteration - self.iteration >= _STALL
 
 
-def _multipliers(lims: _Limits, z_l: FloatArray, z_h: FloatArray, n: int) -> tuple[FloatArray, FloatArray]:
+def _multipliers(lims: Limits, z_l: FloatArray, z_h: FloatArray, n: int) -> tuple[FloatArray, FloatArray]:
     """Map the multipliers onto the operator form's standard view (``G = F[4n:]``, box).
 
     ``z`` is filled in place, block by block: ``[M hi (n, 2); M lo (n, 2); L hi; L lo]``.
