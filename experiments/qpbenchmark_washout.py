@@ -3,6 +3,7 @@
     python experiments/qpbenchmark_washout.py                  # run all, then report
     python experiments/qpbenchmark_washout.py run --settings low_accuracy --author qpwash
     python experiments/qpbenchmark_washout.py list_problems    # any qpbenchmark subcommand
+    python experiments/qpbenchmark_washout.py --probe-timeouts # measure ProxQP's known timeouts first
 
 The problems are the lifted QPs of ``experiments/scenarios/pitch-surge.toml``
 and ``random-ride.toml`` at N = 400, 1000, 4000 and 10000, with the ride
@@ -15,8 +16,9 @@ Everything else is qpbenchmark 2.7.1's own: ``TestSet.define_tolerances``
 (time limit 10 s in every settings group; ``primal = dual = gap`` = 1e-3,
 1e-6, 1e-9 for ``low_accuracy``, ``mid_accuracy``, ``high_accuracy``) and
 ``TestSet.define_solver_settings`` (the options passed per solver are written
-to the report). The solvers are the seven qpwash and qpbenchmark both run on
-the sparse lifted form. With no arguments, :func:`main` runs the three
+to the report); its fourth group, ``default`` (tolerance 1.0), is dropped.
+The solvers are the seven qpwash and qpbenchmark both run on the sparse
+lifted form. With no arguments, :func:`main` runs the three
 profiles through qpbenchmark's API (:func:`qpbenchmark.run`, then
 :class:`qpbenchmark.Report`) into ``results/qpbenchmark/qpbenchmark_results.csv``
 (and ``qpbenchmark_washout.md``); with arguments it is qpbenchmark's own CLI.
@@ -102,6 +104,16 @@ class QpbenchmarkWashout(qpbenchmark.TestSet):
         if KNOWN_TIMEOUTS_FILE.exists():
             for problem, solver, settings, seconds in json.loads(KNOWN_TIMEOUTS_FILE.read_text()):
                 self.known_solver_timeouts[(problem, solver, settings)] = float(seconds)
+
+    def define_solver_settings(self) -> None:
+        """qpbenchmark's own settings and tolerances, less the ``default`` group (not compared).
+
+        qpbenchmark's report needs results in every group the test set defines,
+        and qpwash has no counterpart of ``default`` (tolerance 1.0).
+        """
+        super().define_solver_settings()
+        del self.solver_settings["default"]
+        del self.tolerances["default"]
 
     def __iter__(self) -> Iterator[Problem]:
         """Yield the eight problems (built once, then kept)."""

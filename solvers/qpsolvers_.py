@@ -38,10 +38,18 @@ _BOTH = {"piqp", "proxqp"}
 
 
 def profile_options(solver: str, profile: AccuracyProfile) -> dict[str, Any]:
-    """Map an accuracy profile onto ``solver``'s option names (as qpbenchmark does)."""
+    """Map an accuracy profile onto ``solver``'s option names, exactly as qpbenchmark 2.7.1 does.
+
+    ``TestSet.define_solver_settings``: tolerances for every backend, the time
+    limit only where qpbenchmark passes one (HiGHS, OSQP, QPALM, SCS). Clarabel,
+    PIQP and ProxQP get none; the runner's kill at ``time_limit_s + grace_s``
+    stops them. (Clarabel used to get ``time_limit`` here, which qpbenchmark does
+    not pass: a Clarabel run that qpbenchmark lets finish after the limit, and
+    counts as found, stopped with ``MaxTime`` in qpwash. Issue 10.)
+    """
     eps, rel, limit = profile.eps_abs, profile.eps_rel, profile.time_limit_s
     table: dict[str, dict[str, Any]] = {
-        "clarabel": {"tol_feas": eps, "tol_gap_abs": eps, "tol_gap_rel": rel, "time_limit": limit},
+        "clarabel": {"tol_feas": eps, "tol_gap_abs": eps, "tol_gap_rel": rel},
         "daqp": {"primal_tol": eps, "dual_tol": eps},
         "ecos": {"feastol": eps},
         "highs": {

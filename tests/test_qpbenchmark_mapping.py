@@ -13,9 +13,8 @@ from qpwash.solvers import PROFILES, Status
 from qpwash.solvers.qpsolvers_ import _KNOWN, _map_status, profile_options
 
 LIMIT_S = 10.0
-EXTRA: dict[str, set[str]] = {"clarabel": {"time_limit"}}
-"""Options qpwash passes that qpbenchmark does not: Clarabel's time limit (qpwash's runner stops every
-backend at its time limit; qpbenchmark gives Clarabel none and lets it run)."""
+EXTRA: dict[str, set[str]] = {}
+"""Options qpwash passes that qpbenchmark does not (none: Clarabel's ``time_limit`` was one, see issue 10)."""
 
 
 def _qpbenchmark_settings() -> dict[str, object]:
