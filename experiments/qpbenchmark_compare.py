@@ -4,7 +4,9 @@
 
 ``RESULTS_DIR`` holds ``qpbenchmark_results.csv`` (written by
 ``experiments/qpbenchmark_washout.py``) and ``qpwash/results.csv`` (written by
-``qpwash run experiments/qpbenchmark8.toml --out RESULTS_DIR/qpwash``). The
+``qpwash run experiments/qpbenchmark8.toml --out RESULTS_DIR/qpwash``); any
+``RESULTS_DIR/qpwash_*/results.csv`` (supplementary qpwash runs, e.g.
+``experiments/qpbenchmark8_clarabel.toml``) gets a section of its own. The
 script writes ``RESULTS_DIR/comparison.csv`` (one row per (problem, solver,
 profile)) and ``RESULTS_DIR/comparison.md`` (the disagreements, each with its
 cause, and the qpbenchmark-style summary of both tables side by side).
@@ -76,6 +78,12 @@ def cause(row: pd.Series, limit: float) -> str:
     at_limit_b = (not row["qpb_found"]) and (row["qpb_runtime"] >= 0.99 * limit or row["qpb_runtime"] == 0.0)
     at_limit_w = row["qpw_backend_status"] == "time_limit"
     if row["qpb_found"] != row["qpw_found"]:
+        if at_limit_w and row["qpw_runner_event"] == "timeout":
+            return (
+                f"timing (legitimate): qpwash killed the run ({row['qpw_native_status']}; the backend has no"
+                f" time limit, the runner kills at the limit plus grace), qpbenchmark, which never interrupts"
+                f" a backend, waited and got found in {row['qpb_runtime']:.2f} s"
+            )
         if at_limit_b or at_limit_w:
             side = "qpbenchmark" if at_limit_b else "qpwash"
             return (
@@ -206,12 +214,16 @@ def write_markdown(path: Path, table: pd.DataFrame, side: pd.DataFrame, limit: f
         f"{len(both_found)} runs. Largest relative difference between qpbenchmark's residual (qpsolvers'"
         " `Solution` methods) and qpwash's (`solvers/quality.py`), over those runs:",
         "",
-        "| metric | max relative difference | runs with relative difference > 1e-6 |",
-        "|---|---|---|",
+        "| metric | max relative difference | runs with relative difference > 1e-6"
+        " | max absolute difference / eps |",
+        "|---|---|---|---|",
     ]
+    eps = both_found["profile"].map(EPS)
     for m in METRICS:
+        absolute = (both_found[f"qpb_{m}"].astype(float) - both_found[f"qpw_{m}"].astype(float)).abs() / eps
         lines.append(
-            f"| {m} | {rel[m].max() if len(rel[m]) else float('nan'):.2e} | {int((rel[m] > 1e-6).sum())} |"
+            f"| {m} | {rel[m].max() if len(rel[m]) else float('nan'):.2e}"
+            f" | {int((rel[m] > 1e-6).sum())} | {absolute.max() if len(absolute) else float('nan'):.2e} |"
         )
     lines += [
         "",
@@ -251,6 +263,45 @@ def write_markdown(path: Path, table: pd.DataFrame, side: pd.DataFrame, limit: f
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
+def supplement_lines(directory: Path, qpb: pd.DataFrame, table: pd.DataFrame, limit: float) -> list[str]:
+    """Sections for the supplementary qpwash runs in ``directory/qpwash_*/results.csv``, if any.
+
+    Each supplement reruns some runs with other runner settings (its grid says
+    which and why); its verdicts are set against qpbenchmark's and the main run's.
+    """
+    lines: list[str] = []
+    for path in sorted(directory.glob("qpwash_*/results.csv")):
+        sup = join(qpb, load_qpwash(path))
+        sup = sup[sup["_merge"] == "both"].copy()
+        sup["cause"] = [cause(r, limit) for _, r in sup.iterrows()]
+        main_verdict = table.set_index(["problem", "solver", "profile"])["qpw_success_qpb"]
+        agree = int((sup["qpb_success"] == sup["qpw_success_qpb"]).sum())
+        lines += [
+            "",
+            f"## Supplement: `{path.parent.name}`",
+            "",
+            f"{len(sup)} runs rerun by qpwash (grid `{_grid_name(path)}`); verdicts equal to qpbenchmark's:"
+            f" {agree} of {len(sup)}.",
+            "",
+            "| problem | solver | profile | qpb found / success / runtime [s] | main run verdict"
+            " | supplement backend_status / verdict / solve [s] | cause |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for _, r in sup.iterrows():
+            key = (r["problem"], r["solver"], r["profile"])
+            lines.append(
+                f"| {r['problem']} | {r['solver']} | {r['profile']} | {r['qpb_found']} / {r['qpb_success']}"
+                f" / {r['qpb_runtime']:.2f} | {main_verdict.get(key, '')} | {r['qpw_backend_status']}"
+                f" / {r['qpw_success_qpb']} / {r['qpw_solve_time_s']:.2f} | {r['cause']} |"
+            )
+    return lines
+
+
+def _grid_name(path: Path) -> str:
+    frame = pd.read_csv(path, usecols=["grid"])
+    return str(frame["grid"].iloc[0]) if len(frame) else ""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Write ``comparison.csv`` and ``comparison.md`` into ``RESULTS_DIR`` (the one argument)."""
     argv = sys.argv[1:] if argv is None else argv
@@ -281,6 +332,10 @@ def main(argv: list[str] | None = None) -> int:
     side = sb.merge(sw, on=["solver", "profile"], suffixes=("_qpb", "_qpwash"))
     side = side.sort_values(["solver", "profile"], key=_sort_key)
     write_markdown(directory / "comparison.md", table, side, limit, qpw["success_qpb_source"].iloc[0])
+    extra = supplement_lines(directory, qpb, table, limit)
+    if extra:
+        with (directory / "comparison.md").open("a", encoding="utf-8") as fh:
+            fh.write("\n".join(extra) + "\n")
     n_dis = int((matched & ~table["agree"]).sum())
     print(
         f"{int(matched.sum())} runs joined, {n_dis} verdict disagreements;"
