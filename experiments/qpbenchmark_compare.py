@@ -117,6 +117,8 @@ def join(qpb: pd.DataFrame, qpw: pd.DataFrame) -> pd.DataFrame:
         "runner_event",
         "found",
         "success_qpb",
+        "success",
+        "max_violation_rel",
         *METRICS,
         "solve_time_s",
         "wall_time_s",
@@ -206,6 +208,46 @@ def write_markdown(path: Path, table: pd.DataFrame, side: pd.DataFrame, limit: f
                 f"| {r['problem']} | {r['solver']} | {r['profile']} | {r['qpb_found']} / {r['qpb_success']} |"
                 f" {r['qpw_backend_status']} / {r['qpw_success_qpb']} | {r['cause']} |"
             )
+    same = table[matched & (table["qpb_found"] != table["qpw_found"]) & table["agree"]]
+    lines += [
+        "",
+        "## `found` disagreements with the same verdict",
+        "",
+        "| problem | solver | profile | qpbenchmark found / success / runtime [s]"
+        " | qpwash backend_status / native / solve [s] |",
+        "|---|---|---|---|---|",
+    ]
+    for _, r in same.iterrows():
+        lines.append(
+            f"| {r['problem']} | {r['solver']} | {r['profile']} | {r['qpb_found']} / {r['qpb_success']}"
+            f" / {r['qpb_runtime']:.2f} | {r['qpw_backend_status']} / {r['qpw_native_status']}"
+            f" / {r['qpw_solve_time_s']:.2f} |"
+        )
+    own = table[
+        matched
+        & (table["qpw_success"].astype(str).str.lower() != table["qpw_success_qpb"].astype(str).str.lower())
+    ]
+    lines += [
+        "",
+        "## qpwash's own `success` against its qpbenchmark-compatible verdict",
+        "",
+        f"{len(own)} runs differ. qpwash's `success` (`qpwash/runner/results.py`) asks"
+        " `status == 'optimal'`, which is the backend's `found` downgraded to `inaccurate` by"
+        " `pipeline._verified` (a recomputed limit violated by more than eps relative to the limit, or a"
+        " loose relative KKT re-check); qpbenchmark asks the backend's `found` and the absolute"
+        " residuals only.",
+        "",
+        "| problem | solver | profile | qpwash status / backend_status | max_violation_rel"
+        " | primal / dual / gap | qpwash success | qpbenchmark-compatible |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in own.iterrows():
+        lines.append(
+            f"| {r['problem']} | {r['solver']} | {r['profile']} | {r['qpw_status']}"
+            f" / {r['qpw_backend_status']} | {r['qpw_max_violation_rel']:.2e}"
+            f" | {r['qpw_primal_residual']:.1e} / {r['qpw_dual_residual']:.1e}"
+            f" / {r['qpw_duality_gap']:.1e} | {r['qpw_success']} | {r['qpw_success_qpb']} |"
+        )
     rel = {m: _rel_diff(both_found[f"qpb_{m}"], both_found[f"qpw_{m}"]) for m in METRICS}
     lines += [
         "",

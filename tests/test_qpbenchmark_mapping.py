@@ -53,6 +53,8 @@ def test_profile_options_are_qpbenchmarks(solver: str, profile: str) -> None:
         ("maximum iterations reached", False, Status.MAX_ITER),
         ("MaxIterations", False, Status.MAX_ITER),
         ("time limit exceeded", False, Status.TIME_LIMIT),
+        ("run time limit reached", False, Status.TIME_LIMIT),
+        ("solved (inaccurate - reached time_limit_secs)", False, Status.INACCURATE),
         ("solved_inaccurate", False, Status.INACCURATE),
         ("AlmostSolved", False, Status.INACCURATE),
         ("primal infeasible", False, Status.INFEASIBLE),
