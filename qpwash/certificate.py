@@ -48,8 +48,9 @@ their limits and ``v`` equal to 0 (an equality row: its multiplier is free,
 its complementarity is ``-lambda (y - 0)``). Complementarity in general is
 ``sum lambda^+ (hi - y) + lambda^- (y - lo)``.
 
-A run **passes** a profile with tolerance ``eps`` when ``excess_rel``,
-``stationarity_rel`` and ``gap_rel`` are all at most ``eps``. A run without
+A run **passes** a profile with tolerance ``eps`` when ``excess_rel`` and
+``stationarity_rel`` are at most ``eps`` and so is one of the two gaps,
+``gap_rel`` or ``bound_gap_rel`` (:attr:`Certificate.gap_measure`). A run without
 multipliers can only be judged on its excess and on its cost against the
 best certified lower bound of its instance (done by the results table).
 """
@@ -74,7 +75,7 @@ FloatArray = NDArray[np.float64]
 _MEASURES = (
     ("excess_rel", "largest relative limit excess"),
     ("stationarity_rel", "relative dual residual"),
-    ("gap_rel", "relative duality gap"),
+    ("gap_measure", "relative duality gap"),
 )
 
 
@@ -115,6 +116,18 @@ class Certificate:
     lower_bound: float = -math.inf
     bound_gap_rel: float = math.inf
 
+    @property
+    def gap_measure(self) -> float:
+        """The gap the verdict uses: the smaller of ``gap_rel`` and ``bound_gap_rel``.
+
+        Either one small proves the answer close to optimal (with a small dual
+        residual): ``gap_rel`` is qpsolvers' duality gap, which is loose when
+        ``u`` is large (``r^T u``: rides with no limits), ``bound_gap_rel`` the
+        certified one, which is loose when a small residual is spread over
+        many samples with a small ``R``.
+        """
+        return min(self.gap_rel, self.bound_gap_rel)
+
     def failures(self, eps: float) -> list[str]:
         """The measures above ``eps``, in words with the numbers (``[]`` if it passes)."""
         out = []
@@ -123,6 +136,9 @@ class Certificate:
             if not value <= eps:
                 if math.isinf(value) and not self.has_multipliers and name != "excess_rel":
                     out.append(f"{label} not defined (no multipliers)")
+                elif name == "gap_measure":
+                    gaps = f"{self.gap_rel:.2g} and certified bound gap {self.bound_gap_rel:.2g}"
+                    out.append(f"{label} {gaps} > {eps:g}")
                 else:
                     out.append(f"{label} {value:.2g} > {eps:g}")
         return out

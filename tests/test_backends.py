@@ -84,6 +84,11 @@ LOOSE_COST: dict[tuple[str, str], tuple[str, ...]] = {
 
 @pytest.fixture(scope="module")
 def references() -> dict[str, float]:
+    # Compiled kernels are loaded before any timed solve (the runner's children do the same):
+    # a first fftcg call that compiles them would otherwise spend the battery's 5 s time limit.
+    for backend in all_backends().values():
+        if backend.installed and backend.warmup is not None:
+            backend.warmup()
     refs = {}
     for name, sections in RIDES.items():
         scenario = make_scenario(dt=DT, **sections)

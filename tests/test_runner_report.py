@@ -58,6 +58,7 @@ def solve_row(
         "has_multipliers": True,
         "stationarity_rel": 1e-12,
         "gap_rel": 1e-12,
+        "bound_gap_rel": 1e-12,
         "lower_bound": 100.0 - 1e-9,
         "iterations": 10,
         "build_time_s": 0.0,
@@ -134,9 +135,14 @@ def test_table_derives_success_and_cost_gap() -> None:
     assert form["success"].iloc[0] and not form["success_qpbenchmark"].iloc[0]
     assert form["eps_abs"].iloc[0] == 1e-6
     # a relative dual residual or gap above the tolerance fails the yardstick
-    for column in ("stationarity_rel", "gap_rel", "max_violation_rel"):
-        bad = assemble([solve_row("x", "lifted", 10, solve_time_s=1.0, **{column: 2e-6})], "solvers")
-        assert not bad["success"].iloc[0], column
+    for columns in (["stationarity_rel"], ["gap_rel", "bound_gap_rel"], ["max_violation_rel"]):
+        bad = assemble(
+            [solve_row("x", "lifted", 10, solve_time_s=1.0, **dict.fromkeys(columns, 2e-6))], "solvers"
+        )
+        assert not bad["success"].iloc[0], columns
+    # one of the two gaps small is enough (qpsolvers' gap is loose when u is large)
+    one = assemble([solve_row("x", "lifted", 10, solve_time_s=1.0, gap_rel=6e-7)], "solvers")
+    assert one["success"].iloc[0]
     # without multipliers: judged on the cost against the best certified lower bound
     rows = [
         solve_row("cert", "lifted", 10, solve_time_s=1.0),

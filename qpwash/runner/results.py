@@ -6,8 +6,9 @@ The columns derived here, from the table alone:
 * ``success``, qpwash's verdict, one yardstick for every form
   (:mod:`qpwash.certificate`): the backend said optimal, and the largest
   relative limit excess, the relative dual residual (``stationarity_rel``) and
-  the relative duality gap (``gap_rel``), all computed in the physical
-  variables whatever form the backend took, are at most ``eps_abs``. A row
+  the relative duality gap (the smaller of ``gap_rel`` and the certified
+  ``bound_gap_rel``), all computed in the physical variables whatever form
+  the backend took, are at most ``eps_abs``. A row
   without multipliers (``has_multipliers`` false) is judged on its excess and
   on ``cost_gap_cert`` instead;
 * ``best_lower_bound``: the largest certified lower bound on the optimum of
@@ -326,7 +327,8 @@ def _solve_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
     frame["cost_gap_cert"] = (frame["cost"] - frame["best_lower_bound"]) / frame["cost"].abs().clip(lower=1.0)
     eps_abs = frame["eps_abs"]
     excess_ok = frame["max_violation_rel"] <= eps_abs
-    dual_ok = (frame["stationarity_rel"] <= eps_abs) & (frame["gap_rel"] <= eps_abs)
+    gap = np.minimum(frame["gap_rel"], frame["bound_gap_rel"])  # Certificate.gap_measure
+    dual_ok = (frame["stationarity_rel"] <= eps_abs) & (gap <= eps_abs)
     certified = frame["has_multipliers"] & dual_ok
     uncertified = ~frame["has_multipliers"] & (frame["cost_gap_cert"] <= eps_abs)
     frame["success"] = (frame["status"] == "optimal") & excess_ok & (certified | uncertified)

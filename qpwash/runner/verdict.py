@@ -60,13 +60,15 @@ def failure_reason(row: Any) -> str:
     if not excess <= eps:
         parts.append(f"largest relative limit excess {format_number(excess, 2)} > {eps:g}")
     if bool(row.get("has_multipliers", False)):
-        for label, column in (
-            ("relative dual residual", "stationarity_rel"),
-            ("relative duality gap", "gap_rel"),
-        ):
-            value = _num(row.get(column))
-            if not value <= eps:
-                parts.append(f"{label} {format_number(value, 2)} > {eps:g}")
+        dual = _num(row.get("stationarity_rel"))
+        if not dual <= eps:
+            parts.append(f"relative dual residual {format_number(dual, 2)} > {eps:g}")
+        gap, bound = _num(row.get("gap_rel")), _num(row.get("bound_gap_rel"))
+        if not min(gap, bound) <= eps:
+            parts.append(
+                f"relative duality gap {format_number(gap, 2)} and certified bound gap "
+                f"{format_number(bound, 2)} > {eps:g}"
+            )
     else:
         gap = _num(row.get("cost_gap_cert"))
         if not gap <= eps:
