@@ -68,7 +68,15 @@ from numpy.typing import NDArray
 from .problem import WashoutProblem
 from .simulator import platform_states
 
-__all__ = ["Certificate", "certify", "cost_and_gradient", "limit_adjoint", "limit_bounds", "limit_quantities"]
+__all__ = [
+    "Certificate",
+    "certify",
+    "cost_and_gradient",
+    "limit_adjoint",
+    "limit_bounds",
+    "limit_quantities",
+    "warmup",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -453,3 +461,26 @@ def _residual_slack(r: FloatArray, u: FloatArray, R: FloatArray, u_max: FloatArr
             continue
         total += float(np.sum(np.minimum.reduce(candidates)))
     return total
+
+
+def warmup() -> None:
+    """Load the compiled kernels (numba cache, or compile them) with certificates of 4-sample problems.
+
+    Benchmark children call it before they take their memory baseline and
+    start the clock, so that no run pays for the compilation. Both array
+    kinds a run meets are covered: a scenario's read-only ride and weights
+    (numba compiles read-only arrays apart) and writable ones.
+    """
+    from .discretize import discretize
+    from .simulator import SIMULATOR_PRESETS
+    from .vestibular import VESTIBULAR_PRESETS
+
+    model = discretize(VESTIBULAR_PRESETS["telban-cardullo"], 0.01)
+    for writable in (False, True):
+        u_a, Q, R = np.zeros((4, 2)), np.ones(2), np.ones(2)
+        for array in (u_a, Q, R):
+            array.setflags(write=writable)
+        problem = WashoutProblem(model, u_a, SIMULATOR_PRESETS["eclipse-ii"], Q, R)
+        certify(problem, np.zeros((4, 2)), np.zeros((4, 5)))
+        window = problem.window(u_a, x0=np.ones(8), p0=np.ones(3) * 1e-3, terminal=True)
+        certify(window, u_a, np.zeros((5, 5)))

@@ -168,6 +168,9 @@ def _warm_up(job: Job) -> None:
     if not isinstance(job, SolveJob):
         return
     try:
+        from ..certificate import warmup as judge_warmup
+
+        judge_warmup()  # the yardstick's compiled kernels, which every solve job runs
         backend = get_backend(job.solver)
         if backend.warmup is not None:
             backend.warmup()
@@ -198,12 +201,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     spec_path, result_path = Path(args[0]), Path(args[1])
     job = job_from_dict(json.loads(spec_path.read_text(encoding="utf-8")))
+    # Watch the runner from the start: the warm-up below can take seconds.
+    parent = int(os.environ.get(PARENT_ENV, os.getppid()))
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
     load_plugins()
     _warm_up(job)
     start = process_memory()
     _limit_memory(job, start["vsize"])
-    parent = int(os.environ.get(PARENT_ENV, os.getppid()))
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
     (result_path.parent / "ready").touch()  # the job's time limit starts now
     t0 = time.perf_counter()
     rows = run_job(job)
