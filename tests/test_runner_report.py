@@ -70,6 +70,8 @@ def solve_row(
         **RUN_INFO,
     }
     row.update(kw)
+    if "status" in kw and "backend_status" not in kw:  # a failed run: the backend said so
+        row["backend_status"] = kw["status"]
     return row
 
 

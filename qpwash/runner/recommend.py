@@ -202,7 +202,12 @@ def default_results_dirs() -> list[Path]:
     if env:
         return [Path(p) for p in env.split(os.pathsep) if p]
     root = Path(__file__).resolve().parents[2] / "results"
-    return [sub for sub in sorted(root.glob("*/")) if grid_meta(sub).get("kind") == "solvers"]
+    tables = ("results.parquet", "results.csv", "journal.jsonl")
+    return [
+        sub
+        for sub in sorted(root.glob("*/"))
+        if grid_meta(sub).get("kind") == "solvers" and any((sub / name).is_file() for name in tables)
+    ]
 
 
 def _loglog(n0: float, y0: float, n1: float, y1: float, n: float) -> float:

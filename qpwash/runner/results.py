@@ -4,7 +4,8 @@ Solver grids give :data:`SOLVE_COLUMNS`, Table 1 grids :data:`TABLE1_COLUMNS`.
 The columns derived here, from the table alone:
 
 * ``success``, qpwash's verdict, one yardstick for every form
-  (:mod:`qpwash.certificate`): the backend said optimal, and the largest
+  (:mod:`qpwash.certificate`), derived here from the row's columns: the
+  backend said optimal (``backend_status``), and the largest
   relative limit excess, the relative dual residual (``stationarity_rel``) and
   the relative duality gap (the smaller of ``gap_rel`` and the certified
   ``bound_gap_rel``), all computed in the physical variables whatever form
@@ -331,7 +332,9 @@ def _solve_table(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
     dual_ok = (frame["stationarity_rel"] <= eps_abs) & (gap <= eps_abs)
     certified = frame["has_multipliers"] & dual_ok
     uncertified = ~frame["has_multipliers"] & (frame["cost_gap_cert"] <= eps_abs)
-    frame["success"] = (frame["status"] == "optimal") & excess_ok & (certified | uncertified)
+    # From the backend's claim and the certificate's columns, not from the stored judged status: the
+    # verdict is the table's own, the same whichever qpwash version judged the run.
+    frame["success"] = (frame["backend_status"] == "optimal") & excess_ok & (certified | uncertified)
     frame["success_qpbenchmark"] = (
         frame["found"]
         & (frame["primal_residual"] < eps_abs)
