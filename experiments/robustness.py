@@ -258,6 +258,27 @@ def _summary(table: pd.DataFrame, args: argparse.Namespace, elapsed: float) -> s
         - set(table[table["solver"].isin(REFERENCES) & (table["status"] == "optimal")]["case"])
     )
     lines += ["", f"Cases where no reference is `optimal`: {', '.join(no_ref) if no_ref else 'none'}."]
+    if "cert_stationarity_rel" in table:
+        from qpwash.solvers import get_profile
+
+        eps = get_profile(args.accuracy).eps_abs
+        mine = table[table["solver"].str.startswith("fftcg") & (table["status"] == "optimal")]
+        gap = np.minimum(mine["cert_gap_rel"].astype(float), mine["cert_bound_gap_rel"].astype(float))
+        ok = (
+            (mine["cert_excess_rel"].astype(float) <= eps)
+            & (mine["cert_stationarity_rel"].astype(float) <= eps)
+            & (gap <= eps)
+        )
+        lines += [
+            "",
+            "## Certificates of fftcg's `optimal` answers",
+            "",
+            f"{int(ok.sum())} of {len(mine)} confirmed by their own certificate (`qpwash/certificate.py`: "
+            f"relative excess, relative dual residual and relative gap all <= {eps:g}); largest relative "
+            f"dual residual {mine['cert_stationarity_rel'].astype(float).max():.2e}, largest relative gap "
+            f"{gap.max():.2e}, largest certified bound gap "
+            f"{mine['cert_bound_gap_rel'].astype(float).max():.2e}.",
+        ]
     return "\n".join(lines) + "\n"
 
 
