@@ -296,6 +296,56 @@ def _complementarity(lam, y, lo, hi):  # pragma: no cover - compiled
     return s + c
 
 
+@njit(cache=True)
+def _scan(u, lam, use_lam, dt, p0, lim, terminal):  # pragma: no cover - compiled
+    """One pass over the limit rows from ``u`` alone: ``(largest relative excess, complementarity)``.
+
+    The platform states are running compensated sums from ``p0`` (no array of
+    limited quantities is formed); rows of an infinite limit are skipped, their
+    multipliers with them. The terminal row (after the last input, when
+    ``terminal``) bounds ``theta`` and ``d`` by their limits and ``v`` to 0.
+    """
+    n = u.shape[0]
+    h = 0.5 * dt * dt
+    th, v, d = p0[0], p0[1], p0[2]
+    cth = cv = cd = 0.0
+    worst = 0.0
+    s = 0.0
+    c = 0.0
+    y = np.empty(5)
+    for k in range(n + (1 if terminal else 0)):
+        last = k == n
+        a0 = 0.0 if last else u[k, 0]
+        a1 = 0.0 if last else u[k, 1]
+        y[0] = a0
+        y[1] = a1
+        y[2] = th + cth
+        y[3] = v + cv
+        y[4] = d + cd
+        for i in range(5):
+            if last and i < 2:
+                continue
+            equality = last and i == 3
+            lo = 0.0 if equality else -lim[i]
+            hi = 0.0 if equality else lim[i]
+            if not np.isfinite(lim[i]) and not equality:
+                continue
+            unit = lim[i] if np.isfinite(lim[i]) else 1.0
+            over = max(y[i] - hi, lo - y[i], 0.0) / unit
+            worst = max(worst, over)
+            if use_lam:
+                x = lam[k, i]
+                if x > 0.0:
+                    s, c = _two_sum(s, c, x * (hi - y[i]))
+                elif x < 0.0:
+                    s, c = _two_sum(s, c, -x * (y[i] - lo))
+        if not last:
+            d, cd = _two_sum(d, cd, dt * (v + cv) + h * a1)
+            th, cth = _two_sum(th, cth, dt * a0)
+            v, cv = _two_sum(v, cv, dt * a1)
+    return worst, s + c
+
+
 # ---------------------------------------------------------------- public
 def cost_and_gradient(
     problem: WashoutProblem, u: FloatArray, x0: FloatArray | None = None
@@ -398,23 +448,28 @@ def certify(
     if u.shape != problem.u_a.shape:
         raise ValueError(f"u must have shape {problem.u_a.shape}, got {u.shape}")
     lim = problem.limit_vector()
-    y = limit_quantities(problem, u)
-    lo, hi = limit_bounds(problem)
+    rows = (problem.n + int(problem.terminal), len(lim))
+    has = lam is not None
+    lam_arr = np.ascontiguousarray(lam, dtype=float) if has else np.zeros((1, len(lim)))
+    if has and lam_arr.shape != rows:
+        raise ValueError(f"multipliers must have shape {rows}, got {lam_arr.shape}")
+    finite_lam = has and bool(np.all(np.isfinite(lam_arr)))
+    args = (float(problem.dt), np.ascontiguousarray(problem.start), lim, bool(problem.terminal))
+    worst, compl = _scan(u, lam_arr, finite_lam, *args)
     if excess_rel is None:
-        units = np.where(np.isfinite(lim), lim, 1.0)
-        over = np.maximum(np.where(np.isfinite(hi), y - hi, 0.0), np.where(np.isfinite(lo), lo - y, 0.0))
-        excess_rel = float(max(0.0, float(np.max(over / units, initial=0.0))))
+        excess_rel = float(worst)
     cost, grad, t_sens, t_ride = cost_and_gradient(problem, u)
-    if lam is None:
+    if not has:
         return Certificate(cost=cost, excess_rel=excess_rel, has_multipliers=False)
-    lam = np.array(lam, dtype=float)
-    if lam.shape != y.shape:
-        raise ValueError(f"multipliers must have shape {y.shape}, got {lam.shape}")
-    if not np.all(np.isfinite(lam)):
+    if not finite_lam:
         return Certificate(cost=cost, excess_rel=excess_rel, has_multipliers=True)
-    lam[~np.isfinite(hi) & (lam > 0)] = 0.0  # infinite limits are ignored, as qpsolvers does
-    lam[~np.isfinite(lo) & (lam < 0)] = 0.0
-    ct_lam = limit_adjoint(problem, lam)
+    if not np.all(np.isfinite(lim)):  # infinite limits are ignored, as qpsolvers does
+        lam_arr = lam_arr.copy()
+        lam_arr[:, ~np.isfinite(lim)] = 0.0
+        if problem.terminal:
+            lam_arr[-1, 3] = np.asarray(lam, dtype=float)[-1, 3]  # v = 0 after the window: an equality
+    ct_lam = limit_adjoint(problem, lam_arr)
+    del lam_arr
     R = np.asarray(problem.R, dtype=float)
     scale = max(
         1.0,
@@ -423,11 +478,11 @@ def certify(
         float(np.max(np.abs(2.0 * R * u), initial=0.0)),
         float(np.max(np.abs(ct_lam), initial=0.0)),
     )
-    r = grad + ct_lam
-    del grad, ct_lam
+    r = grad
+    r += ct_lam
+    del ct_lam
     stationarity = float(np.max(np.abs(r), initial=0.0))
-    finite_lo = np.where(np.isfinite(lo), lo, 0.0)
-    compl = float(_complementarity(lam, y, finite_lo, np.where(np.isfinite(hi), hi, 0.0)))
+    compl = float(compl)
     gap = abs(compl + float(np.sum(r * u)))
     lower = cost - compl - _residual_slack(r, u, R, lim[:2])
     denominator = max(1.0, abs(cost))

@@ -217,9 +217,10 @@ def solve(
         lam = qp.limit_multipliers(result.y, result.z, result.z_box)
         result = replace(result, y=None, z=None, z_box=None)  # mapped: free them before the trajectory
         u = qp.to_inputs(result.x)
-        trajectory = evaluate(problem, u)
-        certificate = certify(problem, u, lam, excess_rel=trajectory.max_violation_rel)
+        # The certificate before the trajectory: it needs no array of the trajectory (memory at large N).
+        certificate = certify(problem, u, lam)
         del lam
+        trajectory = evaluate(problem, u)
         if status is Status.OPTIMAL:
             failures = judge(certificate, profile.eps_abs)
             if failures:
