@@ -62,6 +62,7 @@ CERTIFICATE_FIELDS = (
     "gap",
     "gap_rel",
     "lower_bound",
+    "bound_gap_rel",
     "cost",
     "has_multipliers",
 )

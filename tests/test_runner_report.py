@@ -342,3 +342,21 @@ def test_rank_at_compares_on_common_instances_and_explains(tmp_path: Path) -> No
     assert "relative dual residual 3.0e-06 > 1e-06 at N = 100" in c.reason
     assert ranking.left_out == {"b (lifted)": ("s2",), "c (lifted)": ("s2",)}
     assert "**a (lifted)**" in ranking.line() and "b (lifted) 2x slower" in ranking.line()
+
+
+def test_memory_is_reported_above_the_baseline_everywhere_and_both_panels_have_a_legend(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import matplotlib.figure
+
+    from qpwash.runner import report
+
+    figures: list[Any] = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, *a, **k: figures.append(self))
+    write_results(assemble(synthetic_rows(), "solvers"), tmp_path)
+    text = report.write_report(tmp_path).read_text()
+    assert "peak RSS above baseline at largest N [MiB]" in text and "peak RSS at largest N [MiB]" in text
+    assert "peak RSS above its RSS after imports" in text  # the text says what the table and plot show
+    (fig,) = figures
+    assert all(ax.get_legend() is not None for ax in fig.axes)
+    assert "above the import baseline" in fig.axes[1].get_ylabel()
