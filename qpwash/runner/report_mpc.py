@@ -86,22 +86,27 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
     header, warnings = run_info(frame)
     name = meta.get("name") or directory.name
     out = [f"# qpwash receding horizon: {name}", "", "## Which backend meets the deadline?", ""]
-    for (scenario, horizon, preview), group in frame.groupby(["scenario", "horizon_s", "preview"]):
-        ok = group[(group["fallbacks"] == 0) & (group["max_violation_rel"] <= 1e-6)]
+    keys = ["scenario", "horizon_s", "preview", "every"]
+    for (scenario, horizon, preview, every), group in frame.groupby(keys):
+        ok = group[(group["infeasible_steps"] == 0) & (group["max_violation_rel"] <= 1e-6)]
         deadline = float(group["deadline_s"].max())
         if ok.empty:
-            out.append(f"- {scenario}, H = {horizon:g} s, {preview}: no backend solved every step.")
+            out.append(
+                f"- {scenario}, H = {horizon:g} s, every {int(str(every))}, {preview}: no backend ran the ride "
+                "within its limits."
+            )
             continue
         best = ok.sort_values("step_latency_p99_s").iloc[0]
         meets = "meets" if best["step_latency_p99_s"] <= deadline else "does not meet"
         out.append(
-            f"- {scenario}, H = {horizon:g} s, {preview} preview: fastest by p99 step latency "
+            f"- {scenario}, H = {horizon:g} s, every {int(str(every))} sample(s), {preview} preview: "
+            f"fastest by p99 step latency "
             f"**{best['backend']}**, p99 {1e3 * best['step_latency_p99_s']:.3g} ms (median "
             f"{1e3 * best['step_latency_median_s']:.3g} ms, "
             f"max {1e3 * best['step_latency_max_s']:.3g} ms): it "
             f"{meets} the {1e3 * deadline:g} ms budget on this machine "
             f"({format_number(100 * best['deadline_miss_rate'])} % of steps missed it); "
-            f"J_mpc / J_offline = {best['J_ratio']:.6g}."
+            f"J_mpc / J_offline = {best['J_ratio']:.6g}, {int(best['fallbacks'])} fallback step(s)."
         )
     out += [
         "",
@@ -128,10 +133,11 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
                 [
                     f"{r['horizon_s']:g}",
                     str(r["preview"]),
-                    str(r["backend"]),
-                    int(r["steps"]),
-                    int(r["fallbacks"]),
-                    int(r["infeasible_steps"]),
+                    str(r["backend"])
+                    + ("" if r["status"] != "error" else f" ({r['status']}: {r['message']})"),
+                    r["steps"],
+                    r["fallbacks"],
+                    r["infeasible_steps"],
                     r["J_ratio"],
                     r["max_violation_rel"],
                     1e3 * r["solve_latency_median_s"],
@@ -141,7 +147,7 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
                     1e3 * r["step_latency_p99_s"],
                     1e3 * r["step_latency_max_s"],
                     100 * r["deadline_miss_rate"],
-                    int(r["warm_start_used"]),
+                    r["warm_start_used"],
                     r["iterations_median"],
                 ]
             )
