@@ -88,18 +88,19 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
     out = [f"# qpwash receding horizon: {name}", "", "## Which backend meets the deadline?", ""]
     keys = ["scenario", "horizon_s", "preview", "every"]
     for (scenario, horizon, preview, every), group in frame.groupby(keys):
+        K = int(float(str(every)))
         ok = group[(group["infeasible_steps"] == 0) & (group["max_violation_rel"] <= 1e-6)]
         deadline = float(group["deadline_s"].max())
         if ok.empty:
             out.append(
-                f"- {scenario}, H = {horizon:g} s, every {int(str(every))}, {preview}: no backend ran the ride "
+                f"- {scenario}, H = {horizon:g} s, every {K}, {preview}: no backend ran the ride "
                 "within its limits."
             )
             continue
         best = ok.sort_values("step_latency_p99_s").iloc[0]
         meets = "meets" if best["step_latency_p99_s"] <= deadline else "does not meet"
         out.append(
-            f"- {scenario}, H = {horizon:g} s, every {int(str(every))} sample(s), {preview} preview: "
+            f"- {scenario}, H = {horizon:g} s, every {K} sample(s), {preview} preview: "
             f"fastest by p99 step latency "
             f"**{best['backend']}**, p99 {1e3 * best['step_latency_p99_s']:.3g} ms (median "
             f"{1e3 * best['step_latency_median_s']:.3g} ms, "
