@@ -131,3 +131,55 @@ def test_a_control_period_longer_than_the_window_keeps_the_states_aligned() -> N
     assert np.all(steps[:, 2:] == 0.0)  # a window of 2 samples, then 3 zeros per step
     problem = build_problem(scenario)
     assert evaluate(problem, u).cost == pytest.approx(result.trajectory.cost, rel=1e-12)
+
+
+def test_the_mpc_report_names_the_fastest_by_p99_and_the_budget(tmp_path) -> None:
+    import json
+
+    from qpwash.runner.report import write_report
+    from qpwash.runner.results import assemble, write_results
+
+    def row(solver: str, latency_ms: float, **kw) -> dict:
+        times = [latency_ms * 1e-3] * 99 + [2 * latency_ms * 1e-3]
+        base = {
+            "grid": "g",
+            "scenario": "s",
+            "N": 100,
+            "dt": 0.01,
+            "solver": solver,
+            "form": "lifted",
+            "accuracy": "mid",
+            "horizon_s": 1.0,
+            "every": 1,
+            "preview": "perfect",
+            "repeat": 0,
+            "status": "optimal",
+            "steps": 100,
+            "fallbacks": 0,
+            "infeasible_steps": 0,
+            "warm_start_used": 0,
+            "J_mpc": 1.1,
+            "J_offline": 1.0,
+            "J_ratio": 1.1,
+            "max_violation_rel": 0.0,
+            "deadline_s": 0.01,
+            "deadline_misses": 0,
+            "deadline_miss_rate": 0.0,
+            "iterations_median": 10,
+            "step_latencies_s": json.dumps(times),
+            "started_at": "2026-01-01T00:00:00+00:00",
+        }
+        for which in ("solve", "step"):
+            for stat, q in (("median", 50), ("p95", 95), ("p99", 99), ("max", 100)):
+                base[f"{which}_latency_{stat}_s"] = float(np.percentile(times, q))
+        return {**base, **kw}
+
+    rows = [
+        row("fast", 4.0),
+        row("slow", 30.0, deadline_miss_rate=1.0),
+        row("broken", 1.0, max_violation_rel=1.0),
+    ]
+    write_results(assemble(rows, "mpc"), tmp_path)
+    text = write_report(tmp_path).read_text()
+    assert "**fast (lifted, mid)**" in text and "it meets the 10 ms budget" in text
+    assert (tmp_path / "latency_s.png").stat().st_size > 1000 and (tmp_path / "price.png").exists()
