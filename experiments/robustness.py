@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from qpwash.certificate import Certificate
 from qpwash.pipeline import SolveOutcome, solve
 from qpwash.scenario import scenario_from_dict
 from qpwash.vestibular import vestibular_preset
@@ -54,18 +55,8 @@ AGREEMENT_REL = 1e-6
 """Largest accepted relative cost difference between an optimal fftcg and the best reference."""
 FEASIBLE_REL = 1e-6
 """Largest relative limit excess of an answer that may count as the best of a case."""
-CERTIFICATE_FIELDS = (
-    "excess_rel",
-    "stationarity",
-    "stationarity_rel",
-    "complementarity",
-    "gap",
-    "gap_rel",
-    "lower_bound",
-    "bound_gap_rel",
-    "cost",
-    "has_multipliers",
-)
+CERTIFICATE_FIELDS = tuple(f.name for f in dataclasses.fields(Certificate))
+"""The certificate's figures copied into every row (``cert_<name>``)."""
 _BUILTINS = ("doublet-pitch", "surge-ramp", "pitch-surge")
 
 
