@@ -11,10 +11,16 @@ __all__ = ["did_you_mean", "peak_rss_mb"]
 
 
 def did_you_mean(name: str, choices: Iterable[str]) -> str:
-    """Return ``" (did you mean 'x'?)"`` for the closest choice, with the full list."""
+    """Return ``" (did you mean 'x'?)"`` for the closest choice, with the full list.
+
+    The closest is the most similar name (:func:`difflib.get_close_matches`, so
+    ``fftcg_store`` suggests ``fftcg_stored`` rather than its prefix ``fftcg``);
+    a name that starts one of the choices, or is started by one, is suggested
+    only when no name is similar enough.
+    """
     options = sorted(choices)
-    close = [o for o in options if o.startswith(name) or name.startswith(o)]
-    close = close or difflib.get_close_matches(name, options, n=1, cutoff=0.5)
+    close = difflib.get_close_matches(name, options, n=1, cutoff=0.5)
+    close = close or [o for o in options if o.startswith(name) or name.startswith(o)]
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     return f"{hint}; choices: {', '.join(options)}"
 

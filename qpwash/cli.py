@@ -8,15 +8,17 @@ outputs are written to temporary files that are renamed into place.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import logging
 import math
 import os
 import secrets
+import shutil
 import sys
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -28,12 +30,15 @@ __all__ = [
     "EXIT_PIPE",
     "EXIT_USAGE",
     "UsageError",
+    "add_duration_option",
     "check_output_folder",
     "created_note",
     "json_text",
     "main",
+    "read_scenario",
     "write_atomic",
     "write_json",
+    "writing_into",
 ]
 
 EXIT_USAGE = 2
@@ -117,6 +122,58 @@ def check_output_folder(folder: Path, option: str) -> bool:
     return existing != folder
 
 
+@contextlib.contextmanager
+def writing_into(folder: Path, created: bool, names: Sequence[str]) -> Iterator[None]:
+    """Undo a command's writes into ``folder`` if the block does not finish (an interrupt, an error).
+
+    The folder is removed if the command created it (``created``); otherwise
+    the files ``names`` in it are, so that no half-written set of outputs is
+    left behind.
+    """
+    try:
+        yield
+    except BaseException:
+        if created:
+            shutil.rmtree(folder, ignore_errors=True)
+        else:
+            for name in names:
+                (folder / name).unlink(missing_ok=True)
+        raise
+
+
+def add_duration_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--duration S`` (solve the first S seconds of the scenario's ride) to a command."""
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="use only the first S seconds of the ride (N = round(S / dt); default: the whole ride)",
+    )
+
+
+def read_scenario(path: str, duration: float | None) -> Any:
+    """Load a scenario file, shortened to its ride's first ``duration`` seconds if given.
+
+    Raises
+    ------
+    UsageError
+        If ``duration`` is not within the ride (one line naming ``--duration``).
+    ScenarioError
+        For a bad scenario file.
+    """
+    from .errors import RideError
+    from .scenario import load_scenario
+
+    scenario = load_scenario(path)
+    if duration is None:
+        return scenario
+    try:
+        return scenario.shortened(duration)
+    except RideError as exc:
+        raise UsageError(f"--duration: {exc}") from None
+
+
 def created_note(folder: Path, created: bool) -> str:
     """``" (created folder out/)"`` if ``created``, else ``""``."""
     return f" (created folder {folder}{os.sep})" if created else ""
@@ -168,7 +225,6 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from . import watchdog
-    from .scenario import load_scenario
     from .solvers import Status, get_backend, get_profile, preferred_form, resolve_form
     from .trajectory import CSV_COLUMNS
 
@@ -184,7 +240,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     form = preferred_form(backend) if args.form is None else args.form
     resolve_form(backend, form)
     profile = get_profile(args.accuracy)
-    scenario = load_scenario(args.scenario)
+    scenario = read_scenario(args.scenario, args.duration)
     created = check_output_folder(out_csv.parent, "-o/--output")
 
     time_limit = profile.time_limit_s if args.time_limit is None else args.time_limit
@@ -287,6 +343,7 @@ def _add_solve(sub: Any) -> None:
             "solve 10 s past it (default: the accuracy profile's, 600 s)"
         ),
     )
+    add_duration_option(p)
     p.add_argument(
         "-o",
         "--output",
@@ -341,9 +398,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="qpwash",
         description=(
-            "qpwash turns a ride (pitch rate and surge acceleration over time) into the "
-            "best motion a small motion simulator can perform, by the QP of Cho et al., "
-            "and compares QP solver backends on that problem."
+            "qpwash turns a ride (rotation rates and accelerations over time: pitch-surge, or all six "
+            "degrees of freedom with a hexapod's legs) into the best motion a motion simulator can "
+            "perform, by the QP of Cho et al., offline or over a receding horizon, and compares QP "
+            "solver backends on that problem honestly and at scale."
+        ),
+        epilog=(
+            "Start with: qpwash solve SCENARIO.toml --solver fftcg -o out.csv; qpwash compare "
+            "SCENARIO.toml -o DIR; qpwash run GRID.toml --out DIR && qpwash report DIR. "
+            "Scenario files: experiments/scenarios/. Each command has its own --help."
         ),
     )
     parser.add_argument("--version", action="version", version=f"qpwash {__version__}")
@@ -362,7 +425,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Exit statuses: 0 success; 1 the command ran but did not succeed (see each
     command's ``--help``); 2 bad input, one line on stderr and nothing
-    written; 130 interrupted; 141 (:data:`EXIT_PIPE`, 128 + SIGPIPE) when
+    written (also a file or folder that cannot be read or written: the
+    operating system's reason and the path, one line); 130 interrupted;
+    141 (:data:`EXIT_PIPE`, 128 + SIGPIPE) when
     stdout was closed before everything was printed (``qpwash solvers | head
     -3``): the rest of the output is dropped quietly, without a traceback.
     """
@@ -381,6 +446,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_PIPE
     except QpwashError as exc:
         print(f"qpwash: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:  # a file or folder the command reads or writes: one line, not a traceback
+        where = f": {exc.filename!s}" if exc.filename else ""
+        print(f"qpwash: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("qpwash: interrupted", file=sys.stderr)

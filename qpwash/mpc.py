@@ -66,6 +66,7 @@ from .mpc_sessions import make_session
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
 from .solvers import AccuracyProfile, Status, get_backend, get_profile, resolve_form
+from .solvers.cpu import instruction_set, piqp_build
 from .trajectory import Trajectory, evaluate
 
 __all__ = [
@@ -198,6 +199,8 @@ class MPCResult:
             "step_latency_s": latency_stats(self.step_time_s),
             "deadline_misses": int(np.sum(self.step_time_s > deadline)),
             "deadline_miss_rate": float(np.mean(self.step_time_s > deadline)) if self.steps else math.nan,
+            "cpu_isa": instruction_set(),
+            "piqp_build": piqp_build(),
             "iterations": {
                 "median": float(np.median(iters)) if iters else None,
                 "max": int(max(iters)) if iters else None,

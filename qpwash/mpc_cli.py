@@ -8,7 +8,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .cli import EXIT_FAILED, UsageError, check_output_folder, created_note, write_atomic, write_json
+from .cli import (
+    EXIT_FAILED,
+    UsageError,
+    add_duration_option,
+    check_output_folder,
+    created_note,
+    read_scenario,
+    write_atomic,
+    write_json,
+)
 
 __all__ = ["register"]
 
@@ -18,7 +27,6 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from .mpc import MPCSettings, check_window_form, run_mpc, run_mpc6
-    from .scenario import load_scenario
     from .scenario6 import Scenario6
     from .solvers import get_backend, get_profile, preferred_form, resolve_form
     from .trajectory import CSV_COLUMNS
@@ -33,7 +41,7 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
     form = resolve_form(backend, preferred_form(backend) if args.form is None else args.form)
     check_window_form(args.solver, form)
     get_profile(args.accuracy)
-    scenario = load_scenario(args.scenario)
+    scenario = read_scenario(args.scenario, args.duration)
     problem = None
     if isinstance(scenario, Scenario6):
         from .sixdof import build_problem6
@@ -108,5 +116,6 @@ def register(sub: Any) -> None:
     p.add_argument("--every", type=int, default=1, metavar="K", help="control period in samples (default 1)")
     p.add_argument("--preview", default="perfect", choices=("perfect", "hold"), help="ride over the window")
     p.add_argument("--no-offline", action="store_true", help="skip the offline solve of the whole ride")
+    add_duration_option(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
     p.set_defaults(func=_cmd_mpc)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 import traceback
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,7 @@ from ._util import peak_rss_mb
 from .certificate import Certificate, certify
 from .forms import build_form
 from .forms.operator import OperatorQP
+from .outcome import SolveOutcome
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
 from .scenario6 import Scenario6
@@ -42,88 +43,14 @@ from .solvers import (
     Status,
     get_backend,
     get_profile,
+    preferred_form,
     resolve_form,
 )
-from .solvers.quality import Residuals, residuals, standard_form
+from .solvers.quality import residuals, standard_form
 from .sqp import LEG_TOLERANCE_M, sequential_qp
 from .trajectory import evaluate
 
 __all__ = ["LEG_TOLERANCE_M", "SolveOutcome", "judge", "problem_size", "reduce", "solve"]
-
-
-@dataclass
-class SolveOutcome:
-    """Everything one solve produced, judged by recomputation."""
-
-    solver: str
-    form: str
-    accuracy: str
-    status: Status
-    backend_status: Status
-    native_status: str
-    trajectory: Any  # Trajectory, or a qpwash.sixdof.Trajectory6; None without an answer
-    residuals: Residuals | None
-    iterations: int | None
-    build_time_s: float
-    setup_time_s: float
-    solve_time_s: float
-    peak_rss_mb: float
-    N: int
-    dt: float
-    n_var: int
-    n_con: int
-    nnz: int
-    message: str = ""
-    extras: dict[str, Any] = field(default_factory=dict)
-    certificate: Certificate | None = None
-    found: bool = False
-
-    def summary(self) -> dict[str, Any]:
-        """JSON-ready summary (the ``OUT.json`` of ``qpwash solve``)."""
-        traj = self.trajectory
-        res = self.residuals.as_dict() if self.residuals else {}
-        six: dict[str, Any] = {}
-        if traj is not None and hasattr(traj, "pairs"):
-            six["pairs"] = list(traj.pairs)
-        if "legs" in self.extras:
-            six["legs"] = self.extras["legs"]
-            for key, default in (
-                ("sqp_iterations", 0),
-                ("sqp_rejected", 0),
-                ("sqp_last_step_m", None),
-                ("trust_active", False),
-            ):
-                six[key] = self.extras.get(key, default)
-            six["sqp_stop"] = self.extras.get("sqp_stop", "")
-        return {
-            **six,
-            "N": self.N,
-            "dt": self.dt,
-            "solver": self.solver,
-            "form": self.form,
-            "accuracy": self.accuracy,
-            "status": str(self.status),
-            "backend_status": str(self.backend_status),
-            "native_status": self.native_status,
-            "cost": traj.cost if traj else None,
-            "violation": traj.violation if traj else None,
-            "relative_violation": traj.relative_violation if traj else None,
-            "max_violation_rel": traj.max_violation_rel if traj else None,
-            "primal_residual": res.get("primal_residual"),
-            "dual_residual": res.get("dual_residual"),
-            "duality_gap": res.get("duality_gap"),
-            "found": self.found,
-            "certificate": self.certificate.as_dict() if self.certificate else None,
-            "build_time_s": self.build_time_s,
-            "setup_time_s": self.setup_time_s,
-            "solve_time_s": self.solve_time_s,
-            "iterations": self.iterations,
-            "peak_rss_mb": self.peak_rss_mb,
-            "n_var": self.n_var,
-            "n_con": self.n_con,
-            "nnz": self.nnz,
-            "message": self.message,
-        }
 
 
 def _nnz(M: Any) -> int:
@@ -176,7 +103,7 @@ def reduce(scenario: Scenario | Scenario6 | WashoutProblem | SixDofProblem) -> W
 def solve(
     scenario: Scenario | Scenario6 | WashoutProblem | SixDofProblem,
     solver: str,
-    form: str = "lifted",
+    form: str | None = None,
     accuracy: str | AccuracyProfile = "mid",
     *,
     time_limit_s: float | None = None,
@@ -191,7 +118,8 @@ def solve(
         Backend name (``qpwash solvers`` lists them).
     form
         ``condensed``, ``lifted``, ``operator`` or a concrete kind such as
-        ``condensed-dense``.
+        ``condensed-dense``; ``None`` (the default): the backend's preferred form
+        (:func:`qpwash.solvers.preferred_form`), as ``qpwash solve`` chooses it.
     accuracy
         Profile name (``low``, ``mid``, ``high``) or an :class:`AccuracyProfile`.
     time_limit_s
@@ -225,14 +153,14 @@ def solve(
 def _solve_once(
     scenario: Scenario | Scenario6 | WashoutProblem | SixDofProblem,
     solver: str,
-    form: str = "lifted",
+    form: str | None = None,
     accuracy: str | AccuracyProfile = "mid",
     *,
     time_limit_s: float | None = None,
 ) -> SolveOutcome:
     """One backend call on one problem, judged (:func:`solve` without the sequential QP)."""
     backend = get_backend(solver)
-    kind = resolve_form(backend, form)
+    kind = resolve_form(backend, preferred_form(backend) if form is None else form)
     profile = get_profile(accuracy) if isinstance(accuracy, str) else accuracy
     if time_limit_s is not None:
         profile = profile.with_time_limit(time_limit_s)

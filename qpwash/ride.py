@@ -38,6 +38,18 @@ MIN_SAMPLES = 3
 """Smallest accepted ride: N >= 2, i.e. three samples."""
 
 
+def _first_samples(N: int, dt: float, duration: float) -> int:
+    """How many samples the first ``duration`` seconds of a ride of ``N + 1`` samples hold (``N' + 1``)."""
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration):
+        raise RideError(f"duration must be a finite number of seconds, got {duration!r}")
+    n = round(duration / dt)
+    if n < MIN_SAMPLES - 1:
+        raise RideError(f"duration {duration:g} s is shorter than {MIN_SAMPLES - 1} samples of {dt:g} s")
+    if n > N:
+        raise RideError(f"duration {duration:g} s is longer than the ride ({N * dt:g} s, N = {N})")
+    return n + 1
+
+
 @dataclass(frozen=True, eq=False)
 class Ride:
     """A sampled ride ``u_a``.
@@ -98,6 +110,17 @@ class Ride:
         """Input as a read-only (N+1, 2) array with columns ``theta_dot``, ``a_x`` (not a copy)."""
         return self._u
 
+    def first(self, duration: float) -> Ride:
+        """The first ``duration`` seconds of the ride: ``N' = round(duration / dt)``, at most ``N``.
+
+        Raises
+        ------
+        RideError
+            If ``duration`` is not finite, under two samples or longer than the ride.
+        """
+        n = _first_samples(self.N, self.dt, duration)
+        return Ride(self.dt, self.theta_dot[:n], self.a_x[:n], name=self.name)
+
 
 RIDE6_CHANNELS = ("phi_dot", "theta_dot", "psi_dot", "a_x", "a_y", "a_z")
 """Channels of a six-DOF ride, in :data:`qpwash.vestibular6.INPUTS` order (rad/s, m/s^2)."""
@@ -157,6 +180,10 @@ class Ride6:
     def t(self) -> NDArray[np.float64]:
         """Sample times ``k dt`` [s]."""
         return np.arange(self.N + 1, dtype=np.float64) * self.dt
+
+    def first(self, duration: float) -> Ride6:
+        """The first ``duration`` seconds of the ride (see :meth:`Ride.first`)."""
+        return Ride6(self.dt, self.u[: _first_samples(self.N, self.dt, duration)], name=self.name)
 
     def channel(self, name: str) -> NDArray[np.float64]:
         """One channel by name (or alias ``p, q, r``), a read-only view."""

@@ -27,7 +27,6 @@ read by :mod:`qpwash.scenario6` instead (the same format, grown).
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -39,8 +38,9 @@ from numpy.typing import NDArray
 
 from ._util import did_you_mean
 from .errors import InputError, ScenarioError
-from .ride import Ride, builtin_ride, random_attitude_ride, random_ride, ride_from_csv
+from .ride import Ride
 from .scenario6 import Scenario6, is_six_dof, scenario6_from_dict
+from .scenario_values import BASELINE_SECTIONS, RIDE_KEYS, baseline_tables, freeze_weights, number, read_ride
 from .simulator import SimulatorLimits, simulator_preset
 from .vestibular import VestibularModel, vestibular_preset
 
@@ -48,21 +48,13 @@ __all__ = ["Scenario", "load_scenario", "scenario_from_dict"]
 
 _VESTIBULAR_KEYS = tuple(f.name for f in dataclasses.fields(VestibularModel))
 _SIMULATOR_KEYS = tuple(f.name for f in dataclasses.fields(SimulatorLimits))
-_RANDOM_KEYS = ("seed", "theta_dot_rms", "a_x_rms", "bandwidth_hz")
-_ATTITUDE_KEYS = ("seed", "theta_rms", "a_x_rms", "bandwidth_hz")
-_OPTION_KEYS = tuple(dict.fromkeys((*_RANDOM_KEYS, *_ATTITUDE_KEYS)))
-_RANDOM_RIDES: dict[str, tuple[tuple[str, ...], Any]] = {
-    "random": (_RANDOM_KEYS, random_ride),
-    "random-attitude": (_ATTITUDE_KEYS, random_attitude_ride),
-}
 _SCHEMA: dict[str, tuple[str, ...]] = {
-    "": ("dof", "dt", "name", "trajectory", "vestibular", "simulator", "weights", "lqr", "classical"),
-    "trajectory": ("builtin", "csv", "duration", *_OPTION_KEYS),
+    "": ("dof", "dt", "name", "trajectory", "vestibular", "simulator", "weights", *BASELINE_SECTIONS),
+    "trajectory": RIDE_KEYS,
     "vestibular": ("preset", *_VESTIBULAR_KEYS),
     "simulator": ("preset", *_SIMULATOR_KEYS),
     "weights": ("Q", "R"),
 }
-_BASELINE_SECTIONS = ("lqr", "classical")
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +77,8 @@ class Scenario:
         Label used in reports.
     baselines
         Raw ``[lqr]`` and ``[classical]`` tables, validated by the baselines.
+    source
+        Where the scenario was read from (the file), for messages.
     """
 
     ride: Ride
@@ -94,6 +88,7 @@ class Scenario:
     R: NDArray[np.float64] = field(default_factory=lambda: np.full(2, 1e-4))
     name: str = "scenario"
     baselines: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    source: str = "<scenario>"
 
     def __post_init__(self) -> None:
         for label in ("Q", "R"):
@@ -113,15 +108,9 @@ class Scenario:
         """Return a copy of the scenario with another ride."""
         return dataclasses.replace(self, ride=ride)
 
-
-def freeze_weights(owner: object, label: str, w: NDArray[np.float64], size: int) -> None:
-    """Check a diagonal weight (``size`` finite entries >= 0) and set it read-only on a frozen ``owner``."""
-    if w.shape != (size,):
-        raise ScenarioError(f"weights {label} must have {size} entries, got shape {w.shape}")
-    if not np.all(np.isfinite(w)) or np.any(w < 0):
-        raise ScenarioError(f"weights {label} must be finite and >= 0, got {w.tolist()}")
-    w.setflags(write=False)
-    object.__setattr__(owner, label, w)
+    def shortened(self, duration: float) -> Scenario:
+        """The scenario on the first ``duration`` seconds of its ride (:meth:`qpwash.ride.Ride.first`)."""
+        return self.with_ride(self.ride.first(duration))
 
 
 def load_scenario(path: str | Path) -> Scenario | Scenario6:
@@ -144,17 +133,6 @@ def load_scenario(path: str | Path) -> Scenario | Scenario6:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
     return scenario_from_dict(data, base_dir=path.parent, source=str(path), default_name=path.stem)
-
-
-def _number(value: Any, where: str, *, allow_inf: bool = False) -> float:
-    if isinstance(value, str) and allow_inf and value.strip().lower() in ("inf", "+inf", "infinity"):
-        return math.inf
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if math.isnan(value) or (math.isinf(value) and not allow_inf):
-        raise ScenarioError(f"{where}: expected a finite number, got {value}")
-    return value
 
 
 def _check_keys(table: Mapping[str, Any], section: str, where: str) -> None:
@@ -191,96 +169,39 @@ def scenario_from_dict(
     _check_keys(data, "", where)
     if "dt" not in data:
         raise ScenarioError(f"{where}: missing key 'dt' (sample period in s)")
-    dt = _number(data["dt"], f"{where}: dt")
+    dt = number(data["dt"], f"{where}: dt")
     if dt <= 0:
         raise ScenarioError(f"{where}: dt must be > 0, got {dt}")
     name = data.get("name", default_name)
     if not isinstance(name, str):
         raise ScenarioError(f"{where}: name must be a string, got {name!r}")
 
-    ride = _ride(_table(data, "trajectory", where), dt, Path(base_dir), where)
+    ride = read_ride(_table(data, "trajectory", where), dt, Path(base_dir), where)
     vestibular = _vestibular(_table(data, "vestibular", where), where)
     limits = _simulator(_table(data, "simulator", where), where)
     weights = _table(data, "weights", where)
     Q = _weight(weights.get("Q", [1.0, 1.0]), f"{where}: [weights] Q")
     R = _weight(weights.get("R", [1e-4, 1e-4]), f"{where}: [weights] R")
-    baselines: dict[str, Mapping[str, Any]] = {}
-    for section in _BASELINE_SECTIONS:
-        if section in data:
-            if not isinstance(data[section], Mapping):
-                raise ScenarioError(f"{where}: [{section}] must be a table")
-            baselines[section] = dict(data[section])
-    if baselines:  # validated by the baselines themselves (lazy: they import this module)
-        from .baselines.tables import check_baseline_tables
-
-        check_baseline_tables(baselines, Q, limits, where)
-    return Scenario(ride=ride, vestibular=vestibular, limits=limits, Q=Q, R=R, name=name, baselines=baselines)
+    baselines = baseline_tables(data, where)
+    return Scenario(
+        ride=ride,
+        vestibular=vestibular,
+        limits=limits,
+        Q=Q,
+        R=R,
+        name=name,
+        baselines=baselines,
+        source=source,
+    )
 
 
 def _weight(value: Any, where: str) -> NDArray[np.float64]:
     if not isinstance(value, list) or len(value) != 2:
         raise ScenarioError(f"{where}: expected a list of 2 numbers, got {value!r}")
-    w = np.array([_number(v, where) for v in value])
+    w = np.array([number(v, where) for v in value])
     if np.any(w < 0):
         raise ScenarioError(f"{where}: weights must be >= 0, got {w.tolist()}")
     return w
-
-
-def _ride(table: Mapping[str, Any], dt: float, base_dir: Path, where: str) -> Ride:
-    has_csv, has_builtin = "csv" in table, "builtin" in table
-    if has_csv == has_builtin:
-        raise ScenarioError(f"{where}: [trajectory] needs exactly one of 'builtin' or 'csv'")
-    try:
-        if has_csv:
-            for key in ("duration", *_OPTION_KEYS):
-                if key in table:
-                    raise ScenarioError(
-                        f"{where}: [trajectory] {key!r} is not allowed with 'csv' "
-                        "(the file gives the samples)"
-                    )
-            csv = table["csv"]
-            if not isinstance(csv, str):
-                raise ScenarioError(f"{where}: [trajectory] csv: expected a path string, got {csv!r}")
-            csv_path = Path(csv)
-            return ride_from_csv(csv_path if csv_path.is_absolute() else base_dir / csv_path, dt)
-        builtin = table["builtin"]
-        if not isinstance(builtin, str):
-            raise ScenarioError(f"{where}: [trajectory] builtin: expected a string, got {builtin!r}")
-        if "duration" not in table:
-            raise ScenarioError(f"{where}: [trajectory] missing key 'duration' (s)")
-        duration = _number(table["duration"], f"{where}: [trajectory] duration")
-        if builtin in _RANDOM_RIDES:
-            allowed, make = _RANDOM_RIDES[builtin]
-            options: dict[str, Any] = {}
-            for key in _OPTION_KEYS:
-                if key not in table:
-                    continue
-                if key not in allowed:
-                    raise ScenarioError(
-                        f"{where}: [trajectory] {key!r} does not apply to builtin {builtin!r} "
-                        f"(its options: {', '.join(allowed)})"
-                    )
-                if key == "seed":
-                    seed = table[key]
-                    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-                        raise ScenarioError(
-                            f"{where}: [trajectory] seed: expected an integer >= 0, got {seed!r}"
-                        )
-                    options[key] = seed
-                else:
-                    options[key] = _number(table[key], f"{where}: [trajectory] {key}")
-            ride: Ride = make(duration, dt, **options)
-            return ride
-        for key in _OPTION_KEYS:
-            if key in table:
-                raise ScenarioError(
-                    f"{where}: [trajectory] {key!r} applies only to builtins 'random' and 'random-attitude'"
-                )
-        return builtin_ride(builtin, duration, dt)
-    except ScenarioError:
-        raise
-    except InputError as exc:
-        raise ScenarioError(f"{where}: [trajectory] {exc}") from None
 
 
 def _vestibular(table: Mapping[str, Any], where: str) -> VestibularModel:
@@ -289,7 +210,7 @@ def _vestibular(table: Mapping[str, Any], where: str) -> VestibularModel:
         raise ScenarioError(f"{where}: [vestibular] preset: expected a string, got {preset!r}")
     try:
         base = vestibular_preset(preset)
-        overrides = {k: _number(v, f"{where}: [vestibular] {k}") for k, v in table.items() if k != "preset"}
+        overrides = {k: number(v, f"{where}: [vestibular] {k}") for k, v in table.items() if k != "preset"}
         return dataclasses.replace(base, **overrides)
     except ScenarioError:
         raise
@@ -304,7 +225,7 @@ def _simulator(table: Mapping[str, Any], where: str) -> SimulatorLimits:
     try:
         base = simulator_preset(preset)
         overrides = {
-            k: _number(v, f"{where}: [simulator] {k}", allow_inf=k != "head_offset")
+            k: number(v, f"{where}: [simulator] {k}", allow_inf=k != "head_offset")
             for k, v in table.items()
             if k != "preset"
         }

@@ -56,6 +56,7 @@ from ._util import did_you_mean
 from .errors import InputError, ScenarioError
 from .hexapod import HEXAPOD_PRESETS, HexapodGeometry
 from .ride import Ride6, random_ride6, ride6_from_csv
+from .scenario_values import BASELINE_SECTIONS, baseline_tables, freeze_weights, number, read_ride
 from .simulator6 import LIMITS6_PRESETS, Limits6
 from .vestibular6 import VESTIBULAR6_PRESETS, CanalParams, OtolithParams, Vestibular6
 
@@ -71,7 +72,7 @@ _OTOLITH_KEYS = tuple(f.name for f in dataclasses.fields(OtolithParams))
 _AXES = {"roll": _CANAL_KEYS, "pitch": _CANAL_KEYS, "yaw": _CANAL_KEYS}
 _AXES |= {"x": _OTOLITH_KEYS, "y": _OTOLITH_KEYS, "z": _OTOLITH_KEYS}
 _RANDOM6_KEYS = ("seed", "rate_rms", "acc_rms", "bandwidth_hz")
-_TOP_KEYS = ("dof", "dt", "name", "trajectory", "vestibular", "simulator", "weights", "lqr", "classical")
+_TOP_KEYS = ("dof", "dt", "name", "trajectory", "vestibular", "simulator", "weights", *BASELINE_SECTIONS)
 DEFAULT_Q6 = (1.0,) * 6
 DEFAULT_R6 = (1e-4,) * 6
 _PAIR = (1, 3)  # two weights: the pitch-surge pair (theta_dot, a_x) / (q_hat, f_x_hat)
@@ -121,6 +122,8 @@ class Scenario6:
         Raw ``[lqr]`` and ``[classical]`` tables (applied per pair by the baselines).
     workspace
         Coupled workspace limits (hexapod legs, cylinder).
+    source
+        Where the scenario was read from (the file), for messages.
     """
 
     ride: Ride6
@@ -131,10 +134,9 @@ class Scenario6:
     name: str = "scenario"
     baselines: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     workspace: Workspace6 = field(default_factory=Workspace6)
+    source: str = "<scenario>"
 
     def __post_init__(self) -> None:
-        from .scenario import freeze_weights  # lazy: that module imports this one
-
         for label in ("Q", "R"):
             freeze_weights(self, label, np.array(getattr(self, label), dtype=float), 6)
 
@@ -151,6 +153,10 @@ class Scenario6:
     def with_ride(self, ride: Ride6) -> Scenario6:
         """Return a copy of the scenario with another ride."""
         return dataclasses.replace(self, ride=ride)
+
+    def shortened(self, duration: float) -> Scenario6:
+        """The scenario on the first ``duration`` seconds of its ride (:meth:`qpwash.ride.Ride6.first`)."""
+        return self.with_ride(self.ride.first(duration))
 
 
 def is_six_dof(data: Mapping[str, Any]) -> bool:
@@ -195,35 +201,28 @@ def scenario6_from_dict(
     default_name: str = "scenario",
 ) -> Scenario6:
     """Validate a parsed six-DOF scenario mapping into a :class:`Scenario6`."""
-    from .scenario import _number, _ride  # the shared 2-DOF readers (lazy: that module imports this one)
-
     where = source
     _check_keys(data, _TOP_KEYS, "", where)
     if "dof" in data and (isinstance(data["dof"], bool) or data["dof"] not in (2, 6)):
         raise ScenarioError(f"{where}: dof must be 2 or 6, got {data['dof']!r}")
     if "dt" not in data:
         raise ScenarioError(f"{where}: missing key 'dt' (sample period in s)")
-    dt = _number(data["dt"], f"{where}: dt")
+    dt = number(data["dt"], f"{where}: dt")
     if dt <= 0:
         raise ScenarioError(f"{where}: dt must be > 0, got {dt}")
     name = data.get("name", default_name)
     if not isinstance(name, str):
         raise ScenarioError(f"{where}: name must be a string, got {name!r}")
-    ride = _ride6(_table(data, "trajectory", where), dt, Path(base_dir), where, _ride, _number)
-    vestibular = _vestibular6(_table(data, "vestibular", where), where, _number)
+    ride = _ride6(_table(data, "trajectory", where), dt, Path(base_dir), where)
+    vestibular = _vestibular6(_table(data, "vestibular", where), where)
     simulator = _table(data, "simulator", where)
-    limits = _limits6({k: v for k, v in simulator.items() if k not in _WORKSPACE_KEYS}, where, _number)
-    workspace = _workspace6(simulator, where, _number)
+    limits = _limits6({k: v for k, v in simulator.items() if k not in _WORKSPACE_KEYS}, where)
+    workspace = _workspace6(simulator, where)
     weights = _table(data, "weights", where)
     _check_keys(weights, ("Q", "R"), "[weights] ", where)
-    Q = _weights6(weights.get("Q"), DEFAULT_Q6, f"{where}: [weights] Q", _number)
-    R = _weights6(weights.get("R"), DEFAULT_R6, f"{where}: [weights] R", _number)
-    baselines: dict[str, Mapping[str, Any]] = {}
-    for section in ("lqr", "classical"):
-        if section in data:
-            if not isinstance(data[section], Mapping):
-                raise ScenarioError(f"{where}: [{section}] must be a table")
-            baselines[section] = dict(data[section])
+    Q = _weights6(weights.get("Q"), DEFAULT_Q6, f"{where}: [weights] Q")
+    R = _weights6(weights.get("R"), DEFAULT_R6, f"{where}: [weights] R")
+    baselines = baseline_tables(data, where)
     return Scenario6(
         ride=ride,
         vestibular=vestibular,
@@ -233,10 +232,11 @@ def scenario6_from_dict(
         name=name,
         baselines=baselines,
         workspace=workspace,
+        source=source,
     )
 
 
-def _weights6(value: Any, default: tuple[float, ...], where: str, number: Any) -> NDArray[np.float64]:
+def _weights6(value: Any, default: tuple[float, ...], where: str) -> NDArray[np.float64]:
     w = np.array(default)
     if value is None:
         return w
@@ -254,7 +254,7 @@ def _weights6(value: Any, default: tuple[float, ...], where: str, number: Any) -
     return w
 
 
-def _ride6(table: Mapping[str, Any], dt: float, base_dir: Path, where: str, ride2: Any, number: Any) -> Ride6:
+def _ride6(table: Mapping[str, Any], dt: float, base_dir: Path, where: str) -> Ride6:
     if "csv" in table and "builtin" not in table:
         _check_keys(table, ("csv",), "[trajectory] ", where)
         csv = table["csv"]
@@ -285,10 +285,10 @@ def _ride6(table: Mapping[str, Any], dt: float, base_dir: Path, where: str, ride
         except InputError as exc:
             raise ScenarioError(f"{where}: [trajectory] {exc}") from None
     # Everything else is a 2-DOF ride (builtins, random, random-attitude): pitch-surge only.
-    return Ride6.from_ride(ride2(table, dt, base_dir, where))
+    return Ride6.from_ride(read_ride(table, dt, base_dir, where))
 
 
-def _vestibular6(table: Mapping[str, Any], where: str, number: Any) -> Vestibular6:
+def _vestibular6(table: Mapping[str, Any], where: str) -> Vestibular6:
     _check_keys(table, ("preset", *_AXES), "[vestibular] ", where)
     preset = table.get("preset", "telban-cardullo")
     if not isinstance(preset, str):
@@ -314,7 +314,7 @@ def _vestibular6(table: Mapping[str, Any], where: str, number: Any) -> Vestibula
     return dataclasses.replace(model, **changes) if changes else model
 
 
-def _limits6(table: Mapping[str, Any], where: str, number: Any) -> Limits6:
+def _limits6(table: Mapping[str, Any], where: str) -> Limits6:
     _check_keys(table, ("preset", *_LIMIT6_KEYS, *_LIMIT_ALIASES), "[simulator] ", where)
     preset = table.get("preset", "eclipse-ii")
     if not isinstance(preset, str):
@@ -337,7 +337,7 @@ def _limits6(table: Mapping[str, Any], where: str, number: Any) -> Limits6:
         raise ScenarioError(f"{where}: [simulator] {exc}") from None
 
 
-def _workspace6(table: Mapping[str, Any], where: str, number: Any) -> Workspace6:
+def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
     hexapod: HexapodGeometry | None = None
     relinearise = 0
     if "hexapod" in table:

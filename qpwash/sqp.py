@@ -53,16 +53,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .outcome import SolveOutcome
 from .sixdof import SixDofProblem
 from .solvers import Status
 from .workspace import exact_legs
-
-if TYPE_CHECKING:
-    from .pipeline import SolveOutcome
 
 __all__ = ["ACCEPT", "LEG_TOLERANCE_M", "MIN_TRUST_M", "SHRINK", "STALL", "sequential_qp"]
 

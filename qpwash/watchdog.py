@@ -29,7 +29,7 @@ from .problem import WashoutProblem
 from .scenario import Scenario
 from .scenario6 import Scenario6
 from .sixdof import SixDofProblem
-from .solvers import AccuracyProfile, Status, get_backend, get_profile, resolve_form
+from .solvers import AccuracyProfile, Status, get_backend, get_profile, preferred_form, resolve_form
 
 __all__ = ["DEFAULT_GRACE_S", "WATCHDOG_STATUS", "solve_with_watchdog", "unanswered_outcome"]
 
@@ -132,7 +132,7 @@ def unanswered_outcome(
 def solve_with_watchdog(
     scenario: Scenario | Scenario6 | WashoutProblem | SixDofProblem,
     solver: str,
-    form: str = "lifted",
+    form: str | None = None,
     accuracy: str | AccuracyProfile = "mid",
     *,
     time_limit_s: float | None = None,
@@ -168,7 +168,9 @@ def solve_with_watchdog(
         anything is forked); whatever else :func:`~qpwash.pipeline.solve`
         raised in the child is raised again here.
     """
-    kind = resolve_form(get_backend(solver), form)
+    backend = get_backend(solver)
+    form = preferred_form(backend) if form is None else form
+    kind = resolve_form(backend, form)
     profile = get_profile(accuracy) if isinstance(accuracy, str) else accuracy
     if time_limit_s is not None:
         profile = profile.with_time_limit(time_limit_s)

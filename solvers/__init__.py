@@ -13,7 +13,7 @@ from __future__ import annotations
 import importlib
 from functools import cache
 
-from qpwash.errors import FormError, SolverNotFound
+from qpwash.errors import FormError, InputError, SolverNotFound
 
 from .base import (
     FORM_KINDS,
@@ -24,6 +24,7 @@ from .base import (
     Status,
     get_profile,
 )
+from .cpu import apply_piqp_build
 
 __all__ = [
     "FORM_KINDS",
@@ -44,9 +45,30 @@ __all__ = [
 _ADAPTERS = ("qpsolvers_", "cvxpy_", "fftcg_", "papercg_")
 
 
+def _piqp_build_error() -> InputError | None:
+    """Apply ``QPWASH_PIQP_BUILD`` now, before anything imports PIQP (cvxpy and qpsolvers do at import)."""
+    try:
+        apply_piqp_build()
+    except InputError as exc:  # raised by the registry's first use, where the CLI reports it
+        return exc
+    return None
+
+
+_PIQP_BUILD_ERROR = _piqp_build_error()
+
+
 @cache
 def all_backends() -> dict[str, Backend]:
-    """Every backend qpwash knows, keyed by name (installed or not)."""
+    """Every backend qpwash knows, keyed by name (installed or not).
+
+    Raises
+    ------
+    InputError
+        If ``QPWASH_PIQP_BUILD`` (:mod:`.cpu`, applied when this package is
+        imported) names a build that cannot be loaded.
+    """
+    if _PIQP_BUILD_ERROR is not None:
+        raise _PIQP_BUILD_ERROR
     registry: dict[str, Backend] = {}
     for module_name in _ADAPTERS:
         try:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import enum
 import importlib.metadata
+import importlib.util
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ __all__ = [
     "BackendResult",
     "Status",
     "get_profile",
+    "package_installed",
     "package_version",
 ]
 
@@ -39,6 +41,20 @@ def package_version(package: str) -> str:
         return importlib.metadata.version(package)
     except importlib.metadata.PackageNotFoundError:
         return ""
+
+
+def package_installed(module: str) -> bool:
+    """Whether the top-level module ``module`` can be found, without importing it.
+
+    The registry decides what is installed this way, so that listing the
+    backends (``qpwash solvers``) imports no solver stack; a package that is
+    found but fails to import shows as ``status = error`` with the message
+    when it is used.
+    """
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 class Status(enum.StrEnum):

@@ -23,24 +23,23 @@ import warnings
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
-from .base import AccuracyProfile, Backend, BackendResult, Status, package_version
+from .base import AccuracyProfile, Backend, BackendResult, Status, package_installed, package_version
 from .qpsolvers_ import profile_options
 
 __all__ = ["backends"]
 
-# cvxpy solver name -> (qpsolvers-style option table key, pip package)
-_SOLVERS: dict[str, tuple[str, str]] = {
-    "CLARABEL": ("clarabel", "clarabel"),
-    "OSQP": ("osqp", "osqp"),
-    "PIQP": ("piqp", "piqp"),
-    "PROXQP": ("proxqp", "proxsuite"),
-    "QPALM": ("qpalm", "qpalm"),
-    "SCS": ("scs", "scs"),
-    "ECOS": ("ecos", "ecos"),
-    "HIGHS": ("highs", "highspy"),
-    "DAQP": ("daqp", "daqp"),
+# cvxpy solver name -> (qpsolvers-style option table key, pip package, import name)
+_SOLVERS: dict[str, tuple[str, str, str]] = {
+    "CLARABEL": ("clarabel", "clarabel", "clarabel"),
+    "OSQP": ("osqp", "osqp", "osqp"),
+    "PIQP": ("piqp", "piqp", "piqp"),
+    "PROXQP": ("proxqp", "proxsuite", "proxsuite"),
+    "QPALM": ("qpalm", "qpalm", "qpalm"),
+    "SCS": ("scs", "scs", "scs"),
+    "ECOS": ("ecos", "ecos", "ecos"),
+    "HIGHS": ("highs", "highspy", "highspy"),
+    "DAQP": ("daqp", "daqp", "daqp"),
 }
 _STATUS = {
     "optimal": Status.OPTIMAL,
@@ -68,6 +67,7 @@ def _options(solver: str, profile: AccuracyProfile) -> dict[str, Any]:
 def _make_solve(solver: str) -> Any:
     def solve(form: Any, profile: AccuracyProfile) -> BackendResult:
         import cvxpy as cp
+        import scipy.sparse as sp
 
         t0 = time.perf_counter()
         if form.form == "lifted":
@@ -159,17 +159,12 @@ def _make_solve(solver: str) -> Any:
 
 
 def backends() -> list[Backend]:
-    """One backend per cvxpy QP solver (installed or not)."""
-    try:
-        import cvxpy as cp
-
-        installed = set(cp.installed_solvers())
-        cvxpy_version = cp.__version__
-    except ImportError:
-        installed, cvxpy_version = set(), ""
+    """One backend per cvxpy QP solver (installed or not; found without importing cvxpy)."""
+    have_cvxpy = package_installed("cvxpy")
+    cvxpy_version = package_version("cvxpy")
     out = []
-    for solver, (_key, package) in _SOLVERS.items():
-        ok = solver in installed
+    for solver, (_key, package, module) in _SOLVERS.items():
+        ok = have_cvxpy and package_installed(module)
         out.append(
             Backend(
                 name=f"cvxpy-{solver.lower()}",

@@ -11,7 +11,6 @@ import numpy as np
 from qpwash import __version__
 
 from .base import AccuracyProfile, Backend, BackendResult, Status, solve_parts
-from .fftcg import FFTCGSettings, fftcg
 
 __all__ = ["backends"]
 
@@ -36,6 +35,8 @@ def _solve(form: Any, profile: AccuracyProfile, segment: int | None = SEGMENT) -
         return _solve_coupled(form, profile, segment)
     if getattr(form, "parts", None) is not None:  # six DOF: one solve per independent pair
         return solve_parts(partial(_solve, segment=segment), form, profile)
+    from .fftcg import FFTCGSettings, fftcg  # numba and the kernels load at the first solve, not the registry
+
     limit = profile.time_limit_s if math.isfinite(profile.time_limit_s) else math.inf
     result = fftcg(form, FFTCGSettings(eps=profile.eps_abs, time_limit_s=limit, segment=segment))
     return _backend_result(
@@ -130,6 +131,8 @@ def warmup() -> None:
     from qpwash.problem import build_problem
     from qpwash.scenario import Scenario, scenario_from_dict
 
+    from .fftcg import FFTCGSettings, fftcg
+
     scenario = scenario_from_dict(
         {
             "dt": 0.01,
@@ -178,6 +181,8 @@ def _warmup_window() -> None:
     from qpwash.forms import operator_form
     from qpwash.problem import build_problem
     from qpwash.scenario import Scenario, scenario_from_dict
+
+    from .fftcg import FFTCGSettings, fftcg
 
     scenario = scenario_from_dict(
         {

@@ -119,6 +119,10 @@ class PaperCGSettings:
         if not self.time_limit_s > 0:
             raise ValueError(f"time_limit_s must be > 0, got {self.time_limit_s}")
 
+    def iteration_limit(self, n_var: int) -> int:
+        """The iteration limit of a run on ``n_var`` variables: ``max_iter``, or its default."""
+        return self.max_iter if self.max_iter is not None else MAX_ITER_FACTOR * n_var
+
 
 @dataclass
 class PaperCGResult:
@@ -213,7 +217,7 @@ def paper_cg(op: Any, settings: PaperCGSettings | None = None, *, record_every: 
     c = np.asarray(op.c, dtype=float)
     g0, w = _excess_scales(np.asarray(op.g, dtype=float))
     n_var = int(c.size)
-    max_iter = settings.max_iter if settings.max_iter is not None else MAX_ITER_FACTOR * n_var
+    max_iter = settings.iteration_limit(n_var)
     zeta = settings.eps * max(1.0, float(np.max(np.abs(c), initial=0.0)))
     tau = settings.eps
     counts = {"H": 0, "F": 0}

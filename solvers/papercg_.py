@@ -8,7 +8,6 @@ from typing import Any
 from qpwash import __version__
 
 from .base import AccuracyProfile, Backend, BackendResult, Status, solve_parts
-from .papercg import PaperCGSettings, paper_cg
 
 __all__ = ["STATUS", "backends"]
 
@@ -27,6 +26,8 @@ def _solve(form: Any, profile: AccuracyProfile) -> BackendResult:
         raise ValueError(f"paper-cg takes the operator form only, got {form.form!r}")
     if getattr(form, "parts", None) is not None:  # six DOF: one solve per independent pair
         return solve_parts(_solve, form, profile)
+    from .papercg import PaperCGSettings, paper_cg  # the registry lists backends without loading SciPy
+
     limit = profile.time_limit_s if math.isfinite(profile.time_limit_s) else math.inf
     result = paper_cg(form, PaperCGSettings(eps=profile.eps_abs, time_limit_s=limit))
     return BackendResult(

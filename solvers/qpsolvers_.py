@@ -14,9 +14,8 @@ import warnings
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
-from .base import AccuracyProfile, Backend, BackendResult, Status, package_version
+from .base import AccuracyProfile, Backend, BackendResult, Status, package_installed, package_version
 
 __all__ = ["backends", "profile_options"]
 
@@ -117,6 +116,7 @@ def _map_status(native: str, found: bool) -> Status:
 
 def _problem(solver: str, form: Any, dense: bool) -> Any:
     import qpsolvers
+    import scipy.sparse as sp
 
     def mat(M: Any) -> Any:
         if M is None:
@@ -182,29 +182,25 @@ def _make_solve(solver: str, extra: dict[str, Any] | None = None) -> Any:
     return solve
 
 
-def _multistage() -> Any:
+def _multistage(form: Any, profile: AccuracyProfile, initvals: Any = None) -> BackendResult:
+    """PIQP with its multistage KKT solver (PIQP is imported here, at the solve, not by the registry)."""
     import piqp
 
-    return piqp.KKTSolver.sparse_multistage
+    return _make_solve("piqp", {"kkt_solver": piqp.KKTSolver.sparse_multistage})(form, profile, initvals)
 
 
 def backends() -> list[Backend]:
-    """All qpsolvers backends qpwash knows, installed or not."""
-    try:
-        import qpsolvers
-
-        available = set(qpsolvers.available_solvers)
-    except ImportError:
-        available = set()
+    """All qpsolvers backends qpwash knows, installed or not (found without importing them)."""
+    have_qpsolvers = package_installed("qpsolvers")
     out = []
-    for name, (_module, pip_name, description) in _KNOWN.items():
+    for name, (module, pip_name, description) in _KNOWN.items():
         if name in _DENSE_ONLY:
             forms: tuple[str, ...] = ("condensed-dense",)
         elif name in _BOTH:
             forms = ("condensed-dense", "condensed-sparse", "lifted")
         else:
             forms = ("condensed-sparse", "lifted")
-        installed = name in available
+        installed = have_qpsolvers and package_installed(module)
         out.append(
             Backend(
                 name=name,
@@ -217,7 +213,7 @@ def backends() -> list[Backend]:
                 description=description,
             )
         )
-    piqp_installed = "piqp" in available
+    piqp_installed = have_qpsolvers and package_installed("piqp")
     out.append(
         Backend(
             name="piqp_multistage",
@@ -226,7 +222,7 @@ def backends() -> list[Backend]:
             installed=piqp_installed,
             version=package_version("piqp"),
             install="pip install qpsolvers piqp",
-            solve=_make_solve("piqp", {"kkt_solver": _multistage()}) if piqp_installed else None,
+            solve=_multistage if piqp_installed else None,
             description="PIQP with its block-tridiagonal (multistage) KKT solver, stage-ordered",
         )
     )

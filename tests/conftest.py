@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import inspect
 import warnings
 from typing import Any
 
@@ -35,3 +36,26 @@ def _quiet_solver_warnings() -> Any:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         yield
+
+
+def _solves_with_piqp(item: pytest.Item) -> bool:
+    """Whether a test solves with PIQP: PIQP in its parameters, or named in its body or its reference."""
+    if "piqp" in item.name.lower():
+        return True
+    function = getattr(item, "function", None)
+    try:
+        source = inspect.getsource(function) if function is not None else ""
+    except (OSError, TypeError):
+        return False
+    return "piqp" in source.lower() or "certified_" in source or "reference(" in source
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``piqp`` the tests that solve with PIQP, as the subject or as a reference.
+
+    CI runs them again on each other PIQP build the CPU runs (``-m "piqp and not slow"``
+    with ``QPWASH_PIQP_BUILD``): PIQP's path differs between its builds.
+    """
+    for item in items:
+        if _solves_with_piqp(item):
+            item.add_marker(pytest.mark.piqp)

@@ -14,11 +14,10 @@ import scipy.linalg as la
 from scipy import signal
 
 from qpwash.baselines._lti import zoh_filter
-from qpwash.baselines.classical import ClassicalParameters, classical_washout
+from qpwash.baselines.classical import ClassicalParameters, classical_parameters, classical_washout
 from qpwash.baselines.compare import compare
-from qpwash.baselines.lqr import LQRParameters, design_lqr, lqr_washout
+from qpwash.baselines.lqr import LQRParameters, design_lqr, lqr_parameters, lqr_washout
 from qpwash.baselines.metrics import correlation, metrics
-from qpwash.baselines.tables import classical_parameters, lqr_parameters
 from qpwash.baselines.tuning import TuningError, tune_gain
 from qpwash.cli import main
 from qpwash.problem import build_problem
@@ -355,8 +354,8 @@ def test_infinite_limit_needs_explicit_lqr_weight(tmp_path, capsys) -> None:
     )
     assert main(["compare", str(scenario), "-o", str(tmp_path / "o")]) == 2
     assert "set it in [lqr]" in capsys.readouterr().err
-    # qpwash solve reads the same scenario and rejects it too (checked at load time).
-    assert main(["solve", str(scenario), "--solver", "piqp", "-o", str(tmp_path / "x.csv")]) == 2
+    # The [lqr] table is the baselines' business: qpwash solve, which does not read it, solves.
+    assert main(["solve", str(scenario), "--solver", "piqp", "-o", str(tmp_path / "x.csv")]) == 0
 
 
 def test_compare_rejects_bad_solver_before_work(tmp_path, capsys) -> None:

@@ -335,7 +335,8 @@ def test_failed_solve_json_has_null_not_nan(tmp_path, scenario_file, fakes) -> N
 # ------------------------------------------------------------ 8. compare marks invalid ratios
 def test_compare_marks_ratios_of_a_qp_run_that_is_not_optimal(tmp_path, scenario_file, fakes, capsys) -> None:
     out = tmp_path / "cmp"
-    assert main(["compare", str(scenario_file), "-o", str(out), "--solver", "fake-rest"]) == 0
+    # Exit status 1, as qpwash solve gives for a run that is not optimal (issue 20); outputs written.
+    assert main(["compare", str(scenario_file), "-o", str(out), "--solver", "fake-rest"]) == 1
     summary = json.loads((out / "summary.json").read_text())
     assert summary["qp_status"] == "max_iter" and summary["ratios_valid"] is False
     assert summary["limits"]["theta_max"] is None  # unbounded: null, not "inf"

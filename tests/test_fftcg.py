@@ -13,6 +13,7 @@ from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 
 from .conftest import make_scenario
+from .reference import certified_reference
 
 
 def dense_newton_matrix(problem, d_in, w_state):
@@ -97,10 +98,10 @@ REFERENCE = {"doublet-pitch": 218.567, "surge-ramp": 0.199798, "pitch-surge": 22
 @pytest.mark.parametrize("ride", sorted(REFERENCE))
 def test_fftcg_reaches_the_reference_optimum_inside_the_limits(ride: str) -> None:
     scenario = make_scenario(trajectory={"builtin": ride})
-    reference = solve(scenario, "piqp", "lifted", "high").trajectory.cost
+    reference = certified_reference(scenario, "high", rel=1e-6)
     outcome = solve(scenario, "fftcg", "operator", "mid")
     assert outcome.status == "optimal"
-    assert outcome.trajectory.cost == pytest.approx(reference, rel=1e-6)
+    reference.assert_matches(outcome.trajectory.cost, outcome.certificate, 1e-6, ride)
     assert outcome.trajectory.cost == pytest.approx(REFERENCE[ride], rel=1e-5)
     # Strictly feasible iterates: no limit exceeded at all (beyond rounding).
     assert outcome.trajectory.max_violation_rel <= 1e-12

@@ -20,6 +20,8 @@ from qpwash.scenario import scenario_from_dict
 from qpwash.sixdof import SixDofProblem
 from qpwash.workspace import CouplingRows
 
+from .reference import certified_reference
+
 BASE: dict[str, Any] = {
     "dof": 6,
     "dt": 0.02,
@@ -134,24 +136,29 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_fftcg_agrees_with_piqp_and_clarabel_on_the_lifted_form(case: str) -> None:
+def test_fftcg_agrees_with_the_certified_reference_on_the_lifted_form(case: str) -> None:
     problem = problem_of(CASES[case]())
     ours = solve(problem, "fftcg", "operator", "high")
     assert ours.status == Status.OPTIMAL, ours.message
     assert ours.extras.get("coupled") is True
     assert ours.certificate is not None and ours.certificate.passes(1e-9), ours.certificate.failures(1e-9)
-    for solver in ("piqp", "clarabel"):
-        ref = solve(problem, solver, "lifted", "high")
-        assert ref.status == Status.OPTIMAL, (solver, ref.message)
-        assert abs(ours.trajectory.cost - ref.trajectory.cost) <= 1e-6 * ref.trajectory.cost, solver
+    tried: dict[str, Any] = {}
+    certified_reference(problem, "high", rel=1e-6, tried=tried).assert_matches(
+        ours.trajectory.cost, ours.certificate, 1e-6, case
+    )
+    for solver, ref in tried.items():  # every reference that is certified agrees
+        assert ref.status != Status.OPTIMAL or abs(ours.trajectory.cost - ref.trajectory.cost) <= 1e-6 * abs(
+            ref.trajectory.cost
+        ), solver
 
 
-def test_per_sample_rows_of_a_relinearisation_agree_with_piqp() -> None:
+def test_per_sample_rows_of_a_relinearisation_agree_with_the_reference() -> None:
     problem = relinearised(problem_of(scenario(hexapod=BINDING, cylinder={"radius": 0.03})))
     ours = solve(problem, "fftcg", "operator", "high")
-    ref = solve(problem, "piqp", "lifted", "high")
     assert ours.status == Status.OPTIMAL and ours.extras.get("coupled") is True, ours.message
-    assert abs(ours.trajectory.cost - ref.trajectory.cost) <= 1e-6 * ref.trajectory.cost
+    certified_reference(problem, "high", rel=1e-6).assert_matches(
+        ours.trajectory.cost, ours.certificate, 1e-6
+    )
 
 
 def test_the_high_profile_reaches_the_rounding_floor_at_n_6000() -> None:
@@ -180,9 +187,10 @@ def test_the_legs_bind_in_the_cases() -> None:
 def test_the_two_pair_cylinder_problem() -> None:
     problem = two_pair_problem()
     ours = solve(problem, "fftcg", "operator", "high")
-    ref = solve(problem, "piqp", "lifted", "high")
     assert ours.status == Status.OPTIMAL and ours.extras.get("coupled") is True, ours.message
-    assert abs(ours.trajectory.cost - ref.trajectory.cost) <= 1e-6 * ref.trajectory.cost
+    certified_reference(problem, "high", rel=1e-6).assert_matches(
+        ours.trajectory.cost, ours.certificate, 1e-6
+    )
 
 
 def test_a_pair_no_coupled_row_reads_is_solved_apart() -> None:
@@ -193,8 +201,9 @@ def test_a_pair_no_coupled_row_reads_is_solved_apart() -> None:
     assert ours.extras["coupled_pairs"] == ["pitch-surge", "roll-sway"]
     assert ours.extras["apart_pairs"] == ["yaw-heave"]
     assert ours.certificate is not None and ours.certificate.passes(1e-9), ours.certificate.failures(1e-9)
-    ref = solve(problem, "piqp", "lifted", "high")
-    assert abs(ours.trajectory.cost - ref.trajectory.cost) <= 1e-6 * ref.trajectory.cost
+    certified_reference(problem, "high", rel=1e-6).assert_matches(
+        ours.trajectory.cost, ours.certificate, 1e-6
+    )
 
 
 def test_a_hexapod_that_never_binds_gives_the_per_pair_answer() -> None:

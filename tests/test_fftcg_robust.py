@@ -18,6 +18,8 @@ from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 from qpwash.scenario import Scenario, scenario_from_dict
 
+from .reference import certified_reference
+
 
 def attitude_scenario(
     seed: int,
@@ -54,14 +56,14 @@ def attitude_scenario(
     )
 
 
-def assert_agrees_with_piqp(scenario: Scenario, accuracy: str, solvers: tuple[str, ...]) -> None:
-    reference = solve(scenario, "piqp", "lifted", "high")
-    assert reference.status == "optimal" and reference.trajectory is not None
+def assert_agrees_with_reference(scenario: Scenario, accuracy: str, solvers: tuple[str, ...]) -> None:
+    """Each of ``solvers`` is optimal and within 1e-6 of the certified reference (``tests/reference.py``)."""
+    reference = certified_reference(scenario, "high", rel=1e-6)
     for name in solvers:
         outcome = solve(scenario, name, "operator", accuracy)
         assert outcome.status == "optimal", (name, outcome.native_status, outcome.message)
         assert outcome.trajectory is not None
-        assert outcome.trajectory.cost == pytest.approx(reference.trajectory.cost, rel=1e-6), name
+        reference.assert_matches(outcome.trajectory.cost, outcome.certificate, 1e-6, name)
         assert outcome.trajectory.max_violation_rel <= 1e-12, name
 
 
@@ -71,7 +73,7 @@ def assert_agrees_with_piqp(scenario: Scenario, accuracy: str, solvers: tuple[st
 @pytest.mark.parametrize("seed", [1, 2])
 def test_bounded_attitude_rides_no_longer_stall(seed: int) -> None:
     scenario = attitude_scenario(seed, preset="telban-cardullo")
-    assert_agrees_with_piqp(scenario, "mid", ("fftcg", "fftcg_stored"))
+    assert_agrees_with_reference(scenario, "mid", ("fftcg", "fftcg_stored"))
 
 
 # Before the fix at high accuracy: "box" stopped 'inaccurate' after 6 iterations (J = 127016 vs
@@ -106,7 +108,7 @@ def test_high_accuracy_near_the_rounding_of_the_limits(case: str) -> None:
     # The absolute targets themselves are met, not only the rounding-floor rule.
     assert result.status == "optimal" and result.message == ""
     assert result.complementarity <= 1e-9
-    assert_agrees_with_piqp(scenario, "high", ("fftcg", "fftcg_stored"))
+    assert_agrees_with_reference(scenario, "high", ("fftcg", "fftcg_stored"))
 
 
 def small_problem() -> Any:

@@ -10,9 +10,11 @@ from qpwash.solvers import Status, get_backend, get_profile
 from qpwash.solvers.quality import residuals, standard_form
 
 from qpwash.certificate import certify, limit_quantities
-from qpwash.forms import condensed_form, lifted_form, operator_form
+from qpwash.forms import condensed_form, operator_form
 from qpwash.problem import WashoutProblem, build_problem
 from qpwash.scenario import scenario_from_dict
+
+from .reference import certified_closed_loop, certified_window
 
 WINDOW = 101  # samples: H = 1 s at 100 Hz
 
@@ -45,8 +47,13 @@ def _random_window(preset: str, head: float, terminal: bool, seed: int) -> Washo
     return problem.window(ride, x0=0.1 * rng.standard_normal(8), p0=p0, terminal=terminal)
 
 
+def _reference(window: WashoutProblem, accuracy: str = "high") -> float:
+    """The cost of the window's certified reference answer (``tests/reference.py``)."""
+    return certified_window(window, accuracy, rel=1e-6)[1].cost
+
+
 def _solve(window: WashoutProblem, solver: str, accuracy: str = "high") -> tuple[float, Any, Any]:
-    qp: Any = lifted_form(window) if solver == "piqp" else operator_form(window)
+    qp: Any = operator_form(window)
     result: Any = get_backend(solver).solve(qp, get_profile(accuracy))  # type: ignore[misc]
     assert result.status is Status.OPTIMAL, (solver, result.native_status, result.message)
     u = qp.to_inputs(result.x)
@@ -63,10 +70,11 @@ CASES = [
 
 
 @pytest.mark.parametrize(("preset", "head", "terminal", "seed"), CASES)
-def test_random_windows_match_piqp(preset: str, head: float, terminal: bool, seed: int) -> None:
+def test_random_windows_match_the_certified_reference(
+    preset: str, head: float, terminal: bool, seed: int
+) -> None:
     window = _random_window(preset, head, terminal, seed)
-    ref, cert_ref, _ = _solve(window, "piqp")
-    assert cert_ref.passes(1e-9)
+    ref = _reference(window)
     for solver in ("fftcg", "fftcg_stored"):
         cost, cert, result = _solve(window, solver)
         assert abs(cost - ref) <= 1e-6 * abs(ref), (solver, cost, ref)
@@ -82,7 +90,7 @@ def window_u(result: Any, window: WashoutProblem) -> np.ndarray:
 
 def test_window_at_mid_accuracy_is_certified() -> None:
     window = _random_window("telban-cardullo", 1.0, True, 11)
-    ref, _, _ = _solve(window, "piqp", "mid")
+    ref = _reference(window, "mid")
     for solver in ("fftcg", "fftcg_stored"):
         cost, cert, _ = _solve(window, solver, "mid")
         assert cert.passes(1e-6), (solver, cert.failures(1e-6))
@@ -103,7 +111,7 @@ def test_window_starting_at_a_limit(p0: list[float]) -> None:
     window = problem.window(
         np.ascontiguousarray(problem.u_a[50 : 50 + WINDOW]), p0=np.array(p0), terminal=True
     )
-    ref, _, _ = _solve(window, "piqp")
+    ref = _reference(window)
     cost, cert, _ = _solve(window, "fftcg_stored")
     assert abs(cost - ref) <= 1e-6 * abs(ref)
     assert cert.passes(1e-9), cert.failures(1e-9)
@@ -122,7 +130,7 @@ def test_p0_is_not_ignored() -> None:
     assert cert.passes(1e-9)
     y = limit_quantities(moving, window_u(result, moving))
     assert np.all(np.abs(y[1:, 3:]) <= moving.limit_vector()[3:] * (1 + 1e-12))
-    assert abs(cost_moving - _solve(moving, "piqp")[0]) <= 1e-6 * cost_moving
+    assert abs(cost_moving - _reference(moving)) <= 1e-6 * cost_moving
 
 
 def test_infeasible_window_is_reported() -> None:
@@ -165,18 +173,19 @@ def test_operator_form_at_rest_keeps_its_layout() -> None:
     assert standard_form(op).A is None
 
 
-def test_mpc_with_fftcg_matches_piqp() -> None:
+def test_mpc_with_fftcg_matches_the_certified_closed_loop() -> None:
     from qpwash.mpc import MPCSettings, run_mpc
     from qpwash.scenario import load_scenario
 
     scenario = load_scenario("experiments/scenarios/pitch-surge.toml")
     settings = MPCSettings(horizon_s=1.0, every=10)
-    piqp = run_mpc(scenario, "piqp", "lifted", "high", settings, offline=False)
+    reference = certified_closed_loop(scenario, settings, "high")
     for solver in ("fftcg", "fftcg_stored"):
         result = run_mpc(scenario, solver, None, "high", settings, offline=False)
         assert result.form == "operator" and result.fallbacks == 0
+        assert result.extras["certified_steps"] == result.steps
         assert result.trajectory.max_violation_rel <= 1e-9
-        assert abs(result.trajectory.cost - piqp.trajectory.cost) <= 1e-6 * piqp.trajectory.cost
+        assert abs(result.trajectory.cost - reference.trajectory.cost) <= 1e-6 * reference.trajectory.cost
 
 
 def test_only_window_backends_take_the_operator_form_in_mpc() -> None:
@@ -234,7 +243,7 @@ def test_yaw_heave_window_of_the_rudder_kick_ride_does_not_cycle(k0: int) -> Non
     x0, p0 = (np.array(v) for v in YAW_HEAVE[k0])
     ride = np.ascontiguousarray(problem.u_a[k0 : k0 + WINDOW])
     window = problem.window(ride, x0=x0, p0=p0, terminal=True)
-    ref, _, _ = _solve(window, "piqp", "high")
+    ref = _reference(window, "high")
     cost, cert, result = _solve(window, "fftcg", "mid")
     assert cert.passes(1e-6), cert.failures(1e-6)
     assert abs(cost - ref) <= 1e-6 * abs(ref), (cost, ref)
@@ -265,7 +274,7 @@ def test_a_window_braking_at_exactly_the_limit_is_solved_in_few_iterations() -> 
     x0 += [4.039378149826611, 12.12864133621475, -1.4185587121385237, 93.43606170749064]
     p0 = [0.6530099426447953, 0.07143164307404798, 0.034600784984805996]
     window = _window_of(load_scenario("experiments/scenarios/pitch-surge.toml"), None, 270, x0, p0)
-    ref, _, _ = _solve(window, "piqp", "high")
+    ref = _reference(window, "high")
     cost, cert, result = _solve(window, "fftcg", "high")
     assert cert.passes(1e-9), cert.failures(1e-9)
     assert abs(cost - ref) <= 1e-6 * abs(ref)
@@ -282,7 +291,7 @@ def test_the_roll_sway_window_of_the_six_dof_mpc_braking_at_the_limit() -> None:
     x0 += [-0.3020301289981273, -0.02773321610449691, -0.31735150797586653, 0.5244879385782326]
     p0 = [0.04736567078125838, -0.16659999997161257, -0.02308800000390546]
     window = _window_of(_six(), 1, 20, x0, p0)
-    ref, _, _ = _solve(window, "piqp", "high")
+    ref = _reference(window, "high")
     cost, cert, _ = _solve(window, "fftcg", "high")
     assert cert.passes(1e-9), cert.failures(1e-9)
     assert abs(cost - ref) <= 1e-6 * abs(ref)
@@ -300,7 +309,7 @@ def test_a_window_with_no_interior_is_solved_with_its_limits_widened(m: int, acc
     p0 = np.array([0.0, v0, -lim[4] - 0.5 * v0 * m * problem.dt])
     window = problem.window(np.ascontiguousarray(problem.u_a[50 : 50 + WINDOW]), p0=p0, terminal=True)
     eps = get_profile(accuracy).eps_abs
-    ref, _, _ = _solve(window, "piqp", accuracy)
+    ref = _reference(window, accuracy)
     cost, cert, result = _solve(window, "fftcg", accuracy)
     assert "limits widened by that fraction" in result.message
     assert cert.passes(eps), cert.failures(eps)
@@ -317,7 +326,7 @@ def test_the_roll_sway_window_widened_at_high_is_not_safeguarded() -> None:
     x0 += [-0.6349507415007789, -0.06687572107839186, -0.22077110057461635, 0.3715034640137824]
     p0 = [0.0500000000049571, -0.06859999999932904, -0.03484800000389898]
     window = _window_of(_six(), 1, 25, x0, p0)
-    ref, _, _ = _solve(window, "piqp", "high")
+    ref = _reference(window, "high")
     cost, cert, result = _solve(window, "fftcg", "high")
     assert cert.passes(1e-9), cert.failures(1e-9)
     assert abs(cost - ref) <= 1e-6 * abs(ref) and "limits widened" in result.message
@@ -334,7 +343,7 @@ def test_a_window_converging_onto_active_rows_keeps_its_dual_residual() -> None:
     p0 = [-2.0480027364143987, 0.0695749278849491, -0.019211333274833493]
     window = _window_of(load_scenario("results/mpc6/random-ride-60s.toml"), None, 1291, x0, p0, 2.0)
     assert window.n == 201
-    ref, _, _ = _solve(window, "piqp", "mid")
+    ref = _reference(window, "mid")
     cost, cert, _ = _solve(window, "fftcg", "mid")
     assert cert.passes(1e-6), cert.failures(1e-6)
     assert abs(cost - ref) <= 1e-6 * abs(ref)

@@ -22,6 +22,7 @@ from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 
 from .conftest import make_scenario
+from .reference import certified_reference
 
 INF = math.inf
 UNLIMITED = {"theta_dot_max": INF, "a_max": INF, "v_max": INF, "d_max": INF}
@@ -50,13 +51,12 @@ def test_unlimited_ride_reaches_the_unconstrained_optimum() -> None:
     scenario = make_scenario(
         simulator=UNLIMITED, trajectory={"builtin": "random", "duration": 4.0, "seed": 1}
     )
-    reference = solve(scenario, "piqp", "lifted", "high")
+    reference = certified_reference(scenario, "high", rel=1e-6)
     outcome = solve(scenario, "paper-cg", "operator", "high")
-    assert reference.status is Status.OPTIMAL and reference.trajectory is not None
     assert outcome.trajectory is not None
     assert outcome.backend_status is Status.OPTIMAL and outcome.status is Status.OPTIMAL
     assert outcome.native_status == "optimal"
-    assert outcome.trajectory.cost == pytest.approx(reference.trajectory.cost, rel=1e-6)
+    reference.assert_matches(outcome.trajectory.cost, outcome.certificate, 1e-6)
     assert outcome.trajectory.max_violation_rel == 0.0
 
 
@@ -132,9 +132,16 @@ def test_iteration_and_time_limits(settings: dict[str, float], status: str, iter
 
 
 def test_default_max_iter_is_a_multiple_of_the_size() -> None:
-    qp = _dense_qp(6, seed=3)
-    result = paper_cg(qp, PaperCGSettings(eps=1e-300))  # below rounding: the gradient test never holds
-    assert result.status == "max_iter" and result.iterations == MAX_ITER_FACTOR * 6
+    # Not by a run that never converges: whether the gradient of a 6-variable CG run reaches exactly
+    # 0 (and a test at eps = 1e-300 holds) depends on the CPU's rounding (it did on an AVX2 EPYC).
+    assert PaperCGSettings().iteration_limit(6) == MAX_ITER_FACTOR * 6
+    assert PaperCGSettings(max_iter=7).iteration_limit(6) == 7
+
+
+def test_max_iter_stops_a_run_that_has_not_converged() -> None:
+    qp = _dense_qp(60, seed=3)  # CG needs about 60 steps here, far from converged after 3
+    result = paper_cg(qp, PaperCGSettings(eps=1e-12, max_iter=3))
+    assert result.status == "max_iter" and result.iterations == 3
 
 
 @pytest.mark.parametrize(

@@ -16,6 +16,8 @@ import pytest
 from qpwash.pipeline import solve
 from qpwash.scenario import load_scenario, scenario_from_dict
 
+from .reference import certified_reference
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -29,21 +31,18 @@ def harness() -> ModuleType:
 
 
 @pytest.mark.parametrize("seed", range(11, 19))
-def test_fftcg_agrees_with_piqp_on_random_scenarios(seed: int) -> None:
+def test_fftcg_agrees_with_the_certified_reference_on_random_scenarios(seed: int) -> None:
     rob = harness()
     data = rob.draw_scenario(np.random.default_rng(seed), 200, 800)
     scenario = scenario_from_dict(data)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        reference = solve(scenario, "piqp", "lifted", "high")
-    if reference.status != "optimal":
-        pytest.skip(f"PIQP high is {reference.status} on draw {seed}")
-    assert reference.trajectory is not None
+        reference = certified_reference(scenario, "high", rel=1e-6)
     for name in rob.FFTCG:
         outcome = solve(scenario, name, "operator", "high")
         assert outcome.status == "optimal", (name, data, outcome.message)
         assert outcome.trajectory is not None
-        assert outcome.trajectory.cost == pytest.approx(reference.trajectory.cost, rel=1e-6), (name, data)
+        reference.assert_matches(outcome.trajectory.cost, outcome.certificate, 1e-6, (name, data))
 
 
 def test_draws_cover_the_parameter_ranges() -> None:

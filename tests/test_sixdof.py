@@ -20,6 +20,8 @@ from qpwash.scenario import Scenario, scenario_from_dict
 from qpwash.scenario6 import Scenario6
 from qpwash.sixdof import PAIRS, build_problem6
 
+from .reference import machine
+
 BASE6: dict[str, Any] = {
     "dof": 6,
     "dt": 0.01,
@@ -148,12 +150,22 @@ def test_box_six_dof_costs_the_sum_of_its_planes(solver: str, form: str) -> None
     planes = {"pitch-surge": (1, 3), "roll-sway": (0, 4), "yaw": (2,), "heave": (5,)}
     parts = {name: solve(with_channels(sc, keep), solver, form, "high") for name, keep in planes.items()}
     outcomes = [whole, *parts.values()]
-    if any(o.status != "optimal" for o in outcomes):
-        assert solver == "clarabel", [(o.status, o.message) for o in outcomes]  # Clarabel's known misses
-        pytest.skip(f"{solver} not optimal on every plane")
+    for o in outcomes:
+        assert o.trajectory is not None and o.certificate is not None, (o.status, o.message)
+    # The optimum of the whole is the sum of the planes': a feasible answer on one side costs at least
+    # the other side's certified lower bound (valid for any answer), whatever the statuses.
+    feasible = {id(o): o.trajectory.max_violation_rel <= 1e-12 for o in outcomes}
     total = sum(o.trajectory.cost for o in parts.values())
+    if feasible[id(whole)]:
+        assert whole.trajectory.cost >= sum(o.certificate.lower_bound for o in parts.values()) - 1e-9 * total
+    if all(feasible[id(o)] for o in parts.values()):
+        assert total >= whole.certificate.lower_bound - 1e-9 * total
+    if any(o.status != "optimal" for o in outcomes):
+        # A backend's own miss, which depends on its build (PIQP's AVX2 build ends one plane max_iter).
+        assert {str(o.status) for o in outcomes} <= {"optimal", "max_iter", "inaccurate"}
+        pytest.skip(f"{solver} not optimal on every plane ({machine()})")
     assert abs(whole.trajectory.cost - total) <= 1e-8 * total
-    assert whole.certificate is not None and whole.certificate.passes(1e-9)
+    assert whole.certificate.passes(1e-9)
 
 
 def test_mirrored_roll_sway_costs_what_pitch_surge_costs() -> None:

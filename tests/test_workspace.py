@@ -22,6 +22,8 @@ from qpwash.sixdof import SixDofProblem, certify6
 from qpwash.sqp import sequential_qp
 from qpwash.workspace import exact_legs, stack_rows, trust_rows
 
+from .reference import certified_reference
+
 RIDES = Path(__file__).resolve().parents[1] / "experiments" / "rides"
 
 BASE: dict[str, Any] = {
@@ -223,9 +225,9 @@ def test_fftcg_coupled_needs_a_start_when_rest_is_outside_the_trust_region() -> 
     trusted = dataclasses.replace(first, coupling=stack_rows(first.coupling, rows, first.n), workspace=None)
     assert solve(trusted, "fftcg", "operator", "mid").native_status == "error"  # no start
     started = solve(dataclasses.replace(trusted, start=u), "fftcg", "operator", "mid")
-    reference = solve(trusted, "piqp", "lifted", "high")
     assert started.status == "optimal" and "scaled by" in started.message
-    assert abs(started.trajectory.cost - reference.trajectory.cost) <= 1e-6 * reference.trajectory.cost
+    reference = certified_reference(trusted, "high", rel=1e-6)
+    reference.assert_matches(started.trajectory.cost, started.certificate, 1e-6)
     with pytest.raises(ValueError, match="start must have"):
         dataclasses.replace(trusted, start=u[:-1])
 

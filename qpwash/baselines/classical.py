@@ -48,12 +48,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
-from ..errors import InputError
+from ..errors import InputError, ScenarioError
 from ..problem import WashoutProblem, build_problem
 from ..scenario import Scenario
 from ..trajectory import Trajectory, evaluate
 from ..vestibular import GRAVITY
 from ._lti import zoh_filter
+from .tables import table_overrides
 from .tuning import TuningResult, tune_gain
 
 __all__ = [
@@ -61,6 +62,7 @@ __all__ = [
     "TRANSLATIONAL_LIMITS",
     "ClassicalParameters",
     "ClassicalWashout",
+    "classical_parameters",
     "classical_washout",
 ]
 
@@ -233,6 +235,22 @@ class ClassicalWashout:
         }
 
 
+def classical_parameters(scenario: Scenario | Any) -> ClassicalParameters:
+    """The scenario's classical-washout parameters: its ``[classical]`` table over the defaults.
+
+    Raises
+    ------
+    ScenarioError
+        For a bad ``[classical]`` table: one line naming the scenario's file and the key.
+    """
+    table = scenario.baselines.get("classical", {})
+    overrides = table_overrides(table, ClassicalParameters, "classical", scenario.source)
+    try:
+        return ClassicalParameters(**overrides)
+    except InputError as exc:
+        raise ScenarioError(f"{scenario.source}: [classical] {exc}") from None
+
+
 def classical_washout(
     scenario: Scenario,
     params: ClassicalParameters | None = None,
@@ -254,8 +272,6 @@ def classical_washout(
         Tilt-coordination gain (0: no tilt coordination, the yaw-heave pair of six DOF).
     """
     if params is None:
-        from .tables import classical_parameters
-
         params = classical_parameters(scenario)
     problem = problem if problem is not None else build_problem(scenario)
     ch = _channels(problem, params, scenario.limits.head_offset, gravity)

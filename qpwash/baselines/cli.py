@@ -11,9 +11,10 @@ import argparse
 import sys
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..trajectory import Trajectory
+if TYPE_CHECKING:
+    from ..trajectory import Trajectory
 
 __all__ = ["OUTPUT_FILES", "register"]
 
@@ -34,8 +35,16 @@ def _write_csv(path: Path, trajectory: Trajectory) -> None:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from ..cli import EXIT_FAILED, UsageError, check_output_folder, created_note, write_atomic, write_json
-    from ..scenario import load_scenario
+    from ..cli import (
+        EXIT_FAILED,
+        UsageError,
+        check_output_folder,
+        created_note,
+        read_scenario,
+        write_atomic,
+        write_json,
+        writing_into,
+    )
     from ..scenario6 import Scenario6
     from ..solvers import get_backend, get_profile, preferred_form, resolve_form
     from .compare import compare
@@ -51,7 +60,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     form = preferred_form(backend) if args.form is None else args.form
     resolve_form(backend, form)
     profile = get_profile(args.accuracy)
-    scenario = load_scenario(args.scenario)
+    scenario = read_scenario(args.scenario, args.duration)
     if isinstance(scenario, Scenario6):
         return _compare6(
             args, scenario, form, profile.time_limit_s if args.time_limit is None else args.time_limit
@@ -62,16 +71,17 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     result = compare(scenario, solver=args.solver, form=form, accuracy=args.accuracy, time_limit_s=time_limit)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
-    out.mkdir(parents=True, exist_ok=True)
     trajectories = result.trajectories()
-    for name, trajectory in trajectories.items():
-        _write_csv(out / f"{name}.csv", trajectory)
-    write_json(out / "summary.json", summary)
     title = f"{scenario.name}: real motion, QP ({args.solver}), tuned LQR and classical washout"
-    write_atomic(
-        out / "compare.png",
-        lambda tmp: comparison_figure(trajectories, scenario.limits, tmp, title=title),
-    )
+    with writing_into(out, created, OUTPUT_FILES):
+        out.mkdir(parents=True, exist_ok=True)
+        for name, trajectory in trajectories.items():
+            _write_csv(out / f"{name}.csv", trajectory)
+        write_json(out / "summary.json", summary)
+        write_atomic(
+            out / "compare.png",
+            lambda tmp: comparison_figure(trajectories, scenario.limits, tmp, title=title),
+        )
     methods: dict[str, Any] = summary["methods"]
     for name in ("qp", "lqr", "classical"):
         m = methods[name]["metrics"]
@@ -97,12 +107,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             "J_qp is not the optimum, so these ratios do not compare with the optimal QP washout "
             "(summary.json: ratios_valid = false)"
         )
+    print(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}{created_note(out, created)}")
+    if not result.ratios_valid:
         print(
             f"qpwash: warning: the QP run is {qp.status} (backend: {qp.native_status}), not optimal; "
-            "its J ratios are marked invalid",
+            f"its J ratios are marked invalid; exit status {EXIT_FAILED}",
             file=sys.stderr,
         )
-    print(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}{created_note(out, created)}")
+        return EXIT_FAILED
     return 0
 
 
@@ -119,7 +131,7 @@ def _compare6(args: argparse.Namespace, scenario: Any, form: str, time_limit: fl
     import numpy as np
     import pandas as pd
 
-    from ..cli import EXIT_FAILED, check_output_folder, created_note, write_atomic, write_json
+    from ..cli import EXIT_FAILED, check_output_folder, created_note, write_atomic, write_json, writing_into
     from .compare6 import compare6
     from .figure import comparison_figure
 
@@ -128,25 +140,24 @@ def _compare6(args: argparse.Namespace, scenario: Any, form: str, time_limit: fl
         scenario, solver=args.solver, form=form, accuracy=args.accuracy, time_limit_s=time_limit
     )
     created = check_output_folder(out, "-o/--output")
-    out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
     summary["scenario"] = str(args.scenario)
     trajectories = result.trajectories()
-    written = []
-    for name, trajectory in trajectories.items():
-        frame = pd.DataFrame({k: np.asarray(v) for k, v in trajectory.columns().items()})
-        path = out / f"{name}.csv"
-        write_atomic(path, partial(_to_csv, frame))
-        written.append(path)
-    write_json(out / "summary.json", summary)
-    written.append(out / "summary.json")
-    for pair, problem in zip(result.problem.pairs, result.problem.problems, strict=True):
-        parts = {name: t.part(pair) for name, t in trajectories.items()}
-        title = f"{scenario.name} ({pair}, 2-DOF signs): real motion, QP ({args.solver}), LQR, classical"
-        path = out / f"compare-{pair}.png"
-        shown = {k: v for k, v in parts.items() if v is not None}
-        write_atomic(path, partial(_figure, comparison_figure, shown, problem.limits, title))
-        written.append(path)
+    pairs = result.problem.pairs
+    names = [*(f"{n}.csv" for n in trajectories), "summary.json", *(f"compare-{pair}.png" for pair in pairs)]
+    written = [out / name for name in names]
+    with writing_into(out, created, names):
+        out.mkdir(parents=True, exist_ok=True)
+        for name, trajectory in trajectories.items():
+            frame = pd.DataFrame({k: np.asarray(v) for k, v in trajectory.columns().items()})
+            write_atomic(out / f"{name}.csv", partial(_to_csv, frame))
+        write_json(out / "summary.json", summary)
+        for pair, problem in zip(pairs, result.problem.problems, strict=True):
+            parts = {name: t.part(pair) for name, t in trajectories.items()}
+            title = f"{scenario.name} ({pair}, 2-DOF signs): real motion, QP ({args.solver}), LQR, classical"
+            shown = {k: v for k, v in parts.items() if v is not None}
+            draw = partial(comparison_figure, pair=pair)
+            write_atomic(out / f"compare-{pair}.png", partial(_figure, draw, shown, problem.limits, title))
     for name in ("qp", "lqr", "classical"):
         m = summary["methods"][name]
         if m["cost"] is not None:
@@ -168,13 +179,18 @@ def _compare6(args: argparse.Namespace, scenario: Any, form: str, time_limit: fl
     print(f"J_lqr/J_qp = {text['J_lqr/J_qp']}, J_classical/J_qp = {text['J_classical/J_qp']}")
     print(f"wrote {', '.join(str(p) for p in written)}{created_note(out, created)}")
     if result.qp.trajectory is None or not result.ratios_valid:
-        print(f"qpwash: warning: the QP run is {result.qp.status}, not optimal", file=sys.stderr)
-        return EXIT_FAILED if result.qp.trajectory is None else 0
+        print(
+            f"qpwash: warning: the QP run is {result.qp.status}, not optimal; exit status {EXIT_FAILED}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
     return 0
 
 
 def register(sub: Any) -> None:
     """Add the ``compare`` subcommand to the ``qpwash`` subparsers."""
+    from ..cli import add_duration_option
+
     p = sub.add_parser(
         "compare",
         help="QP against the tuned LQR and classical washout on one scenario (Figs. 3-5)",
@@ -185,7 +201,10 @@ def register(sub: Any) -> None:
             "limit holds; every method is judged by the same simulation (same J). Writes "
             "DIR/qp.csv, DIR/lqr.csv, DIR/classical.csv (the columns of qpwash solve), "
             "DIR/summary.json (J, RMSE, peak error and correlation per sensed channel, workspace "
-            "use, violations, tuning trials, J ratios) and DIR/compare.png (four panels)."
+            "use, violations, tuning trials, J ratios) and DIR/compare.png (four panels; a six-DOF "
+            "scenario: one compare-PAIR.png per pair). Exit status 0 when the QP run is optimal, 1 when "
+            "it is not (the outputs are written, its J ratios marked invalid), 2 for bad input; an "
+            "interrupted run leaves no half-written outputs."
         ),
     )
     p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file; [lqr] and [classical] optional")
@@ -208,4 +227,5 @@ def register(sub: Any) -> None:
             "(default: the accuracy profile's, 600 s)"
         ),
     )
+    add_duration_option(p)
     p.set_defaults(func=_cmd_compare)

@@ -19,10 +19,9 @@ from ..scenario import Scenario
 from ..solvers import Status
 from ..trajectory import Trajectory
 from ..watchdog import solve_with_watchdog
-from .classical import ClassicalWashout, classical_washout
-from .lqr import LQRWashout, lqr_washout
+from .classical import ClassicalWashout, classical_parameters, classical_washout
+from .lqr import LQRWashout, lqr_parameters, lqr_washout
 from .metrics import metrics
-from .tables import classical_parameters, lqr_parameters
 
 __all__ = ["METHODS", "Comparison", "compare"]
 
@@ -113,7 +112,7 @@ def compare(
     scenario: Scenario,
     *,
     solver: str = "piqp",
-    form: str = "lifted",
+    form: str | None = None,
     accuracy: str = "high",
     time_limit_s: float | None = None,
 ) -> Comparison:

@@ -35,9 +35,8 @@ from ..solvers import Status
 from ..vestibular import GRAVITY
 from ..watchdog import solve_with_watchdog
 from ..workspace import coupling_rows, exact_legs
-from .classical import ClassicalWashout, classical_washout
-from .lqr import LQRParameters, LQRWashout, lqr_washout
-from .tables import classical_parameters, lqr_parameters
+from .classical import ClassicalWashout, classical_parameters, classical_washout
+from .lqr import LQRParameters, LQRWashout, lqr_parameters, lqr_washout
 
 __all__ = ["Comparison6", "WorkspaceTuning", "compare6", "workspace_scale", "workspace_tune"]
 
@@ -136,6 +135,7 @@ def pair_scenario(scenario: Scenario6, problem: SixDofProblem, pair: str) -> Sce
         R=p.R,
         name=f"{scenario.name}-{pair}",
         baselines=scenario.baselines,
+        source=scenario.source,
     )
 
 
@@ -155,7 +155,7 @@ def compare6(
     scenario: Scenario6,
     *,
     solver: str = "piqp",
-    form: str = "lifted",
+    form: str | None = None,
     accuracy: str = "high",
     time_limit_s: float | None = None,
 ) -> Comparison6:

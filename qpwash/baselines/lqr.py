@@ -75,16 +75,26 @@ import scipy.linalg as la
 from numpy.typing import NDArray
 
 from ..discretize import CHANNEL_STATES
-from ..errors import InputError, QpwashError
+from ..errors import InputError, QpwashError, ScenarioError
 from ..problem import WashoutProblem, build_problem
 from ..scenario import Scenario
 from ..simulator import LIMIT_NAMES, SimulatorLimits
 from ..trajectory import Trajectory, evaluate
 from ..vestibular import GRAVITY, VestibularModel
 from ._lti import zoh_filter
+from .tables import table_overrides
 from .tuning import TuningResult, tune_gain
 
-__all__ = ["MAX_GAIN", "DesignError", "LQRDesign", "LQRParameters", "LQRWashout", "design_lqr", "lqr_washout"]
+__all__ = [
+    "MAX_GAIN",
+    "DesignError",
+    "LQRDesign",
+    "LQRParameters",
+    "LQRWashout",
+    "design_lqr",
+    "lqr_parameters",
+    "lqr_washout",
+]
 
 Matrix = NDArray[np.float64]
 
@@ -388,6 +398,27 @@ class LQRWashout:
         }
 
 
+def lqr_parameters(scenario: Scenario | Any) -> LQRParameters:
+    """The scenario's LQR parameters: its ``[lqr]`` table over the limit-normalised defaults.
+
+    ``scenario`` is a :class:`~qpwash.scenario.Scenario` or a six-DOF one (whose
+    ``[lqr]`` applies to each pair: give it with a pair's ``Q`` and limits).
+
+    Raises
+    ------
+    ScenarioError
+        For a bad ``[lqr]`` table: one line naming the scenario's file and the key.
+    """
+    overrides = table_overrides(scenario.baselines.get("lqr", {}), LQRParameters, "lqr", scenario.source)
+    try:
+        return LQRParameters.for_limits(overrides.pop("Q", scenario.Q), scenario.limits, **overrides)
+    except InputError as exc:
+        hint = ""
+        if ("'R'" in str(exc) and "R" not in overrides) or ("'R_d'" in str(exc) and "R_d" not in overrides):
+            hint = " (the default is 1/limit^2 and a limit is infinite: set it in [lqr])"
+        raise ScenarioError(f"{scenario.source}: [lqr] {exc}{hint}") from None
+
+
 def lqr_washout(
     scenario: Scenario,
     params: LQRParameters | None = None,
@@ -415,8 +446,6 @@ def lqr_washout(
     :func:`~qpwash.trajectory.evaluate`, so ``J`` is the QP's cost.
     """
     if params is None:
-        from .tables import lqr_parameters
-
         params = lqr_parameters(scenario)
     problem = problem if problem is not None else build_problem(scenario)
     vestibular, offset = scenario.vestibular, scenario.limits.head_offset

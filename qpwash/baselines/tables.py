@@ -1,4 +1,4 @@
-"""The scenario's ``[lqr]`` and ``[classical]`` tables: keys, types, ranges.
+"""Reading the scenario's ``[lqr]`` and ``[classical]`` tables: keys, types, ranges.
 
 .. code-block:: toml
 
@@ -24,9 +24,11 @@
     K_x = 1.0
     K_theta = 1.0
 
-:func:`check_baseline_tables` is called by :func:`qpwash.scenario.scenario_from_dict`,
-so a bad table is a one-line :class:`~qpwash.errors.ScenarioError` naming the
-file, the section and the key, whatever command reads the scenario.
+A scenario hands these tables up unvalidated (:func:`qpwash.scenario_values.baseline_tables`);
+each baseline reads its own with :func:`table_overrides` into its parameters
+(:func:`.lqr.lqr_parameters`, :func:`.classical.classical_parameters`), and
+``qpwash compare`` does so before any work, so a bad table is a one-line
+:class:`~qpwash.errors.ScenarioError` naming the file, the section and the key.
 """
 
 from __future__ import annotations
@@ -37,13 +39,9 @@ from collections.abc import Mapping
 from typing import Any
 
 from .._util import did_you_mean
-from ..errors import InputError, ScenarioError
-from ..scenario import Scenario
-from ..simulator import SimulatorLimits
-from .classical import ClassicalParameters
-from .lqr import LQRParameters
+from ..errors import ScenarioError
 
-__all__ = ["check_baseline_tables", "classical_parameters", "lqr_parameters"]
+__all__ = ["table_overrides"]
 
 _VECTORS = {"Q": 2, "R": 2, "R_d": 3}
 _INTEGERS = ("max_trials",)
@@ -70,7 +68,15 @@ def _value(key: str, value: Any, where: str) -> Any:
     return float(value)
 
 
-def _overrides(table: Mapping[str, Any], cls: type, section: str, source: str) -> dict[str, Any]:
+def table_overrides(table: Mapping[str, Any], cls: type, section: str, source: str) -> dict[str, Any]:
+    """The values of the scenario's ``[section]`` table for the fields of the dataclass ``cls``.
+
+    Raises
+    ------
+    ScenarioError
+        For a table that is not one, an unknown key (with the closest match) or
+        a value of the wrong type; one line naming ``source``, the section and the key.
+    """
     allowed = _keys(cls)
     where = f"{source}: [{section}]"
     if not isinstance(table, Mapping):
@@ -81,49 +87,3 @@ def _overrides(table: Mapping[str, Any], cls: type, section: str, source: str) -
             raise ScenarioError(f"{source}: unknown key [{section}] {key!r}{did_you_mean(key, allowed)}")
         out[key] = _value(key, value, where)
     return out
-
-
-def _lqr(table: Mapping[str, Any], Q: Any, limits: SimulatorLimits, source: str) -> LQRParameters:
-    overrides = _overrides(table, LQRParameters, "lqr", source)
-    try:
-        return LQRParameters.for_limits(overrides.pop("Q", Q), limits, **overrides)
-    except InputError as exc:
-        hint = ""
-        if ("'R'" in str(exc) and "R" not in overrides) or ("'R_d'" in str(exc) and "R_d" not in overrides):
-            hint = " (the default is 1/limit^2 and a limit is infinite: set it in [lqr])"
-        raise ScenarioError(f"{source}: [lqr] {exc}{hint}") from None
-
-
-def _classical(table: Mapping[str, Any], source: str) -> ClassicalParameters:
-    overrides = _overrides(table, ClassicalParameters, "classical", source)
-    try:
-        return ClassicalParameters(**overrides)
-    except InputError as exc:
-        raise ScenarioError(f"{source}: [classical] {exc}") from None
-
-
-def check_baseline_tables(
-    baselines: Mapping[str, Mapping[str, Any]], Q: Any, limits: SimulatorLimits, source: str
-) -> None:
-    """Validate the raw ``[lqr]`` and ``[classical]`` tables of a scenario.
-
-    Raises
-    ------
-    ScenarioError
-        For an unknown key (with the closest match), a wrong type or a value
-        out of range; one line naming ``source``, the section and the key.
-    """
-    if "lqr" in baselines:
-        _lqr(baselines["lqr"], Q, limits, source)
-    if "classical" in baselines:
-        _classical(baselines["classical"], source)
-
-
-def lqr_parameters(scenario: Scenario) -> LQRParameters:
-    """The scenario's LQR parameters: ``[lqr]`` over the limit-normalised defaults."""
-    return _lqr(scenario.baselines.get("lqr", {}), scenario.Q, scenario.limits, scenario.name)
-
-
-def classical_parameters(scenario: Scenario) -> ClassicalParameters:
-    """The scenario's classical-washout parameters: ``[classical]`` over the defaults."""
-    return _classical(scenario.baselines.get("classical", {}), scenario.name)

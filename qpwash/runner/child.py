@@ -27,6 +27,7 @@ from typing import Any
 from ..pipeline import solve
 from ..simulator import LIMIT_NAMES
 from ..solvers import get_backend, get_profile
+from ..solvers.cpu import instruction_set, piqp_build
 from .env import cpu_model, lifetime_peak_rss, process_memory, versions
 from .gridscenario import ScenarioRef, scenario_at
 from .jobs import Job, MPCJob, SolveJob, Table1Job, job_from_dict
@@ -227,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
         "baseline_rss_mb": start["rss"],
         "child_time_s": elapsed,
         "cpu": cpu_model(),
+        "cpu_isa": instruction_set(),
+        "piqp_build": piqp_build(),  # "" where the job never loaded PIQP
         "n_cpus": os.cpu_count() or 1,
         "host": socket.gethostname(),
         "versions": versions(),

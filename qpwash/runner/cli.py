@@ -7,24 +7,25 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from ..cli import UsageError, json_text
+from ..cli import UsageError, check_output_folder, json_text
 
 __all__ = ["register"]
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .execute import run_grid
+    from .execute import check_same_grid, run_grid
     from .grid import load_grid
     from .jobs import SolveJob
 
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {str(out)!r} exists and is not a directory")
     if args.dask is not None and not args.dask.strip():
         raise UsageError("--dask needs a scheduler address, e.g. tcp://host:8786")
     grid = load_grid(args.grid)
+    check_output_folder(out, "--out")
+    if not args.force:
+        check_same_grid(grid, out)
     # SIGTERM unwinds like Ctrl-C, so that the runs in flight are killed and the table written.
     signal.signal(signal.SIGTERM, _interrupt)
     known = {f"{j.solver}:{j.form}" for j in grid.jobs if isinstance(j, SolveJob)}
@@ -34,7 +35,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 f"--rerun {name!r}: the grid has no such backend; it has {', '.join(sorted(known))}"
             )
     summary = run_grid(
-        grid, out, jobs=args.jobs, dask=args.dask, progress=not args.no_progress, rerun=args.rerun or ()
+        grid,
+        out,
+        jobs=args.jobs,
+        dask=args.dask,
+        progress=not args.no_progress,
+        rerun=args.rerun or (),
+        force=args.force,
     )
     print(f"{grid.name}: {summary.line()}")
     if summary.table is not None:
@@ -52,6 +59,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     directory = Path(args.directory)
     if not directory.is_dir():
         raise UsageError(f"{str(directory)!r} is not a results directory")
+    check_output_folder(directory, "DIR")  # the report and its plots are written there
     path = write_report(directory)
     print(f"wrote {path}")
     return 0
@@ -65,6 +73,9 @@ def _cmd_recommend(args: argparse.Namespace) -> int:
     if not (0 < args.min_success <= 1):
         raise UsageError(f"--min-success must be in (0, 1], got {args.min_success}")
     dirs = [Path(d) for d in args.results] if args.results else default_results_dirs()
+    for d in dirs:
+        if not d.is_dir():
+            raise UsageError(f"--results {str(d)!r} is not a results directory")
     choice = recommend(dirs, N=args.N, accuracy=args.accuracy, min_success=args.min_success)
     if args.json:
         print(json_text(choice.as_dict()))  # standard JSON: a missing figure is null
@@ -107,6 +118,11 @@ def register(sub: Any) -> None:
         help="run this backend's jobs again although they are recorded (repeatable)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into DIR although it holds another grid's results (their journals are merged)",
+    )
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import json
 import logging
 import threading
 import time
@@ -23,11 +24,11 @@ from typing import Any
 from tqdm import tqdm
 
 from ..cli import write_json
-from ..errors import QpwashError
+from ..errors import InputError, QpwashError
 from .env import git_revision
 from .grid import Grid
 from .jobs import Job
-from .journal import Journal
+from .journal import JOURNAL_NAME, Journal
 from .results import assemble, write_results
 from .sandbox import Cancelled, run_isolated
 
@@ -126,6 +127,39 @@ def _run_dask(
         client.close()
 
 
+def check_same_grid(grid: Grid, out: Path) -> None:
+    """Refuse to write ``grid``'s runs into a folder that holds another grid's.
+
+    The folder's ``grid.json`` names the grid its journal belongs to; a grid
+    of another name or kind would be merged into that journal (and overwrite
+    its ``grid.json``). Rerunning the same grid, edited or not, resumes.
+
+    Raises
+    ------
+    InputError
+        If ``out/grid.json`` names another grid, or ``out`` holds a journal but
+        no readable ``grid.json``.
+    """
+    meta_path = out / "grid.json"
+    if not meta_path.is_file():
+        if (out / JOURNAL_NAME).is_file():
+            raise InputError(
+                f"--out {str(out)!r} holds a journal of runs but no grid.json: not writing {grid.name!r} "
+                "into it (--force to merge)"
+            )
+        return
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        theirs = (str(meta["name"]), str(meta["kind"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        raise InputError(f"{meta_path}: not a grid.json of qpwash (--force to write into {out})") from None
+    if theirs != (grid.name, grid.kind):
+        raise InputError(
+            f"--out {str(out)!r} holds the results of grid {theirs[0]!r} ({theirs[1]}); not merging "
+            f"grid {grid.name!r} ({grid.kind}) into it: choose another folder, or --force to merge"
+        )
+
+
 def run_grid(
     grid: Grid,
     out: str | Path,
@@ -136,6 +170,7 @@ def run_grid(
     refresh_s: float = 60.0,
     only: Iterable[str] | None = None,
     rerun: Iterable[str] = (),
+    force: bool = False,
 ) -> RunSummary:
     """Run every job of ``grid`` that ``out/journal.jsonl`` does not hold yet.
 
@@ -158,6 +193,9 @@ def run_grid(
     rerun
         Backends (``NAME`` or ``NAME:FORM``) whose jobs run again although the
         journal holds them; the new records are appended and replace the old ones.
+    force
+        Write into ``out`` although it holds the results of another grid
+        (:func:`check_same_grid`); their journals are then merged.
 
     Returns
     -------
@@ -165,6 +203,8 @@ def run_grid(
         Counts, statuses and the path of ``results.csv``.
     """
     out = Path(out)
+    if not force:
+        check_same_grid(grid, out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "grid.json", grid.meta())
     journal = Journal(out)

@@ -53,6 +53,7 @@ def _plot_cdf(frame: pd.DataFrame, scenario: str, path: Path) -> None:
         deadline = float(at["deadline_s"].max()) * 1e3
         ax.axvline(deadline, color="k", linestyle="--", linewidth=1, label=f"deadline {deadline:g} ms")
         ax.set_xlabel("step latency [ms] (log)")
+        _log_ms_ticks(ax.xaxis)
         ax.set_ylabel("fraction of steps")
         ax.set_title(f"{scenario}, horizon {horizon:g} s")
         ax.grid(True, which="both", alpha=0.3)
@@ -62,12 +63,45 @@ def _plot_cdf(frame: pd.DataFrame, scenario: str, path: Path) -> None:
     plt.close(fig)
 
 
-def _plot_price(frame: pd.DataFrame, path: Path) -> None:
+def _log_ms_ticks(axis: Any) -> None:
+    """Label a log axis at 1, 2, 5 times the powers of ten, plainly, and its minor ticks not at all.
+
+    Matplotlib's default labels the minor ticks of a log axis spanning less than
+    a decade or two, and they overlap.
+    """
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+_LINES = ("-", "--", "-.", ":")
+
+
+def _plot_price(frame: pd.DataFrame, path: Path) -> Any:
+    """J_mpc / J_offline against H, one line per (ride, backend, preview).
+
+    Lines that coincide (two backends with the same closed loop) must both
+    show: each gets its own marker and dash, and the markers shrink from the
+    first line drawn to the last, so a later one sits inside an earlier one.
+    Returns the (closed) figure.
+    """
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for (scenario, backend, preview), group in frame.groupby(["scenario", "backend", "preview"]):
+    groups = list(frame.groupby(["scenario", "backend", "preview"]))
+    for i, ((scenario, backend, preview), group) in enumerate(groups):
         ratio = group.groupby("horizon_s")["J_ratio"].median().sort_index()
-        ax.semilogy(ratio.index, ratio.to_numpy(), "o-", label=f"{scenario}, {backend}, {preview}")
+        ax.semilogy(
+            ratio.index,
+            ratio.to_numpy(),
+            marker=_MARKERS[i % len(_MARKERS)],
+            linestyle=_LINES[i % len(_LINES)],
+            markersize=max(3.0, 10.0 - 1.5 * i),
+            markerfacecolor="none" if i % 2 else None,
+            label=f"{scenario}, {backend}, {preview}",
+        )
     ax.axhline(1.0, color="k", linewidth=0.8)
     ax.set_xlabel("horizon H [s]")
     ax.set_ylabel("J_mpc / J_offline (median over repeats)")
@@ -77,6 +111,7 @@ def _plot_price(frame: pd.DataFrame, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
 
 
 def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:

@@ -69,6 +69,8 @@ def run_info(frame: pd.DataFrame) -> tuple[str, list[str]]:
         ["runs made", dates],
         ["time in child processes", f"{wall.sum():.0f} s (sum of the runs' wall times)"],
         ["CPU", unique_text(frame["cpu"])],
+        ["instruction set", unique_text(frame["cpu_isa"]) if "cpu_isa" in frame else "not recorded"],
+        ["PIQP build", unique_text(frame["piqp_build"]) if "piqp_build" in frame else "not recorded"],
         ["host", unique_text(frame["host"])],
         ["executor", unique_text(frame["executor"])],
         ["runs at a time", unique_text(jobs.astype(int).astype(str)) if len(jobs) else "-"],

@@ -64,6 +64,8 @@ _RUN_INFO = (
     "threads",
     "versions",
     "cpu",
+    "cpu_isa",
+    "piqp_build",
     "n_cpus",
     "host",
     "load_avg_1m",
@@ -403,6 +405,22 @@ def table_kind(frame: pd.DataFrame) -> str:
     return "mpc" if "horizon_s" in frame.columns else "solvers"
 
 
+_REQUIRED = {
+    "solvers": ("grid", "scenario", "N", "solver", "form", "accuracy", "status"),
+    "table1": ("grid", "scenario", "method", "step", "N"),
+    "mpc": ("grid", "scenario", "solver", "form", "accuracy", "horizon_s"),
+}
+"""The columns without which a table is not one of qpwash's (by :func:`table_kind`)."""
+
+
+def _checked(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
+    """``frame`` if it has the columns of its kind, else :class:`InputError` naming the missing ones."""
+    missing = [c for c in _REQUIRED[table_kind(frame)] if c not in frame.columns]
+    if missing:
+        raise InputError(f"{path}: not a qpwash results table (no column {', '.join(missing)})")
+    return frame
+
+
 def load_results(directory: str | Path) -> pd.DataFrame:
     """Read a run's table: ``results.parquet``, else ``results.csv``, else the journal.
 
@@ -412,7 +430,8 @@ def load_results(directory: str | Path) -> pd.DataFrame:
     Raises
     ------
     InputError
-        If ``directory`` holds none of them.
+        If ``directory`` holds none of them, or a table without the columns of
+        a qpwash results table.
     """
     from .journal import JOURNAL_NAME, Journal
 
@@ -424,13 +443,13 @@ def load_results(directory: str | Path) -> pd.DataFrame:
         not tables or journal_path.stat().st_mtime > max(p.stat().st_mtime for p in tables)
     )
     if not stale and parquet_path.is_file():
-        return pd.read_parquet(parquet_path)
+        return _checked(pd.read_parquet(parquet_path), parquet_path)
     if not stale and csv_path.is_file():
         frame = pd.read_csv(csv_path, keep_default_na=False, na_values=[""])
         for column in _BOOLEAN:
             if column in frame.columns:
                 frame[column] = frame[column].astype(str).str.lower() == "true"
-        return frame
+        return _checked(frame, csv_path)
     rows = Journal(directory).rows()
     if rows:
         kind = "table1" if "method" in rows[0] else "mpc" if "horizon_s" in rows[0] else "solvers"
