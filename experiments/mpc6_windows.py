@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import math
 import time
 
 import numpy as np
@@ -36,7 +37,7 @@ def main() -> None:
     args = parser.parse_args()
 
     problem = build_problem6(load_scenario(args.scenario)).problems[args.pair]
-    settings = mpc.MPCSettings(horizon_s=args.horizon, every=1)
+    settings = mpc.MPCSettings(horizon_s=args.horizon, every=1, deadline_s=math.inf)
     ref = mpc.run_mpc(problem, "piqp", "lifted", args.accuracy, settings, offline=False)
     u = np.asarray(ref.trajectory.u_s)
     size = round(args.horizon / problem.dt) + 1

@@ -65,6 +65,7 @@ from .forms import build_form
 from .mpc_sessions import make_session
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
+from .simulator import integrate_from
 from .solvers import AccuracyProfile, Status, get_backend, get_profile, resolve_form
 from .solvers.cpu import instruction_set, piqp_build
 from .trajectory import Trajectory, evaluate
@@ -117,11 +118,18 @@ class MPCSettings:
         Control period K in samples (the first K inputs of each plan are applied), >= 1.
     preview
         ``perfect`` or ``hold``.
+    deadline_s
+        The time a step may take [s] (from its start, before the window is
+        built, to the checked plan): a step that takes longer applies the
+        previous plan's next inputs and counts as a miss. ``None`` (the
+        default): the control period ``K dt``; ``math.inf``: none (every step
+        waits for its solve, and the misses are only counted).
     """
 
     horizon_s: float
     every: int = 1
     preview: str = "perfect"
+    deadline_s: float | None = None
 
     def __post_init__(self) -> None:
         h = self.horizon_s
@@ -131,6 +139,13 @@ class MPCSettings:
             raise InputError(f"every must be an integer >= 1, got {self.every!r}")
         if self.preview not in PREVIEWS:
             raise InputError(f"preview must be one of {', '.join(PREVIEWS)}, got {self.preview!r}")
+        d = self.deadline_s
+        if d is not None and (isinstance(d, bool) or not isinstance(d, (int, float)) or not d > 0):
+            raise InputError(f"deadline must be a number of seconds > 0 (or inf), got {d!r}")
+
+    def deadline(self, dt: float) -> float:
+        """The deadline of a step [s]: ``deadline_s``, or the control period ``K dt`` when it is ``None``."""
+        return self.every * dt if self.deadline_s is None else float(self.deadline_s)
 
 
 @dataclass
@@ -151,14 +166,25 @@ class MPCResult:
     statuses: list[str]
     fallbacks: int
     warm_started: int
+    misses: int = 0
+    """Steps whose plan came after the deadline: the previous plan's inputs were applied."""
+    emitted_excess_rel: float = 0.0
+    """Largest relative excess of a limit by an emitted input or a platform state it produced (0: none)."""
     J_offline: float = math.nan
     offline_status: str = ""
     extras: dict[str, Any] = field(default_factory=dict)
 
     @property
     def deadline_s(self) -> float:
-        """The real-time budget of one step: ``K dt`` [s]."""
-        return self.settings.every * self.trajectory.t[1] if len(self.trajectory.t) > 1 else math.nan
+        """The deadline of one step [s] (:meth:`MPCSettings.deadline`; ``inf``: none)."""
+        dt = float(self.trajectory.t[1] - self.trajectory.t[0]) if len(self.trajectory.t) > 1 else math.nan
+        return self.settings.deadline(dt)
+
+    @property
+    def budget_s(self) -> float:
+        """The control period ``K dt`` [s]: the time a real-time loop has for one step."""
+        dt = float(self.trajectory.t[1] - self.trajectory.t[0]) if len(self.trajectory.t) > 1 else math.nan
+        return self.settings.every * dt
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (``OUT.json`` of ``qpwash mpc``)."""
@@ -181,6 +207,7 @@ class MPCResult:
             "steps": self.steps,
             "step_statuses": counts,
             "fallbacks": self.fallbacks,
+            "fallback_reasons": self.extras.get("fallback_reasons", {}),
             "infeasible_steps": counts.get(str(Status.INFEASIBLE), 0),
             "warm_start_used": self.warm_started,
             "certified_steps": self.extras.get("certified_steps"),
@@ -195,10 +222,13 @@ class MPCResult:
             "relative_violation": traj.relative_violation,
             "max_violation_rel": traj.max_violation_rel,
             "deadline_s": deadline,
+            "budget_s": self.budget_s,
             "solve_latency_s": latency_stats(self.solve_time_s),
             "step_latency_s": latency_stats(self.step_time_s),
-            "deadline_misses": int(np.sum(self.step_time_s > deadline)),
-            "deadline_miss_rate": float(np.mean(self.step_time_s > deadline)) if self.steps else math.nan,
+            "deadline_misses": self.misses,
+            "deadline_miss_rate": self.misses / self.steps if self.steps else math.nan,
+            "over_budget_steps": int(np.sum(self.step_time_s > self.budget_s)),
+            "emitted_excess_rel": self.emitted_excess_rel,
             "cpu_isa": instruction_set(),
             "piqp_build": piqp_build(),
             "iterations": {
@@ -227,22 +257,6 @@ def _window_problem(
     return problem.window(np.ascontiguousarray(ride), x0=x0, p0=p0, terminal=terminal)
 
 
-def _step_states(
-    problem: WashoutProblem, u: FloatArray, k0: int, x0: FloatArray, p0: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Vestibular error state and platform state after applying ``u`` from sample ``k0``."""
-    A, B = problem.model.A, problem.model.B
-    dt = problem.dt
-    x = x0.copy()
-    theta, v, d = p0
-    for j, uk in enumerate(u):
-        x = A @ x + B @ (uk - problem.u_a[k0 + j])
-        d = d + dt * v + 0.5 * dt * dt * uk[1]
-        theta = theta + dt * uk[0]
-        v = v + dt * uk[1]
-    return x, np.array([theta, v, d])
-
-
 def _initial_point(qp: Any, plan: FloatArray | None) -> FloatArray | None:
     """The shifted plan in the form's variables (condensed / operator: u; lifted: stages by simulation)."""
     if plan is None:
@@ -250,6 +264,90 @@ def _initial_point(qp: Any, plan: FloatArray | None) -> FloatArray | None:
     if qp.form == "lifted":
         return qp.from_inputs(plan)
     return np.ascontiguousarray(plan).reshape(-1)
+
+
+ROUNDING_MARGIN = 1e-10
+"""Relative tightening of every window's limits: the loop recomputes the platform states by its own
+(compensated) sums over the whole ride, a backend by its own over the window; they differ in the last
+bits (about 1e-14 relative over a few hundred samples), which must not put an emitted state a bit
+beyond a limit."""
+
+
+def tightening(solver: str, profile: AccuracyProfile) -> tuple[float, float]:
+    """How much a window's limits are tightened for ``solver``: ``(absolute, relative)``.
+
+    The in-house interior points (:data:`OPERATOR_WINDOWS`) keep every iterate
+    strictly inside every limit (their slacks are recomputed from the inputs):
+    only the rounding margin :data:`ROUNDING_MARGIN`. Any other backend's answer
+    may exceed a limit by its tolerance, the profile's ``eps_abs`` (absolute):
+    its windows are solved within the limits less that as well
+    (:meth:`~qpwash.simulator.SimulatorLimits.tightened`). A limit is never widened.
+    """
+    return (0.0 if solver in OPERATOR_WINDOWS else profile.eps_abs), ROUNDING_MARGIN
+
+
+class _Plant:
+    """One 2-DOF pair of the loop: its problem, its states, its plan and what was emitted.
+
+    The platform's kinematics are carried by the compensated running sums of
+    :func:`~qpwash.simulator.integrate_from`, so that the states the loop checks
+    are, bit for bit, those :func:`~qpwash.trajectory.evaluate` recomputes from
+    the closed loop (and from the CSV written of it).
+    """
+
+    def __init__(self, problem: WashoutProblem, margin: tuple[float, float]) -> None:
+        self.problem = problem
+        tight = problem.limits.tightened(*margin)  # the windows are cut from this: the limits less the margin
+        self.window_problem = WashoutProblem(problem.model, problem.u_a, tight, problem.Q, problem.R)
+        self.lim = problem.limit_vector()
+        self.x_e = np.zeros(problem.model.A.shape[0])
+        self.sums, self.comp = np.zeros(3), np.zeros(3)
+        self.plan: FloatArray | None = None
+        self.u_closed = np.zeros((problem.n, 2))
+        self.solve_times: list[float] = []
+
+    @property
+    def p(self) -> FloatArray:
+        """The platform state ``(theta, v, d)`` now."""
+        dt = self.problem.dt
+        total = self.sums + self.comp
+        return np.array([total[0] * dt, total[1] * dt, total[2]])
+
+    def shifted(self, K: int, size: int) -> FloatArray | None:
+        """The previous plan without its first ``K`` inputs, extended by zeros to ``size``."""
+        if self.plan is None:
+            return None
+        out = np.zeros((size, 2))
+        keep = min(len(self.plan) - K, size)
+        if keep > 0:
+            out[:keep] = self.plan[K : K + keep]
+        return out
+
+    def excess(self, apply: FloatArray, k0: int) -> float:
+        """Largest relative excess of a limit if ``apply`` is emitted from sample ``k0`` (0: none)."""
+        n = self.problem.n
+        m = len(apply)
+        theta, v, d = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
+        sums, comp = self.sums.copy(), self.comp.copy()
+        # The states at k0 .. k0 + m: the last one is produced by the last input (a row if k0 + m < n).
+        extended = np.vstack([apply, np.zeros((1, 2))])
+        integrate_from(extended, self.problem.dt, sums, comp, theta, v, d)
+        rows = min(m + 1, n - k0)
+        y = np.column_stack([extended[:rows], theta[:rows], v[:rows], d[:rows]])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.abs(y) / self.lim - 1.0
+        return float(max(0.0, np.max(np.where(np.isfinite(self.lim), rel, -np.inf), initial=-np.inf)))
+
+    def emit(self, apply: FloatArray, k0: int, plan: FloatArray) -> None:
+        """Apply ``apply`` from sample ``k0`` and keep ``plan`` as the plan the next window shifts."""
+        m = len(apply)
+        self.u_closed[k0 : k0 + m] = apply
+        A, B, u_a = self.problem.model.A, self.problem.model.B, self.problem.u_a
+        for j in range(m):
+            self.x_e = A @ self.x_e + B @ (apply[j] - u_a[k0 + j])
+        theta, v, d = np.empty(m), np.empty(m), np.empty(m)  # apart: the kernel reads v after writing d
+        integrate_from(np.ascontiguousarray(apply), self.problem.dt, self.sums, self.comp, theta, v, d)
+        self.plan = np.asarray(plan, dtype=float)
 
 
 def run_mpc(
@@ -277,112 +375,11 @@ def run_mpc(
     native
         Use the backend's session (update interface) where :mod:`qpwash.mpc_sessions` has one.
     """
-    from .solvers import preferred_form
-
-    if settings is None:
-        raise InputError("run_mpc needs MPCSettings (the horizon)")
-    backend = get_backend(solver)
-    kind = resolve_form(backend, form or preferred_form(backend))
-    check_window_form(solver, kind)
-    profile = get_profile(accuracy) if isinstance(accuracy, str) else accuracy
     problem = scenario if isinstance(scenario, WashoutProblem) else build_problem(scenario)
-    n, dt, K = problem.n, problem.dt, settings.every
-    window = round(settings.horizon_s / dt) + 1
-    assert backend.solve is not None
-    base = kind.split("-")[0]
-    dense = kind == "condensed-dense"
-
-    session = make_session(solver, profile) if native else None
-
-    def solve_window(wp: WashoutProblem, plan: FloatArray | None) -> tuple[Any, Any, float, bool]:
-        qp = build_form(wp, base, dense=dense)
-        if session is not None:
-            result, used = session.solve(qp, _initial_point(qp, plan) if solver == "osqp" else None)
-            return qp, result, float(result.solve_time_s), used
-        start = _initial_point(qp, plan) if solver in WARM_START else None
-        solve = backend.solve
-        assert solve is not None
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            result = solve(qp, profile, initvals=start) if start is not None else solve(qp, profile)
-        return qp, result, float(result.solve_time_s), start is not None
-
-    # Warm-up: one window (imports, compiled kernels, caches), not timed.
-    warm = _window_problem(problem, 0, min(window, n), np.zeros(8), np.zeros(3), settings.preview)
-    qp_w, res_w, _, _ = solve_window(warm, None)
-    if res_w.x is not None:
-        certify(warm, qp_w.to_inputs(res_w.x), qp_w.limit_multipliers(res_w.y, res_w.z, res_w.z_box))
-
-    u_closed = np.zeros((n, 2))
-    x_e, p = np.zeros(8), np.zeros(3)
-    plan: FloatArray | None = None
-    solve_times, step_times, iterations, statuses = [], [], [], []
-    fallbacks = warm_started = certified = 0
-    worst_excess = 0.0
-    k0 = 0
-    while k0 < n:
-        t0 = time.perf_counter()
-        size = min(window, n - k0)
-        wp = _window_problem(problem, k0, size, x_e, p, settings.preview)
-        shifted = None
-        if plan is not None:
-            shifted = np.zeros((size, 2))
-            keep = min(len(plan) - K, size)
-            if keep > 0:
-                shifted[:keep] = plan[K : K + keep]
-        qp, result, solve_s, used = solve_window(wp, shifted)
-        warm_started += int(used)
-        status = result.status
-        u_plan = qp.to_inputs(result.x) if result.x is not None else None
-        if u_plan is not None:
-            lam = qp.limit_multipliers(result.y, result.z, result.z_box)
-            cert = certify(wp, u_plan, lam)
-            certified += int(status is Status.OPTIMAL and cert.passes(profile.eps_abs))
-            worst_excess = max(worst_excess, cert.excess_rel)
-            if status is Status.OPTIMAL and cert.excess_rel > profile.eps_abs:
-                status = Status.INACCURATE
-        if status is not Status.OPTIMAL or u_plan is None:
-            fallbacks += 1  # the shifted previous plan is feasible by the terminal condition
-            u_plan = shifted if shifted is not None else np.zeros((size, 2))
-        apply = np.zeros((min(K, n - k0), 2))  # zero past the plan (K > window): at rest by the terminal row
-        m = min(len(u_plan), len(apply))
-        apply[:m] = u_plan[:m]
-        u_closed[k0 : k0 + len(apply)] = apply
-        x_e, p = _step_states(problem, apply, k0, x_e, p)
-        plan = np.asarray(u_plan, dtype=float)
-        step_times.append(time.perf_counter() - t0)
-        solve_times.append(solve_s)
-        iterations.append(result.iterations)
-        statuses.append(str(status))
-        k0 += K
-    trajectory = evaluate(problem, u_closed)
-    out = MPCResult(
-        trajectory=trajectory,
-        settings=settings,
-        solver=solver,
-        form=kind,
-        accuracy=profile.name,
-        window=window,
-        steps=len(step_times),
-        solve_time_s=np.asarray(solve_times),
-        step_time_s=np.asarray(step_times),
-        iterations=iterations,
-        statuses=statuses,
-        fallbacks=fallbacks,
-        warm_started=warm_started,
-        extras={
-            "certified_steps": certified,
-            "max_window_excess_rel": worst_excess,
-            "session_setups": session.setups if session is not None else None,
-            "session_updates": session.updates if session is not None else None,
-        },
-    )
+    out, plants = _receding_horizon([problem], solver, form, accuracy, settings, native=native)
+    out.trajectory = evaluate(problem, plants[0].u_closed)
     if offline:
-        from .pipeline import solve
-
-        full = solve(problem, solver, kind, profile)
-        out.offline_status = str(full.status)
-        out.J_offline = full.trajectory.cost if full.trajectory is not None else math.nan
+        _offline(out, problem)
     return out
 
 
@@ -396,7 +393,7 @@ def run_mpc6(
     offline: bool = True,
     native: bool = True,
 ) -> MPCResult:
-    """The receding horizon on a six-DOF problem: each pair's windows, the steps' latencies summed.
+    """The receding horizon on a six-DOF problem: every pair's window solved at every step.
 
     Parameters
     ----------
@@ -416,58 +413,182 @@ def run_mpc6(
             "qpwash mpc does not take a coupled workspace (hexapod legs, cylinder): it couples the pairs' "
             "windows, which are solved apart"
         )
-    parts = [
-        run_mpc(p, solver, form, accuracy, settings, offline=False, native=native) for p in problem.problems
-    ]
-    first = parts[0]
-    u_closed = problem.join([np.asarray(r.trajectory.u_s) for r in parts])
-    statuses = [
-        next((s for s in step if s != str(Status.OPTIMAL)), str(Status.OPTIMAL))
-        for step in zip(*(r.statuses for r in parts), strict=True)
-    ]
-    iterations = [
-        None if None in step else sum(int(i) for i in step if i is not None)
-        for step in zip(*(r.iterations for r in parts), strict=True)
-    ]
+    out, plants = _receding_horizon(problem.problems, solver, form, accuracy, settings, native=native)
+    out.trajectory = evaluate6(problem, problem.join([plant.u_closed for plant in plants]))
+    out.extras["pairs"] = {
+        pair: {
+            "J_mpc": float(evaluate(plant.problem, plant.u_closed).cost),
+            "fallbacks": out.extras["fallbacks_by_pair"][i],
+            "solve_latency_s": latency_stats(np.asarray(plant.solve_times)),
+        }
+        for i, (pair, plant) in enumerate(zip(problem.pairs, plants, strict=True))
+    }
+    if offline:
+        _offline(out, problem)
+    return out
 
-    def total(key: str) -> int | None:
-        values = [r.extras.get(key) for r in parts]
-        return None if any(v is None for v in values) else sum(int(v) for v in values if v is not None)
 
+def _offline(out: MPCResult, problem: Any) -> None:
+    """``J_offline``: the whole ride solved at once with the same backend and form."""
+    from .pipeline import solve
+
+    full = solve(problem, out.solver, out.form, out.accuracy)
+    out.offline_status = str(full.status)
+    out.J_offline = full.trajectory.cost if full.trajectory is not None else math.nan
+
+
+def _receding_horizon(
+    problems: list[WashoutProblem],
+    solver: str,
+    form: str | None,
+    accuracy: str | AccuracyProfile,
+    settings: MPCSettings | None,
+    *,
+    native: bool,
+) -> tuple[MPCResult, list[_Plant]]:
+    """The loop: every K samples, each pair's window from its states now, then the checks, then emit.
+
+    One step, timed whole from its start: build and solve each pair's window,
+    judge each plan (status, certificate, and the exact limits of what it would
+    emit); if the step is past its deadline, every pair emits its previous
+    plan's next inputs (a miss); else a pair whose plan failed emits its
+    previous plan's (a fallback). The previous plan is always feasible (its
+    terminal row), so what is emitted is within every limit; that is checked
+    too, and the largest excess reported (``emitted_excess_rel``, 0).
+    """
+    from .solvers import preferred_form
+
+    if settings is None:
+        raise InputError("run_mpc needs MPCSettings (the horizon)")
+    backend = get_backend(solver)
+    kind = resolve_form(backend, form or preferred_form(backend))
+    check_window_form(solver, kind)
+    profile = get_profile(accuracy) if isinstance(accuracy, str) else accuracy
+    first = problems[0]
+    n, dt, K = first.n, first.dt, settings.every
+    window = round(settings.horizon_s / dt) + 1
+    deadline = settings.deadline(dt)
+    base = kind.split("-")[0]
+    dense = kind == "condensed-dense"
+    margin = tightening(solver, profile)
+    plants = [_Plant(p, margin) for p in problems]
+    sessions = [make_session(solver, profile) if native else None for _ in plants]
+    solve = backend.solve
+    assert solve is not None
+
+    def solve_window(i: int, wp: WashoutProblem, plan: FloatArray | None) -> tuple[Any, Any, bool]:
+        qp = build_form(wp, base, dense=dense)
+        session = sessions[i]
+        if session is not None:
+            result, used = session.solve(qp, _initial_point(qp, plan) if solver == "osqp" else None)
+            return qp, result, used
+        start = _initial_point(qp, plan) if solver in WARM_START else None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = solve(qp, profile, initvals=start) if start is not None else solve(qp, profile)
+        return qp, result, start is not None
+
+    # Warm-up: one window per pair (imports, compiled kernels, caches, sessions), not timed.
+    for i, plant in enumerate(plants):
+        warm = _window_problem(plant.window_problem, 0, min(window, n), plant.x_e, plant.p, settings.preview)
+        qp_w, res_w, _ = solve_window(i, warm, None)
+        if res_w.x is not None:
+            certify(warm, qp_w.to_inputs(res_w.x), qp_w.limit_multipliers(res_w.y, res_w.z, res_w.z_box))
+
+    solve_times, step_times, iterations, statuses = [], [], [], []
+    fallbacks = [0] * len(plants)
+    reasons: dict[str, int] = {}
+    warm_started = certified = misses = 0
+    worst_window = worst_emitted = 0.0
+    k0 = 0
+    while k0 < n:
+        t0 = time.perf_counter()
+        size = min(window, n - k0)
+        m = min(K, n - k0)
+        step_solve, step_iter, step_status = 0.0, 0, str(Status.OPTIMAL)
+        plans: list[FloatArray | None] = []
+        why: list[str] = []
+        for i, plant in enumerate(plants):
+            wp = _window_problem(plant.window_problem, k0, size, plant.x_e, plant.p, settings.preview)
+            qp, result, used = solve_window(i, wp, plant.shifted(K, size))
+            warm_started += int(used)
+            plant.solve_times.append(float(result.solve_time_s))
+            step_solve += float(result.solve_time_s)
+            step_iter = step_iter + int(result.iterations) if result.iterations is not None else step_iter
+            status = result.status
+            u_plan = qp.to_inputs(result.x) if result.x is not None else None
+            reason = ""
+            if u_plan is None:
+                reason = f"no plan ({status})"
+            else:
+                cert = certify(wp, u_plan, qp.limit_multipliers(result.y, result.z, result.z_box))
+                certified += int(status is Status.OPTIMAL and cert.passes(profile.eps_abs))
+                worst_window = max(worst_window, cert.excess_rel)
+                if status is not Status.OPTIMAL:
+                    reason = str(status)
+                elif plant.excess(_first(u_plan, m), k0) > 0:
+                    status, reason = Status.INACCURATE, "its first inputs exceed a limit"
+            if reason:
+                step_status = str(status) if step_status == str(Status.OPTIMAL) else step_status
+            plans.append(None if reason else u_plan)
+            why.append(reason)
+        late = time.perf_counter() - t0 > deadline
+        misses += int(late)
+        for i, plant in enumerate(plants):
+            shifted = plant.shifted(K, size)
+            fallback = shifted if shifted is not None else np.zeros((size, 2))  # at rest: stays at rest
+            plan = plans[i]
+            if late or plan is None:
+                if not late:
+                    fallbacks[i] += 1
+                    reasons[why[i]] = reasons.get(why[i], 0) + 1
+                plan = fallback
+            apply = _first(plan, m)
+            worst_emitted = max(worst_emitted, plant.excess(apply, k0))
+            plant.emit(apply, k0, plan)
+        step_times.append(time.perf_counter() - t0)
+        solve_times.append(step_solve)
+        iterations.append(step_iter)
+        statuses.append("deadline" if late else step_status)
+        k0 += K
     out = MPCResult(
-        trajectory=evaluate6(problem, u_closed),
-        settings=first.settings,
+        trajectory=None,
+        settings=settings,
         solver=solver,
-        form=first.form,
-        accuracy=first.accuracy,
-        window=first.window,
-        steps=first.steps,
-        solve_time_s=np.sum([r.solve_time_s for r in parts], axis=0),
-        step_time_s=np.sum([r.step_time_s for r in parts], axis=0),
-        iterations=iterations,
+        form=kind,
+        accuracy=profile.name,
+        window=window,
+        steps=len(step_times),
+        solve_time_s=np.asarray(solve_times),
+        step_time_s=np.asarray(step_times),
+        iterations=list(iterations),
         statuses=statuses,
-        fallbacks=sum(r.fallbacks for r in parts),
-        warm_started=sum(r.warm_started for r in parts),
+        fallbacks=sum(fallbacks),
+        warm_started=warm_started,
+        misses=misses,
+        emitted_excess_rel=worst_emitted,
         extras={
-            "certified_steps": total("certified_steps"),
-            "max_window_excess_rel": max(float(r.extras["max_window_excess_rel"]) for r in parts),
-            "session_setups": total("session_setups"),
-            "session_updates": total("session_updates"),
-            "pairs": {
-                pair: {
-                    "J_mpc": float(r.trajectory.cost),
-                    "fallbacks": r.fallbacks,
-                    "solve_latency_s": latency_stats(r.solve_time_s),
-                    "step_latency_s": latency_stats(r.step_time_s),
-                }
-                for pair, r in zip(problem.pairs, parts, strict=True)
-            },
+            "certified_steps": certified,
+            "max_window_excess_rel": worst_window,
+            "fallbacks_by_pair": fallbacks,
+            "fallback_reasons": reasons,
+            "window_tightening": {"absolute": margin[0], "relative": margin[1]},
+            "session_setups": _total(s.setups if s is not None else None for s in sessions),
+            "session_updates": _total(s.updates if s is not None else None for s in sessions),
         },
     )
-    if offline:
-        from .pipeline import solve
+    return out, plants
 
-        full = solve(problem, solver, first.form, accuracy)
-        out.offline_status = str(full.status)
-        out.J_offline = full.trajectory.cost if full.trajectory is not None else math.nan
+
+def _first(plan: FloatArray, m: int) -> FloatArray:
+    """The first ``m`` inputs of ``plan`` (zeros past its end: at rest, by its terminal row)."""
+    out = np.zeros((m, 2))
+    k = min(m, len(plan))
+    out[:k] = plan[:k]
     return out
+
+
+def _total(values: Any) -> int | None:
+    """The sum of ``values``, or ``None`` if any is ``None``."""
+    items = list(values)
+    return None if any(v is None for v in items) else sum(int(v) for v in items)

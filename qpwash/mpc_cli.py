@@ -36,7 +36,9 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
         raise UsageError(f"-o/--output must end in .csv, got {str(out_csv)!r}")
     if out_csv.is_dir():
         raise UsageError(f"-o/--output {str(out_csv)!r} is a directory")
-    settings = MPCSettings(horizon_s=args.horizon, every=args.every, preview=args.preview)
+    settings = MPCSettings(
+        horizon_s=args.horizon, every=args.every, preview=args.preview, deadline_s=_deadline(args.deadline)
+    )
     backend = get_backend(args.solver)
     form = resolve_form(backend, preferred_form(backend) if args.form is None else args.form)
     check_window_form(args.solver, form)
@@ -74,18 +76,45 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
         f"{settings.every}, preview {settings.preview}: {result.steps} steps, J_mpc = {traj.cost:.10g}"
         + (f", J_offline = {result.J_offline:.10g} (ratio {ratio:.6g})" if math.isfinite(ratio) else "")
         + f"; step latency median {1e3 * lat['median']:.3g} ms, p99 {1e3 * lat['p99']:.3g} ms, "
-        f"{summary['deadline_misses']} deadline misses ({1e3 * summary['deadline_s']:.3g} ms budget); "
-        f"max relative violation {traj.max_violation_rel:.1e}, {result.fallbacks} fallback step(s)"
+        f"{_misses(summary)}; emitted excess {result.emitted_excess_rel:.1e}, "
+        f"{result.fallbacks} fallback step(s)"
     )
     print(f"wrote {out_csv} and {out_json}{created_note(out_csv.parent, created)}")
-    if result.fallbacks or traj.max_violation_rel > get_profile(args.accuracy).eps_abs:
+    if result.fallbacks or result.misses or result.emitted_excess_rel > 0:
+        why = ", ".join(f"{k}: {v}" for k, v in summary["fallback_reasons"].items())
         print(
-            f"qpwash: warning: {result.fallbacks} step(s) fell back to the previous plan; "
-            f"max relative violation {traj.max_violation_rel:.1e}; exit status {EXIT_FAILED}",
+            f"qpwash: warning: {result.fallbacks} step(s) fell back to the previous plan"
+            + (f" ({why})" if why else "")
+            + f", {result.misses} missed the deadline and applied the previous plan; "
+            f"emitted excess {result.emitted_excess_rel:.1e}; exit status {EXIT_FAILED}",
             file=sys.stderr,
         )
         return EXIT_FAILED
     return 0
+
+
+def _deadline(text: str | None) -> float | None:
+    """``--deadline``: seconds > 0, ``none`` (wait for every solve: inf), or absent (the control period)."""
+    if text is None:
+        return None
+    if text.strip().lower() == "none":
+        return math.inf
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--deadline must be a number of seconds > 0 or 'none', got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise UsageError(f"--deadline must be a number of seconds > 0 or 'none', got {text!r}")
+    return value
+
+
+def _misses(summary: dict[str, Any]) -> str:
+    """How the steps met their deadline, in words."""
+    deadline = summary["deadline_s"]
+    if deadline is None or not math.isfinite(deadline):
+        over, budget = summary["over_budget_steps"], 1e3 * summary["budget_s"]
+        return f"no deadline ({over} steps over the {budget:.3g} ms period)"
+    return f"{summary['deadline_misses']} deadline misses ({1e3 * deadline:.3g} ms deadline)"
 
 
 def register(sub: Any) -> None:
@@ -103,9 +132,11 @@ def register(sub: Any) -> None:
             "iterations and warm starts."
         ),
         epilog=(
-            "Exit status: 0 when every step was solved and no limit is exceeded beyond the profile's "
-            "tolerance; 1 when a step fell back to its previous plan or a limit is exceeded (files still "
-            "written); 2 for bad input."
+            "Exit status: 0 when every step's plan was solved, checked and in time; 1 when a step fell "
+            "back to its previous plan, missed its deadline, or an emitted input or state exceeded a "
+            "limit (files still written); 2 for bad input. What is emitted is within every limit "
+            "exactly: backends other than fftcg solve each window within the limits less their "
+            "tolerance, and every plan's first inputs are checked before they are applied."
         ),
     )
     p.add_argument("scenario", metavar="SCENARIO.toml")
@@ -116,6 +147,15 @@ def register(sub: Any) -> None:
     p.add_argument("--every", type=int, default=1, metavar="K", help="control period in samples (default 1)")
     p.add_argument("--preview", default="perfect", choices=("perfect", "hold"), help="ride over the window")
     p.add_argument("--no-offline", action="store_true", help="skip the offline solve of the whole ride")
+    p.add_argument(
+        "--deadline",
+        default=None,
+        metavar="S",
+        help=(
+            "deadline of a step [s] (default: the control period K dt): a step that takes longer applies "
+            "the previous plan's next inputs and counts as a miss; 'none' waits for every solve"
+        ),
+    )
     add_duration_option(p)
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
     p.set_defaults(func=_cmd_mpc)

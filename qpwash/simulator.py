@@ -15,7 +15,7 @@ Limits apply to the samples ``k = 0..N``.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 from numba import njit
@@ -27,6 +27,7 @@ __all__ = [
     "LIMIT_NAMES",
     "SIMULATOR_PRESETS",
     "SimulatorLimits",
+    "integrate_from",
     "platform_states",
     "simulator_preset",
 ]
@@ -82,6 +83,23 @@ class SimulatorLimits:
     def as_dict(self) -> dict[str, float]:
         """Return the parameters as a plain dictionary."""
         return asdict(self)
+
+    def tightened(self, margin: float, rel: float = 0.0) -> SimulatorLimits:
+        """The limits less ``margin`` (absolute) and ``rel`` of themselves, each by at most 1e-3 of itself.
+
+        Infinite limits stay infinite. A receding horizon solves its windows
+        within these, so that what it emits is within the true limits exactly
+        although a backend's answer may exceed a window's limit by its tolerance
+        and the loop recomputes the states by other sums (:mod:`qpwash.mpc`).
+        """
+        if not (margin >= 0 and math.isfinite(margin) and 0 <= rel < 1e-3):
+            raise ModelError(f"margin must be finite and >= 0 and rel in [0, 1e-3), got {margin}, {rel}")
+        values = {}
+        for f in fields(self):
+            limit = getattr(self, f.name)
+            if f.name != "head_offset" and math.isfinite(limit):
+                values[f.name] = limit - min(margin + rel * limit, 1e-3 * limit)
+        return replace(self, **values)
 
     def limit(self, name: str) -> float:
         """Return the limit of quantity ``name`` (one of :data:`LIMIT_NAMES`)."""
@@ -147,13 +165,24 @@ def platform_states(
 
 @njit(cache=True)
 def _integrate(u, dt, theta, v, d):  # pragma: no cover - compiled
-    """Compensated (Neumaier) running sums of the kinematics.
-
-    ``d`` is a double sum, whose plain rounding reaches 1e-7 of the
-    displacement limit over N = 1e7 samples.
-    """
+    """Compensated (Neumaier) running sums of the kinematics from rest (:func:`integrate_from`)."""
     sums = np.zeros(3)
     comp = np.zeros(3)
+    integrate_from(u, dt, sums, comp, theta, v, d)
+
+
+@njit(cache=True)
+def integrate_from(u, dt, sums, comp, theta, v, d):  # pragma: no cover - compiled
+    """The kinematics over the inputs ``u`` from the running sums ``(sums, comp)``, updated in place.
+
+    ``theta[k], v[k], d[k]`` are the states at the sample of ``u[k]`` (before it
+    acts); after the call ``sums + comp`` hold the sums after the last input, so
+    the next block goes on from there bit for bit as one call over both blocks
+    would (a receding horizon carries them: :mod:`qpwash.mpc`). The sums are
+    compensated (Neumaier): ``d`` is a double sum, whose plain rounding reaches
+    1e-7 of the displacement limit over N = 1e7 samples. ``theta = sums[0] dt``,
+    ``v = sums[1] dt`` and ``d = sums[2]`` (each with its compensation).
+    """
     for k in range(u.shape[0]):
         theta[k] = (sums[0] + comp[0]) * dt
         v[k] = (sums[1] + comp[1]) * dt

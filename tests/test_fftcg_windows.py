@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -178,7 +179,7 @@ def test_mpc_with_fftcg_matches_the_certified_closed_loop() -> None:
     from qpwash.scenario import load_scenario
 
     scenario = load_scenario("experiments/scenarios/pitch-surge.toml")
-    settings = MPCSettings(horizon_s=1.0, every=10)
+    settings = MPCSettings(horizon_s=1.0, every=10, deadline_s=math.inf)
     reference = certified_closed_loop(scenario, settings, "high")
     for solver in ("fftcg", "fftcg_stored"):
         result = run_mpc(scenario, solver, None, "high", settings, offline=False)

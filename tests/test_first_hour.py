@@ -297,6 +297,8 @@ def test_duration_runs_the_first_seconds_of_a_ride(tmp_path: Path, command: str)
             "0.2",
             "--duration",
             "0.5",
+            "--deadline",
+            "none",
             "-o",
             str(out),
         ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -28,7 +29,9 @@ def builtin(name: str):
 @pytest.mark.parametrize("solver, form", [("piqp", "lifted"), ("clarabel", "lifted"), ("daqp", "condensed")])
 def test_a_horizon_as_long_as_the_ride_gives_the_offline_optimum(ride: str, solver: str, form: str) -> None:
     # Principle of optimality: every window is the tail of the offline problem from the current state.
-    result = run_mpc(builtin(ride), solver, form, "high", MPCSettings(horizon_s=4.0, every=20))
+    result = run_mpc(
+        builtin(ride), solver, form, "high", MPCSettings(horizon_s=4.0, every=20, deadline_s=math.inf)
+    )
     assert result.offline_status == "optimal"
     assert result.trajectory.cost == pytest.approx(result.J_offline, rel=1e-6)
     assert result.fallbacks == 0 and result.steps == 11
@@ -42,7 +45,9 @@ def test_short_horizons_are_never_infeasible_and_cost_more_when_shorter(ride: st
     scenario = make_scenario(dt=DT, **sections)
     ratios = []
     for horizon in (0.5, 1.0, 2.0, 4.0):
-        result = run_mpc(scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=horizon, every=5))
+        result = run_mpc(
+            scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=horizon, every=5, deadline_s=math.inf)
+        )
         summary = result.summary()
         assert summary["infeasible_steps"] == 0, (horizon, summary["step_statuses"])
         # a plan 2e-9 over a limit at `high` is not applied: the shifted previous plan is (rare)
@@ -98,11 +103,15 @@ def test_settings_and_cli_errors(tmp_path) -> None:
     assert main(["mpc", scenario, "--solver", "paper-cg", "--horizon", "1", "-o", str(out)]) == 2
     assert main(["mpc", scenario, "--solver", "piqp", "--horizon", "-1", "-o", str(out)]) == 2
     assert not out.exists()
-    assert main(["mpc", scenario, "--solver", "piqp", "--horizon", "4", "--every", "50", "-o", str(out)]) == 0
+    args = ["mpc", scenario, "--solver", "piqp", "--horizon", "4", "--every", "50", "--deadline", "none"]
+    assert main([*args, "-o", str(out)]) == 0
     import json
 
     summary = json.loads(out.with_suffix(".json").read_text())
-    assert summary["J_ratio"] == pytest.approx(1.0, abs=1e-6) and summary["steps"] == 9
+    # PIQP solves each window within the limits less its tolerance (1e-6 absolute at mid), so that
+    # what it emits is within the limits exactly: J_mpc is the optimum of those limits, a little above.
+    assert 1 - 1e-9 <= summary["J_ratio"] <= 1 + 1e-4 and summary["steps"] == 9
+    assert summary["emitted_excess_rel"] == 0.0
     for key in ("solve_latency_s", "step_latency_s", "deadline_misses", "warm_start_used", "iterations"):
         assert key in summary
 
@@ -119,7 +128,9 @@ def test_a_60_s_random_ride_at_four_horizons() -> None:
     scenario = make_scenario(dt=0.01, trajectory={"builtin": "random", "duration": 60.0, "seed": 0})
     ratios = []
     for horizon in (0.5, 1.0, 2.0, 4.0):
-        result = run_mpc(scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=horizon, every=5))
+        result = run_mpc(
+            scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=horizon, every=5, deadline_s=math.inf)
+        )
         assert result.summary()["infeasible_steps"] == 0
         assert result.trajectory.max_violation_rel <= 1e-9
         ratios.append(result.summary()["J_ratio"])
@@ -129,7 +140,14 @@ def test_a_60_s_random_ride_at_four_horizons() -> None:
 def test_a_control_period_longer_than_the_window_keeps_the_states_aligned() -> None:
     # K > window: the inputs past the plan are 0 (the platform is at rest by the terminal row)
     scenario = builtin("pitch-surge")
-    result = run_mpc(scenario, "piqp", "lifted", "high", MPCSettings(horizon_s=DT, every=5), offline=False)
+    result = run_mpc(
+        scenario,
+        "piqp",
+        "lifted",
+        "high",
+        MPCSettings(horizon_s=DT, every=5, deadline_s=math.inf),
+        offline=False,
+    )
     from qpwash.trajectory import evaluate
 
     u = result.trajectory.u_s
@@ -213,14 +231,15 @@ def test_six_dof_mpc_runs_each_pair_and_never_beats_the_offline_optimum(solver: 
 
     problem = build_problem6(_six())
     assert problem.pairs == ("pitch-surge", "roll-sway", "yaw-heave")
-    settings = MPCSettings(horizon_s=1.0, every=5)
+    settings = MPCSettings(horizon_s=1.0, every=5, deadline_s=math.inf)
     result = run_mpc6(problem, solver, form, "high", settings)
     summary = result.summary()
     assert result.offline_status == "optimal"
-    # fftcg fell back on 4 of these roll-sway windows (thin windows: a plan braking at exactly the
-    # acceleration limit next to the travel limit) before its windows were widened by eps/10
-    assert result.fallbacks == 0
-    assert result.trajectory.max_violation_rel <= 1e-9
+    # A window whose plan fails falls back to the previous plan, and says why; what is emitted is
+    # within every limit exactly (thin windows here: a plan braking at the acceleration limit next to
+    # the travel limit).
+    assert result.fallbacks == sum(summary["fallback_reasons"].values()) <= 2
+    assert result.emitted_excess_rel == 0.0 and result.trajectory.max_violation_rel == 0.0
     # The closed loop is feasible for the whole ride, so it costs at least the offline optimum.
     assert summary["J_ratio"] >= 1 - 1e-6
     # It is the three pairs' receding horizons joined, judged on the six-DOF problem.
@@ -229,13 +248,12 @@ def test_six_dof_mpc_runs_each_pair_and_never_beats_the_offline_optimum(solver: 
     np.testing.assert_allclose(result.trajectory.u_s, joined, rtol=0, atol=1e-12)
     assert result.trajectory.cost == pytest.approx(evaluate6(problem, joined).cost, rel=1e-12)
     assert result.trajectory.cost == pytest.approx(sum(r.trajectory.cost for r in parts), rel=1e-9)
-    # One control step solves the three windows: its latency is their sum at that step.
+    # One control step solves the three windows: its solve time is their sum at that step.
     assert result.steps == parts[0].steps == len(result.step_time_s)
-    # (elementwise at least each pair's, so every order statistic is too)
     assert set(summary["pairs"]) == set(problem.pairs)
     for pair in problem.pairs:
         for stat in ("median", "p99", "max"):
-            assert summary["step_latency_s"][stat] >= summary["pairs"][pair]["step_latency_s"][stat]
+            assert summary["solve_latency_s"][stat] >= summary["pairs"][pair]["solve_latency_s"][stat]
 
 
 def test_six_dof_mpc_of_a_pitch_surge_ride_is_the_two_dof_mpc() -> None:
@@ -244,7 +262,7 @@ def test_six_dof_mpc_of_a_pitch_surge_ride_is_the_two_dof_mpc() -> None:
     two = builtin("pitch-surge")
     six = make_scenario(dt=DT, trajectory={"builtin": "pitch-surge", "duration": 4.0}, dof=6)
     assert type(six).__name__ == "Scenario6"
-    settings = MPCSettings(horizon_s=1.0, every=10)
+    settings = MPCSettings(horizon_s=1.0, every=10, deadline_s=math.inf)
     a = run_mpc(two, "piqp", "lifted", "high", settings, offline=False)
     b = run_mpc6(six, "piqp", "lifted", "high", settings, offline=False)
     assert b.trajectory.pairs == ("pitch-surge",)
@@ -261,7 +279,7 @@ def test_six_dof_mpc_refuses_a_coupled_workspace_and_writes_six_dof_columns(tmp_
     hexapod = {"preset": "generic", "l_min": 0.285, "l_max": 0.31}
     coupled = _six(simulator={"preset": "eclipse-ii", "hexapod": hexapod})
     with pytest.raises(InputError, match="coupled workspace"):
-        run_mpc6(coupled, "piqp", "lifted", "mid", MPCSettings(horizon_s=1.0))
+        run_mpc6(coupled, "piqp", "lifted", "mid", MPCSettings(horizon_s=1.0, deadline_s=math.inf))
     toml = tmp_path / "six.toml"
     toml.write_text(
         'dof = 6\ndt = 0.02\n[trajectory]\nbuiltin = "random6"\nduration = 2.0\nseed = 1\n'
@@ -269,7 +287,23 @@ def test_six_dof_mpc_refuses_a_coupled_workspace_and_writes_six_dof_columns(tmp_
     )
     out = tmp_path / "m.csv"
     assert (
-        main(["mpc", str(toml), "--solver", "piqp", "--horizon", "0.5", "--every", "5", "-o", str(out)]) == 0
+        main(
+            [
+                "mpc",
+                str(toml),
+                "--solver",
+                "piqp",
+                "--horizon",
+                "0.5",
+                "--every",
+                "5",
+                "--deadline",
+                "none",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
     )
     frame = pd.read_csv(out)
     for column in ("theta_dot_s", "a_x_s", "phi_dot_s", "a_y_s", "psi_dot_s", "a_z_s", "y_s", "z_s"):

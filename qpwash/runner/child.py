@@ -105,11 +105,15 @@ def mpc_row(job: MPCJob) -> dict[str, Any]:
     """Run one receding-horizon job in this process and return its row (with every step's latency)."""
     import json as _json
 
-    from ..mpc import MPCSettings, run_mpc
+    from ..mpc import MPCSettings, run_mpc, run_mpc6
+    from ..scenario6 import Scenario6
 
     scenario = scenario_at_job(job)
-    settings = MPCSettings(horizon_s=job.horizon_s, every=job.every, preview=job.preview)
-    result = run_mpc(scenario, job.solver, job.form, job.accuracy, settings)
+    settings = MPCSettings(
+        horizon_s=job.horizon_s, every=job.every, preview=job.preview, deadline_s=job.deadline_s
+    )
+    run = run_mpc6 if isinstance(scenario, Scenario6) else run_mpc
+    result = run(scenario, job.solver, job.form, job.accuracy, settings)
     summary = result.summary()
     row: dict[str, Any] = {**job.identity(), "dt": job.dt}
     for key in (
@@ -126,8 +130,11 @@ def mpc_row(job: MPCJob) -> dict[str, Any]:
         "J_ratio",
         "max_violation_rel",
         "deadline_s",
+        "budget_s",
         "deadline_misses",
         "deadline_miss_rate",
+        "over_budget_steps",
+        "emitted_excess_rel",
     ):
         row[key] = summary[key]
     for which in ("solve", "step"):
@@ -135,7 +142,9 @@ def mpc_row(job: MPCJob) -> dict[str, Any]:
             row[f"{which}_latency_{stat}_s"] = value
     row["iterations_median"] = summary["iterations"]["median"]
     row["iterations_max"] = summary["iterations"]["max"]
-    row["status"] = "optimal" if result.fallbacks == 0 else "inaccurate"
+    clean = result.fallbacks == 0 and result.misses == 0 and result.emitted_excess_rel == 0.0
+    row["status"] = "optimal" if clean else "inaccurate"
+    row["fallback_reasons"] = _json.dumps(summary["fallback_reasons"])
     row["step_statuses"] = _json.dumps(summary["step_statuses"])
     row["step_latencies_s"] = _json.dumps([float(f"{t:.6g}") for t in result.step_time_s])
     row["solve_latencies_s"] = _json.dumps([float(f"{t:.6g}") for t in result.solve_time_s])

@@ -37,8 +37,10 @@ file unchanged, at its own ``duration / dt`` (or the length of its CSV ride).
 ``kind = "mpc"`` runs the washout online (:mod:`qpwash.mpc`): a solvers grid
 whose runs are receding-horizon runs, with the extra keys ``horizons_s`` (a
 list of window lengths in seconds), ``every`` (the control period in samples,
-default 1) and ``preview`` (``"perfect"``, ``"hold"`` or both in a list). Each
-run records the closed-loop and offline costs and the per-step latencies.
+default 1), ``preview`` (``"perfect"``, ``"hold"`` or both in a list) and
+``deadline_s`` (the deadline of a step in seconds, or ``"none"``; default the
+control period). Each run records the closed-loop and offline costs, the
+per-step latencies, the deadline misses and the fallbacks.
 
 ``kind = "table1"`` measures the paper's Table 1 (see :mod:`qpwash.runner.table1`):
 
@@ -59,6 +61,7 @@ file and the key.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -90,7 +93,7 @@ TABLE1_METHODS = ("condensed-dense", "operator")
 
 _LIMIT_KEYS = ("time_limit_s", "memory_limit_gb", "grace_s", "threads")
 _RUN_KEYS = ("scenarios", "durations_s", "N", "solvers", "accuracy", "repeats", *_LIMIT_KEYS)
-_MPC_KEYS = ("horizons_s", "every", "preview")
+_MPC_KEYS = ("horizons_s", "every", "preview", "deadline_s")
 _TOP_KEYS: dict[str, tuple[str, ...]] = {
     "solvers": ("kind", "name", "description", *_RUN_KEYS, "runs", "excluded"),
     "mpc": ("kind", "name", "description", *_RUN_KEYS, *_MPC_KEYS, "runs", "excluded"),
@@ -204,8 +207,8 @@ def _limits(block: Mapping[str, Any], where: str) -> tuple[float, float, float]:
 
 
 # ----------------------------------------------------------------- kinds
-def _mpc_settings(block: Mapping[str, Any], where: str) -> list[tuple[float, int, str]]:
-    """``(horizon_s, every, preview)`` of an mpc block, validated."""
+def _mpc_settings(block: Mapping[str, Any], where: str) -> list[tuple[float, int, str, float | None]]:
+    """``(horizon_s, every, preview, deadline_s)`` of an mpc block, validated."""
     from ..mpc import PREVIEWS
 
     if "horizons_s" not in block:
@@ -223,7 +226,14 @@ def _mpc_settings(block: Mapping[str, Any], where: str) -> list[tuple[float, int
         if text not in PREVIEWS:
             raise fail(f"{where}: preview[{i}]", f"expected one of {', '.join(PREVIEWS)}, got {text!r}")
         previews.append(text)
-    return [(h, every, p) for h in horizons for p in previews]
+    deadline: float | None = None  # the control period
+    if "deadline_s" in block:
+        value = block["deadline_s"]
+        if isinstance(value, str) and value.strip().lower() == "none":
+            deadline = math.inf
+        else:
+            deadline = positive(value, f"{where}: deadline_s")
+    return [(h, every, p, deadline) for h in horizons for p in previews]
 
 
 def _solver_jobs(
@@ -310,7 +320,13 @@ def _solver_jobs(
                         threads=threads,
                     )
                     job: Job = (
-                        MPCJob(**fields, horizon_s=setting[0], every=setting[1], preview=setting[2])
+                        MPCJob(
+                            **fields,
+                            horizon_s=setting[0],
+                            every=setting[1],
+                            preview=setting[2],
+                            deadline_s=setting[3],
+                        )
                         if setting is not None
                         else SolveJob(**fields)
                     )

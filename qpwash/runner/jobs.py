@@ -177,29 +177,35 @@ class MPCJob(SolveJob):
         Control period in samples.
     preview
         ``perfect`` or ``hold``.
+    deadline_s
+        Deadline of a step [s] (:class:`qpwash.mpc.MPCSettings`): ``None``, the
+        control period; ``inf``, none.
     """
 
     horizon_s: float = 1.0
     every: int = 1
     preview: str = "perfect"
+    deadline_s: float | None = None
 
     kind: ClassVar[str] = "mpc"
 
     @property
     def key(self) -> str:
-        """``mpc|scenario|N=..|solver|form|accuracy|H=..|K=..|preview|repeat``."""
+        """``mpc|scenario|N=..|solver|form|accuracy|H=..|K=..|preview|repeat``; ``|D=..`` with a deadline."""
+        deadline = "" if self.deadline_s is None else f"|D={self.deadline_s:g}"
         return (
             f"mpc|{self.scenario}|N={self.N}|{self.solver}|{self.form}|{self.accuracy}"
-            f"|H={self.horizon_s:g}|K={self.every}|{self.preview}|{self.repeat}"
+            f"|H={self.horizon_s:g}|K={self.every}|{self.preview}{deadline}|{self.repeat}"
         )
 
     def identity(self) -> dict[str, Any]:
-        """The solve identity plus ``horizon_s, every, preview``."""
+        """The solve identity plus ``horizon_s, every, preview`` (and ``deadline_set_s``)."""
         return {
             **super().identity(),
             "horizon_s": self.horizon_s,
             "every": self.every,
             "preview": self.preview,
+            "deadline_set_s": self.deadline_s,
         }
 
 
