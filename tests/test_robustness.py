@@ -1,4 +1,4 @@
-"""The differential harness (experiments/robustness.py) on a fast seeded subset, and its bookkeeping."""
+"""The differential harness (experiments/robustness/robustness.py) on a fast seeded subset, and its bookkeeping."""
 
 from __future__ import annotations
 
@@ -20,7 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def harness() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("robustness", ROOT / "experiments" / "robustness.py")
+    spec = importlib.util.spec_from_file_location(
+        "robustness", ROOT / "experiments" / "robustness" / "robustness.py"
+    )
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules["robustness"] = module

@@ -181,7 +181,7 @@ def test_a_re_solve_that_is_not_optimal_does_not_end_the_sequential_qp() -> None
 
 
 def test_re_solves_that_never_end_optimal_stop_the_loop_cleanly() -> None:
-    # Regression (experiments/hexapod_sweep.py, seed 1, draw 6): with the legs holding, PIQP ended
+    # Regression (experiments/hexapod/hexapod_sweep.py, seed 1, draw 6): with the legs holding, PIQP ended
     # every re-solve max_iter at a slightly higher J; each was refused, the region shrank to 2e-18 m
     # and its rows became empty (lo == hi): ValueError. A refusal for the status alone now stops.
     def spoil(k: int, outcome: Any) -> None:
