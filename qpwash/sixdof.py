@@ -7,15 +7,15 @@ limits neither has the washout QP. It is therefore exactly the sum of three
 inputs, each solved by every form, backend and certificate that already
 exist:
 
-=============  ======================  ==================================  ============
-pair           inputs (:data:`INPUTS`)  its 2-DOF problem                   quantities
-=============  ======================  ==================================  ============
+=============  ======================  ===================================  ============
+pair           inputs, :data:`INPUTS`  its 2-DOF problem                    quantities
+=============  ======================  ===================================  ============
 pitch-surge    ``theta_dot, a_x``      pitch canal, x otolith, head offset  theta, v_x, x
 roll-sway      ``phi_dot, a_y``        roll canal, y otolith, mirrored:     phi, v_y, y
                                        inputs ``(-phi_dot, a_y)``
 yaw-heave      ``psi_dot, a_z``        yaw canal, z otolith, no tilt        psi, v_z, z
                                        (``g = 0``) and no lever arm
-=============  ======================  ==================================  ============
+=============  ======================  ===================================  ============
 
 The roll-sway pair is the pitch-surge problem of its own canal and otolith on
 the mirrored ride ``S u``, ``S = diag(-1, 1)``: ``f_y = a_y - g phi + R

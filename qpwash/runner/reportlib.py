@@ -34,7 +34,7 @@ def grid_meta(directory: Path) -> dict[str, Any]:
 
 
 def unique_text(series: pd.Series) -> str:
-    """The distinct non-empty values of a text column, joined by ``; ``."""
+    """The distinct non-empty values of a text column, sorted, joined by a semicolon and a space."""
     values = [str(v) for v in pd.unique(series.dropna()) if str(v) not in ("", "nan")]
     return "; ".join(sorted(values)) if values else "-"
 
