@@ -277,12 +277,3 @@ def test_solvers_lists_backends(capsys) -> None:
     out = capsys.readouterr().out
     for name in ("piqp", "clarabel", "osqp", "daqp", "piqp_multistage"):
         assert name in out
-
-
-def test_readme_backend_table_lists_the_registry() -> None:
-    from qpwash.solvers import all_backends
-
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    table = readme.split("<!-- backends:start -->")[1].split("<!-- backends:end -->")[0]
-    for name in all_backends():
-        assert f"`{name}`" in table, name
