@@ -81,7 +81,7 @@ html_theme_options = {
     "show_toc_level": 2,
     "navigation_depth": 3,
     "header_links_before_dropdown": 6,
-    "secondary_sidebar_items": ["page-toc"],
+    "secondary_sidebar_items": {"**": ["page-toc"], "index": []},
     "footer_start": ["copyright"],
     "footer_end": ["sphinx-version"],
 }
