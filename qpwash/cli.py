@@ -134,7 +134,8 @@ def _clean(value: Any) -> Any:
     A missing number (NaN: a timing of a run that failed before it, a
     residual without an answer) and an infinite one (an unbounded limit such
     as ``theta_max``, an infinite duality gap) are both written as ``null``;
-    the README's Output format says which fields can be ``null``.
+    the documentation's page of ``qpwash solve`` (``docs/cli/solve.md``) says
+    which fields can be ``null``.
     """
     if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
         value = value.tolist()  # NumPy scalars and arrays
@@ -260,7 +261,7 @@ def _add_solve(sub: Any) -> None:
         ),
         epilog=_SOLVE_EPILOG,
     )
-    p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file (see README)")
+    p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file (format: docs/user/scenarios.md)")
     p.add_argument("--solver", required=True, metavar="NAME", help="backend (list: qpwash solvers)")
     p.add_argument(
         "--form",

@@ -85,7 +85,7 @@ def register(sub: Any) -> None:
             "DIR/results.csv and DIR/results.parquet."
         ),
     )
-    p.add_argument("grid", metavar="GRID.toml", help="grid file (see experiments/ and the README)")
+    p.add_argument("grid", metavar="GRID.toml", help="grid file (the studies: experiments/README.md)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument(
         "--jobs",
