@@ -449,7 +449,7 @@ def _receding_horizon(
     """The loop: every K samples, each pair's window from its states now, then the checks, then emit.
 
     One step, timed whole from its start: build and solve each pair's window,
-    judge each plan (status, certificate, and the exact limits of what it would
+    judge each plan (status, certificate, and the exact limits of all it would
     emit); if the step is past its deadline, every pair emits its previous
     plan's next inputs (a miss); else a pair whose plan failed emits its
     previous plan's (a fallback). The previous plan is always feasible (its
@@ -526,8 +526,8 @@ def _receding_horizon(
                 worst_window = max(worst_window, cert.excess_rel)
                 if status is not Status.OPTIMAL:
                     reason = str(status)
-                elif plant.excess(_first(u_plan, m), k0) > 0:
-                    status, reason = Status.INACCURATE, "its first inputs exceed a limit"
+                elif plant.excess(u_plan, k0) > 0:  # the whole plan: a later step may fall back on it
+                    status, reason = Status.INACCURATE, "the plan exceeds a limit"
             if reason:
                 step_status = str(status) if step_status == str(Status.OPTIMAL) else step_status
             plans.append(None if reason else u_plan)

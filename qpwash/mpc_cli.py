@@ -136,7 +136,7 @@ def register(sub: Any) -> None:
             "back to its previous plan, missed its deadline, or an emitted input or state exceeded a "
             "limit (files still written); 2 for bad input. What is emitted is within every limit "
             "exactly: backends other than fftcg solve each window within the limits less their "
-            "tolerance, and every plan's first inputs are checked before they are applied."
+            "tolerance, and every plan is checked whole before it is accepted."
         ),
     )
     p.add_argument("scenario", metavar="SCENARIO.toml")

@@ -187,8 +187,10 @@ def test_the_mpc_report_names_the_fastest_by_p99_and_the_budget(tmp_path) -> Non
             "J_ratio": 1.1,
             "max_violation_rel": 0.0,
             "deadline_s": 0.01,
+            "budget_s": 0.01,
             "deadline_misses": 0,
             "deadline_miss_rate": 0.0,
+            "emitted_excess_rel": 0.0,
             "iterations_median": 10,
             "step_latencies_s": json.dumps(times),
             "started_at": "2026-01-01T00:00:00+00:00",
@@ -200,12 +202,12 @@ def test_the_mpc_report_names_the_fastest_by_p99_and_the_budget(tmp_path) -> Non
 
     rows = [
         row("fast", 4.0),
-        row("slow", 30.0, deadline_miss_rate=1.0),
-        row("broken", 1.0, max_violation_rel=1.0),
+        row("slow", 30.0, deadline_misses=100, deadline_miss_rate=1.0),
+        row("broken", 1.0, emitted_excess_rel=1e-9),
     ]
     write_results(assemble(rows, "mpc"), tmp_path)
     text = write_report(tmp_path).read_text()
-    assert "**fast (lifted, mid)**" in text and "it meets the 10 ms budget" in text
+    assert "**fast (lifted, mid)**" in text and "its every step meets the 10 ms deadline" in text
     assert (tmp_path / "latency_s.png").stat().st_size > 1000 and (tmp_path / "price.png").exists()
 
 

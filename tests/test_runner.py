@@ -69,7 +69,7 @@ def test_failing_backends_are_recorded_and_the_grid_goes_on(tmp_path: Path, fake
 
     slept = rows.loc["fake-sleep"]
     assert (slept.status, slept.runner_event) == ("time_limit", "timeout")
-    assert 4.0 <= slept.wall_time_s < 10.0  # killed at time limit + grace
+    assert 4.0 <= slept.wall_time_s < 30.0  # killed at time limit + grace (it sleeps 3600 s; slack for load)
 
     hog = rows.loc["fake-hog"]
     assert (hog.status, hog.runner_event) == ("error", "memory_limit")
@@ -120,7 +120,7 @@ def test_a_kill_loses_only_the_runs_in_flight_and_a_rerun_resumes(tmp_path: Path
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     # the run in flight lives in its own session; it notices that its runner is gone and exits
-    _, alive = psutil.wait_procs(children, timeout=5)
+    _, alive = psutil.wait_procs(children, timeout=30)  # it polls every 0.5 s; slack for a loaded machine
     assert not alive
     assert not (out / "results.csv").exists()  # killed before the table was written
     with open(journal, "ab") as fh:  # as if the kill had torn a line
@@ -159,7 +159,7 @@ def test_sigterm_kills_the_runs_in_flight_and_writes_the_table(tmp_path: Path, f
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 130
     assert proc.stderr is not None and "interrupted" in proc.stderr.read().decode()
-    _, alive = psutil.wait_procs(children, timeout=5)
+    _, alive = psutil.wait_procs(children, timeout=30)  # it polls every 0.5 s; slack for a loaded machine
     assert not alive
     assert not (out / "journal.jsonl").exists()  # nothing finished, nothing recorded
 

@@ -66,22 +66,45 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_recommend(args: argparse.Namespace) -> int:
+    if args.online:
+        return _recommend_online(args)
     from .recommend import default_results_dirs, recommend
 
+    if args.N is None:
+        raise UsageError(
+            "--N is required (the ride length in samples), or --online with --horizon and --deadline"
+        )
     if not args.N >= 2:
         raise UsageError(f"--N must be >= 2, got {args.N}")
     if not (0 < args.min_success <= 1):
         raise UsageError(f"--min-success must be in (0, 1], got {args.min_success}")
-    dirs = [Path(d) for d in args.results] if args.results else default_results_dirs()
-    for d in dirs:
-        if not d.is_dir():
-            raise UsageError(f"--results {str(d)!r} is not a results directory")
-    choice = recommend(dirs, N=args.N, accuracy=args.accuracy, min_success=args.min_success)
+    dirs = _results_dirs(args.results) or default_results_dirs()
+    choice = recommend(dirs, N=args.N, accuracy=args.accuracy or "mid", min_success=args.min_success)
     if args.json:
         print(json_text(choice.as_dict()))  # standard JSON: a missing figure is null
     else:
         print(choice.text())
     return 0 if choice.best is not None else 1
+
+
+def _results_dirs(given: list[str] | None) -> list[Path]:
+    """``--results`` folders, each checked to be one."""
+    dirs = [Path(d) for d in given or ()]
+    for d in dirs:
+        if not d.is_dir():
+            raise UsageError(f"--results {str(d)!r} is not a results directory")
+    return dirs
+
+
+def _recommend_online(args: argparse.Namespace) -> int:
+    from .recommend_online import default_mpc_dirs, recommend_online
+
+    if args.horizon is None or args.deadline is None:
+        raise UsageError("--online needs --horizon H and --deadline S (seconds)")
+    dirs = _results_dirs(args.results) or default_mpc_dirs()
+    choice = recommend_online(dirs, horizon_s=args.horizon, deadline_s=args.deadline, accuracy=args.accuracy)
+    print(json_text(choice.as_dict()) if args.json else choice.text())
+    return 0 if choice.best is not None and choice.best.meets else 1
 
 
 def register(sub: Any) -> None:
@@ -146,8 +169,24 @@ def register(sub: Any) -> None:
             "(log-log) and saying so; prints the figures behind the choice."
         ),
     )
-    p.add_argument("--N", type=int, required=True, help="ride length in samples (N = duration / dt)")
-    p.add_argument("--accuracy", default="mid", metavar="PROFILE", help="low, mid or high (default mid)")
+    p.add_argument("--N", type=int, default=None, help="ride length in samples (N = duration / dt)")
+    p.add_argument(
+        "--accuracy",
+        default=None,
+        metavar="PROFILE",
+        help="low, mid or high (default mid; with --online: every profile recorded)",
+    )
+    p.add_argument(
+        "--online",
+        action="store_true",
+        help="from mpc results: the backend whose every step at --horizon H took at most --deadline S",
+    )
+    p.add_argument(
+        "--horizon", type=float, default=None, metavar="H", help="with --online: window length [s]"
+    )
+    p.add_argument(
+        "--deadline", type=float, default=None, metavar="S", help="with --online: step deadline [s]"
+    )
     p.add_argument(
         "--results",
         action="append",

@@ -15,6 +15,7 @@ whose rows carry every step's latency as a JSON list):
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from .reportlib import grid_meta, pyplot, run_info
-from .stats import format_number, markdown_table
+from .stats import markdown_table
 
 __all__ = ["write_mpc_report"]
 
@@ -114,6 +115,97 @@ def _plot_price(frame: pd.DataFrame, path: Path) -> Any:
     return fig
 
 
+_DEFAULTS = {
+    "deadline_misses": math.nan,
+    "emitted_excess_rel": math.nan,
+    "leg_excess_m": math.nan,
+    "budget_s": math.nan,
+}
+"""Columns that older runs lack (shown as ``-``)."""
+
+
+def _with_defaults(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame.assign(**{k: frame[k] if k in frame else v for k, v in _DEFAULTS.items()})
+
+
+def _clean(row: Any) -> bool:
+    """No fallback, no miss, nothing emitted beyond a limit (a run that predates the check is not clean)."""
+    return bool(
+        row["status"] != "error"
+        and row["fallbacks"] == 0
+        and row["deadline_misses"] == 0
+        and row["emitted_excess_rel"] == 0
+        and not (row["leg_excess_m"] > 0)
+    )
+
+
+def _verdict(scenario: str, horizon: float, preview: str, K: int, group: pd.DataFrame) -> str:
+    """One line: the fastest backend (by step p99) whose run was clean, and whether it met the deadline."""
+    where = f"{scenario}, H = {horizon:g} s, every {K} sample(s), {preview} preview"
+    clean = group[[_clean(r) for _, r in group.iterrows()]]
+    if clean.empty:
+        return f"- {where}: no backend ran the ride without a fallback, a miss or an excess."
+    best = clean.sort_values("step_latency_p99_s").iloc[0]
+    deadline = float(best["deadline_s"])
+    budget = deadline if math.isfinite(deadline) else float(best["budget_s"])
+    meets = "meets" if best["step_latency_max_s"] <= budget else "does not meet"
+    return (
+        f"- {where}: fastest clean run (no fallback, no miss, nothing beyond a limit) by p99 step latency "
+        f"**{best['backend']}**, p99 {1e3 * best['step_latency_p99_s']:.3g} ms (median "
+        f"{1e3 * best['step_latency_median_s']:.3g} ms, max {1e3 * best['step_latency_max_s']:.3g} ms): "
+        f"its every step {meets} the {1e3 * budget:g} ms "
+        f"{'deadline' if math.isfinite(deadline) else 'control period'} on this machine; "
+        f"J_mpc / J_offline = {best['J_ratio']:.6g}."
+    )
+
+
+def _count(value: Any) -> str:
+    """A count as an integer, ``-`` if not recorded."""
+    number = pd.to_numeric(value, errors="coerce")
+    return "-" if pd.isna(number) else str(int(number))
+
+
+def _table(group: pd.DataFrame) -> str:
+    """The table of one (ride, H): a row per backend, best p99 first."""
+    rows = []
+    for _, r in group.sort_values("step_latency_p99_s").iterrows():
+        rows.append(
+            [
+                str(r["backend"]) + ("" if r["status"] != "error" else f" ({r['status']}: {r['message']})"),
+                _count(r["steps"]),
+                _count(r["deadline_misses"]),
+                _count(r["fallbacks"]),
+                1e3 * r["step_latency_median_s"],
+                1e3 * r["step_latency_p99_s"],
+                1e3 * r["step_latency_max_s"],
+                r["J_ratio"],
+                r["emitted_excess_rel"],
+                r["leg_excess_m"],
+                1e3 * r["solve_latency_median_s"],
+                1e3 * r["solve_latency_p99_s"],
+                r["warm_start_used"],
+                r["iterations_median"],
+            ]
+        )
+    headers = [
+        "backend",
+        "steps",
+        "misses",
+        "fallbacks",
+        "step p50 [ms]",
+        "step p99 [ms]",
+        "step max [ms]",
+        "J_mpc/J_offline",
+        "emitted excess",
+        "legs [m]",
+        "solve p50 [ms]",
+        "solve p99 [ms]",
+        "warm starts",
+        "iterations (median)",
+    ]
+    return markdown_table(headers, rows, "l" + "r" * 13)
+
+
 def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
     """Write ``report.md``, ``latency_<scenario>.png`` and ``price.png`` for an mpc grid's table."""
     meta = grid_meta(directory)
@@ -121,38 +213,23 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
     header, warnings = run_info(frame)
     name = meta.get("name") or directory.name
     out = [f"# qpwash receding horizon: {name}", "", "## Which backend meets the deadline?", ""]
+    frame = _with_defaults(frame)
     keys = ["scenario", "horizon_s", "preview", "every"]
     for (scenario, horizon, preview, every), group in frame.groupby(keys):
-        K = int(float(str(every)))
-        ok = group[(group["infeasible_steps"] == 0) & (group["max_violation_rel"] <= 1e-6)]
-        deadline = float(group["deadline_s"].max())
-        if ok.empty:
-            out.append(
-                f"- {scenario}, H = {horizon:g} s, every {K}, {preview}: no backend ran the ride "
-                "within its limits."
-            )
-            continue
-        best = ok.sort_values("step_latency_p99_s").iloc[0]
-        meets = "meets" if best["step_latency_p99_s"] <= deadline else "does not meet"
-        out.append(
-            f"- {scenario}, H = {horizon:g} s, every {K} sample(s), {preview} preview: "
-            f"fastest by p99 step latency "
-            f"**{best['backend']}**, p99 {1e3 * best['step_latency_p99_s']:.3g} ms (median "
-            f"{1e3 * best['step_latency_median_s']:.3g} ms, "
-            f"max {1e3 * best['step_latency_max_s']:.3g} ms): it "
-            f"{meets} the {1e3 * deadline:g} ms budget on this machine "
-            f"({format_number(100 * best['deadline_miss_rate'])} % of steps missed it); "
-            f"J_mpc / J_offline = {best['J_ratio']:.6g}, {int(best['fallbacks'])} fallback step(s)."
-        )
+        out.append(_verdict(str(scenario), float(horizon), str(preview), int(float(str(every))), group))
     out += [
         "",
         str(meta.get("description", "")),
         "",
         "Generated by `qpwash report` from `results.csv` of this directory. Latency is wall time per",
-        "step in the run's process after one warm-up window: `solve` is the backend's own solve call,",
-        "`step` the whole step (the window's problem and form built, the solve, the certificate of the",
-        "plan, the state update). A step whose plan is not optimal or exceeds a limit falls back to the",
-        "previous plan shifted (feasible by the terminal condition v = 0 after the window).",
+        "step in the run's process after one warm-up window: `solve` is the backends' own solve calls,",
+        "`step` the whole step from its start (every pair's window built and solved, each plan's",
+        "certificate and the exact check of what it would emit, the state update). A step whose plan",
+        "came after the step's deadline emits the previous plan's next inputs (a miss); a plan that is",
+        "not optimal or whose first inputs would exceed a limit falls back to the previous plan (a",
+        "fallback), which is feasible by the terminal condition v = 0 after its window. `emitted excess`",
+        "is the largest relative excess of a limit by what was emitted (0: every command and every",
+        "platform state within its limit exactly); `legs` the exact legs' largest excess of the stroke.",
         "",
         header,
         "",
@@ -163,56 +240,10 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
         png = f"latency_{scenario}.png"
         _plot_cdf(frame, scenario, directory / png)
         out += [f"## {scenario}", "", f"![step latency CDF, {scenario}]({png})", ""]
-        rows = []
-        for _, r in at.sort_values(["horizon_s", "preview", "step_latency_p99_s"]).iterrows():
-            rows.append(
-                [
-                    f"{r['horizon_s']:g}",
-                    str(r["preview"]),
-                    str(r["backend"])
-                    + ("" if r["status"] != "error" else f" ({r['status']}: {r['message']})"),
-                    r["steps"],
-                    r["fallbacks"],
-                    r["infeasible_steps"],
-                    r["J_ratio"],
-                    r["max_violation_rel"],
-                    1e3 * r["solve_latency_median_s"],
-                    1e3 * r["solve_latency_p99_s"],
-                    1e3 * r["step_latency_median_s"],
-                    1e3 * r["step_latency_p95_s"],
-                    1e3 * r["step_latency_p99_s"],
-                    1e3 * r["step_latency_max_s"],
-                    100 * r["deadline_miss_rate"],
-                    r["warm_start_used"],
-                    r["iterations_median"],
-                ]
-            )
-        out += [
-            markdown_table(
-                [
-                    "H [s]",
-                    "preview",
-                    "backend",
-                    "steps",
-                    "fallbacks",
-                    "infeasible",
-                    "J_mpc/J_off",
-                    "max rel. excess",
-                    "solve median [ms]",
-                    "solve p99 [ms]",
-                    "step median [ms]",
-                    "step p95 [ms]",
-                    "step p99 [ms]",
-                    "step max [ms]",
-                    "missed deadline (%)",
-                    "warm starts",
-                    "iterations (median)",
-                ],
-                rows,
-                "lll" + "r" * 14,
-            ),
-            "",
-        ]
+        for (horizon, preview, every), group in at.groupby(["horizon_s", "preview", "every"]):
+            K = int(float(str(every)))
+            out += [f"### H = {float(horizon):g} s, every {K} sample(s), {preview} preview", ""]
+            out += [_table(group), ""]
     _plot_price(frame, directory / "price.png")
     out += [
         "## The price of a finite window",
