@@ -216,7 +216,7 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
     frame = _with_defaults(frame)
     keys = ["scenario", "horizon_s", "preview", "every"]
     for (scenario, horizon, preview, every), group in frame.groupby(keys):
-        out.append(_verdict(str(scenario), float(horizon), str(preview), int(float(str(every))), group))
+        out.append(_verdict(str(scenario), float(str(horizon)), str(preview), int(float(str(every))), group))
     out += [
         "",
         str(meta.get("description", "")),
@@ -242,7 +242,7 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
         out += [f"## {scenario}", "", f"![step latency CDF, {scenario}]({png})", ""]
         for (horizon, preview, every), group in at.groupby(["horizon_s", "preview", "every"]):
             K = int(float(str(every)))
-            out += [f"### H = {float(horizon):g} s, every {K} sample(s), {preview} preview", ""]
+            out += [f"### H = {float(str(horizon)):g} s, every {K} sample(s), {preview} preview", ""]
             out += [_table(group), ""]
     _plot_price(frame, directory / "price.png")
     out += [
