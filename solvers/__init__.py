@@ -1,6 +1,6 @@
 """Solver backends, registered at one point (installed as ``qpwash.solvers``).
 
-Each adapter module (``qpsolvers_``, ``cvxpy_``, ``fftcg_``, ``papercg_``) lists its
+Each adapter module (``qpsolvers_``, ``cvxpy_``, ``ipm.backend``, ``papercg_``) lists its
 backends through a ``backends()`` function; this registry imports the
 adapter modules by try-import, so a missing optional package only marks its
 backends as not installed. Look-ups of an unknown or missing backend raise
@@ -41,7 +41,7 @@ __all__ = [
     "resolve_form",
 ]
 
-_ADAPTERS = ("qpsolvers_", "cvxpy_", "fftcg_", "papercg_")
+_ADAPTERS = ("qpsolvers_", "cvxpy_", "ipm.backend", "papercg_")
 
 
 @cache

@@ -2,10 +2,12 @@
 
 import numpy as np
 import pytest
-from qpwash.solvers import fftcg_kernels as kern
-from qpwash.solvers.fftcg import FFTCGSettings, fftcg
+from qpwash.solvers.ipm import gen_rows
+from qpwash.solvers.ipm import loop
+from qpwash.solvers.ipm.loop import Settings
+from qpwash.solvers.ipm.riccati import RiccatiFactor, StageModel, augmented_model
+from qpwash.solvers.ipm.structure import KINEMATIC, Stages
 from qpwash.solvers.quality import residuals, standard_form
-from qpwash.solvers.riccati import KINEMATIC, RiccatiFactor, augmented_model
 
 from qpwash.forms import condensed_form, operator_form
 from qpwash.forms.condensed import kinematic_L
@@ -13,6 +15,11 @@ from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 
 from .conftest import make_scenario
+
+
+def fftcg(op, settings: Settings):
+    """The in-house interior point on one 2-DOF operator form."""
+    return loop.solve(Stages.of_pair(op), settings)
 
 
 def dense_newton_matrix(problem, d_in, w_state):
@@ -48,14 +55,14 @@ def test_riccati_solve_is_the_exact_inverse(spread: int, head_offset: float, seg
     d_in = 2 * problem.R + 10.0 ** rng.uniform(-spread, spread, (n, 2))
     m = problem.model
     model = augmented_model(m.A, m.B, m.C, m.D, problem.dt)
-    factor = RiccatiFactor(model, 2 * problem.Q, d_in, w_state, segment=segment)
+    factor = RiccatiFactor(StageModel.of_pair(model, 2 * problem.Q, 3), d_in, w_state, segment=segment)
     S = dense_newton_matrix(problem, d_in, w_state)
     r = rng.standard_normal((n, 2))
     x = factor.solve(r).reshape(-1)
     ref = np.linalg.solve(S, r.reshape(-1))
     assert np.linalg.norm(x - ref) / np.linalg.norm(ref) < 1e-9
     # The right-hand side given at construction (backward pass fused with the factor pass).
-    fused = RiccatiFactor(model, 2 * problem.Q, d_in, w_state, segment=segment, rhs=r)
+    fused = RiccatiFactor(StageModel.of_pair(model, 2 * problem.Q, 3), d_in, w_state, segment=segment, rhs=r)
     np.testing.assert_allclose(fused.first_solution().reshape(-1), x, rtol=0, atol=1e-12 * np.max(np.abs(x)))
     with pytest.raises(ValueError, match="right-hand side"):
         fused.first_solution()
@@ -73,10 +80,11 @@ def test_riccati_with_fewer_platform_states(kinematic) -> None:
     for name in kinematic:
         w_full[1:, KINEMATIC.index(name)] = 10.0 ** rng.uniform(-2, 3, n - 1)
     d_in = 2 * problem.R + rng.uniform(0, 5, (n, 2))
-    full = RiccatiFactor(augmented_model(m.A, m.B, m.C, m.D, problem.dt), 2 * problem.Q, d_in, w_full)
+    full_model = StageModel.of_pair(augmented_model(m.A, m.B, m.C, m.D, problem.dt), 2 * problem.Q, 3)
+    full = RiccatiFactor(full_model, d_in, w_full)
     small_model = augmented_model(m.A, m.B, m.C, m.D, problem.dt, kinematic)
     assert small_model[0].shape[0] == m.A.shape[0] + len(kept)
-    small = RiccatiFactor(small_model, 2 * problem.Q, d_in, w_full[:, cols])
+    small = RiccatiFactor(StageModel.of_pair(small_model, 2 * problem.Q, len(cols)), d_in, w_full[:, cols])
     r = rng.standard_normal((n, 2))
     assert np.allclose(small.solve(r), full.solve(r), rtol=1e-10, atol=1e-12)
 
@@ -88,7 +96,7 @@ def test_riccati_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="unknown kinematic"):
         augmented_model(m.A, m.B, m.C, m.D, problem.dt, ("x",))
     with pytest.raises(ValueError, match="segment"):
-        RiccatiFactor(model, 2 * problem.Q, np.ones((5, 2)), np.zeros((5, 3)), segment=0)
+        RiccatiFactor(StageModel.of_pair(model, 2 * problem.Q, 3), np.ones((5, 2)), np.zeros((5, 3)), segment=0)
 
 
 REFERENCE = {"doublet-pitch": 218.567, "surge-ramp": 0.199798, "pitch-surge": 220.674}
@@ -110,7 +118,7 @@ def test_fftcg_reaches_the_reference_optimum_inside_the_limits(ride: str) -> Non
 def test_multipliers_map_onto_the_standard_form() -> None:
     problem = build_problem(make_scenario(trajectory={"builtin": "surge-ramp"}))
     op = operator_form(problem)
-    result = fftcg(op, FFTCGSettings(eps=1e-9))
+    result = fftcg(op, Settings(eps=1e-9))
     recomputed = residuals(standard_form(op), result.x, None, result.z, result.z_box)
     assert recomputed.dual == pytest.approx(result.dual_residual, rel=1e-6, abs=1e-12)
     assert result.status == "optimal" and recomputed.dual <= 1e-9
@@ -122,7 +130,7 @@ def test_iteration_counts_do_not_grow_with_N() -> None:
         op = operator_form(
             build_problem(make_scenario(trajectory={"builtin": "random", "duration": duration, "seed": 0}))
         )
-        result = fftcg(op, FFTCGSettings(eps=1e-6))
+        result = fftcg(op, Settings(eps=1e-6))
         assert result.status == "optimal"
         counts[duration] = result.iterations
     assert counts[100.0] <= 2 * counts[10.0], counts
@@ -134,12 +142,14 @@ def test_limited_quantities_and_their_adjoint_match_the_operator_form() -> None:
         build_problem(make_scenario(trajectory={"builtin": "random", "duration": 0.7, "seed": 5}))
     )
     n, dt = op.n_samples, op.dt
-    chan = np.arange(5, dtype=np.int64)
-    first = np.array([0, 0, 1, 1, 1], dtype=np.int64)
+    kern = gen_rows.kernels(gen_rows.RowPattern(n_pairs=1))
+    span = np.array([[0, 5]], dtype=np.int64)  # every quantity a row: (quantity, first sample, weight, other)
+    cols = np.array([[q, int(q >= 2), q - 2, q - 2] for q in range(5)], dtype=np.int64)
+    no_rows = np.zeros((1, 0, 6))
     rng = np.random.default_rng(3)
     u = rng.standard_normal((n, 2))
     y = np.empty((n, 5))
-    kern.limited(u, dt, chan, y)
+    kern.values(u, dt, np.zeros((1, 3)), span, cols, no_rows, y)
     mv = op.M.matvec(u.reshape(-1)).reshape(n, 2)
     np.testing.assert_array_equal(y[:, :2], u)
     np.testing.assert_allclose(y[:, 2:4], mv, rtol=1e-12, atol=1e-12)
@@ -147,18 +157,18 @@ def test_limited_quantities_and_their_adjoint_match_the_operator_form() -> None:
     w = rng.standard_normal((n, 5))
     w[0, 2:] = 0.0  # rows k < first are not constrained
     out = np.zeros((n, 2))
-    kern.adjoint_add(w, w, False, dt, chan, first, out)
+    kern.adjoint_add(w, w, False, dt, span, cols, no_rows, out)
     assert float(np.sum(out * u)) == pytest.approx(float(np.sum(w * y)), rel=1e-12)
 
 
 @pytest.mark.parametrize(
-    "settings", [FFTCGSettings(eps=1e-9, segment=16), FFTCGSettings(eps=1e-9, cg_max_iter=3)]
+    "settings", [Settings(eps=1e-9, segment=16), Settings(eps=1e-9, cg_max_iter=3)]
 )
-def test_segmented_and_refined_solves_give_the_same_answer(settings: FFTCGSettings) -> None:
+def test_segmented_and_refined_solves_give_the_same_answer(settings: Settings) -> None:
     op = operator_form(
         build_problem(make_scenario(trajectory={"builtin": "random", "duration": 3.0, "seed": 1}))
     )
-    plain = fftcg(op, FFTCGSettings(eps=1e-9))
+    plain = fftcg(op, Settings(eps=1e-9))
     other = fftcg(op, settings)
     assert plain.status == other.status == "optimal"
     assert op.objective(other.x) == pytest.approx(op.objective(plain.x), rel=1e-9)
@@ -189,4 +199,4 @@ def test_warmup_runs() -> None:
 )
 def test_settings_are_validated(kwargs, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        FFTCGSettings(**kwargs)
+        Settings(**kwargs)

@@ -9,9 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 from qpwash.solvers import Status, get_backend, get_profile
-from qpwash.solvers.fftcg_coupled import CoupledSettings, _Rows, fftcg_coupled, joint_model
+from qpwash.solvers.ipm import loop
+from qpwash.solvers.ipm.loop import Settings, stages_of
+from qpwash.solvers.ipm.riccati import RiccatiFactor, stage_model
+from qpwash.solvers.ipm.rows import Rows
+from qpwash.solvers.ipm.structure import split_coupled
 from qpwash.solvers.quality import residuals, standard_form
-from qpwash.solvers.riccati_coupled import CoupledRiccati
 
 from qpwash.forms import build_form
 from qpwash.forms.stacked import coupling_matrix
@@ -101,13 +104,22 @@ def test_the_coupled_riccati_solve_is_exact(which: str) -> None:
         "per sample": lambda: relinearised(problem_of(scenario(0.6, hexapod=BINDING))),
     }[which]()
     op = build_form(problem, "operator")
-    rows = _Rows(list(op.parts), problem.coupling, problem.pairs, problem.n, problem.dt)
-    model = joint_model(list(op.parts), rows.pose_source)
+    stages = stages_of(op)
+    rows = Rows(stages)
+    model = stage_model(stages)
     rng = np.random.default_rng(1)
-    sig = np.where(rows.active, rng.uniform(0.0, 1e4, rows.lo.shape), 0.0)
-    factor = CoupledRiccati(model, *rows.split_weights(sig))
+    sig = np.where(rows.active, rng.uniform(0.0, 1e4, rows.active.shape), 0.0)
+    # Multipliers whose barrier weights z_l/s_l + z_h/s_h are sig at the rest start u = 0.
+    u0 = np.zeros((problem.n, stages.m))
+    s_l, s_h = rows.slacks(u0)
+    z_l, z_h = 0.5 * sig * s_l, 0.5 * sig * s_h
+    two_r = np.concatenate([2.0 * np.asarray(p.R) for p in op.parts])
+    factor = RiccatiFactor.from_weights(
+        model, problem.n, rows.barrier_weights(u0, z_l, z_h, two_r, None), terminal=rows.terminal_weights(u0, z_l, z_h)
+    )
     r = rng.standard_normal((problem.n, 2 * len(op.parts)))
     x = factor.solve(r)
+    zero = np.zeros_like(stages.p0)
 
     def S(v: np.ndarray) -> np.ndarray:  # H v + C' Sigma C v, by the forms' operators
         out = np.column_stack(
@@ -116,7 +128,8 @@ def test_the_coupled_riccati_solve_is_exact(which: str) -> None:
                 for i, p in enumerate(op.parts)
             ]
         )
-        return out + rows.adjoint(sig * rows.values(v))
+        rows.adjoint_add(sig * rows.values(v, zero), None, out)
+        return out
 
     assert np.max(np.abs(S(x) - r)) <= 1e-9 * np.max(np.abs(r))
 
@@ -240,23 +253,24 @@ def test_no_strictly_feasible_start_is_an_error_status() -> None:
     assert "no strictly feasible start" in outcome.message
 
 
-def test_a_poisoned_newton_step_returns_a_status_and_the_best_iterate(
+def test_a_poisoned_newton_step_returns_a_status_and_the_last_iterate(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     problem = problem_of(scenario(0.4, hexapod=BINDING))
     form = build_form(problem, "operator")
     calls = [0]
-    real = CoupledRiccati.solve
+    real = RiccatiFactor.first_solution
 
-    def poisoned(self: CoupledRiccati, r: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    def poisoned(self: RiccatiFactor) -> np.ndarray:
         calls[0] += 1
-        out = real(self, r, out)
-        if calls[0] > 6:  # the fourth iteration's predictor
+        out = real(self)
+        if calls[0] > 3:  # the fourth iteration's predictor
             out[3, 0] = np.nan
         return out
 
-    monkeypatch.setattr(CoupledRiccati, "solve", poisoned)
-    result = fftcg_coupled(form, CoupledSettings(eps=1e-9))
+    monkeypatch.setattr(RiccatiFactor, "first_solution", poisoned)
+    joint, _, _ = split_coupled(form)
+    result = loop.solve(stages_of(joint), Settings(eps=1e-9))
     assert result.status == "inaccurate"
     assert "predictor direction is not finite" in result.message
     assert np.all(np.isfinite(result.x)) and result.iterations == 3

@@ -6,7 +6,8 @@ from typing import Any
 import numpy as np
 import pytest
 from qpwash.solvers import get_backend
-from qpwash.solvers.fftcg import FFTCGSettings, fftcg
+from qpwash.solvers.ipm.loop import Settings, solve
+from qpwash.solvers.ipm.structure import Stages
 from qpwash.solvers.quality import standard_form
 
 import qpwash.pipeline as pipeline
@@ -103,11 +104,11 @@ def test_fftcg_peak_memory_per_sample() -> None:
     (20 doubles a sample before issue 11, part 4, pocketfft's own buffers not counted)."""
     op = _form(duration=200.0)
     n = op.n_samples
-    settings = FFTCGSettings(eps=1e-9, segment=256)
-    fftcg(_form(duration=1.0), settings)  # compiled before the count
+    settings = Settings(eps=1e-9, segment=256)
+    solve(Stages.of_pair(_form(duration=1.0)), settings)  # compiled before the count
     tracemalloc.start()
     try:
-        result = fftcg(op, settings)
+        result = solve(Stages.of_pair(op), settings)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()

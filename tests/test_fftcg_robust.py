@@ -7,16 +7,21 @@ from typing import Any
 
 import numpy as np
 import pytest
-from qpwash.solvers import fftcg as fftcg_module
-from qpwash.solvers import fftcg_kernels as kern
-from qpwash.solvers.fftcg import FFTCGSettings, fftcg
-from qpwash.solvers.fftcg_step import Limits
-from qpwash.solvers.riccati import RiccatiFactor
+from qpwash.solvers.ipm import loop as fftcg_module
+from qpwash.solvers.ipm.loop import Settings
+from qpwash.solvers.ipm.riccati import RiccatiFactor
+from qpwash.solvers.ipm.rows import Rows
+from qpwash.solvers.ipm.structure import Stages
 
 from qpwash.forms import operator_form
 from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 from qpwash.scenario import Scenario, scenario_from_dict
+
+
+def fftcg(op: Any, settings: Settings) -> Any:
+    """The in-house interior point on one 2-DOF operator form."""
+    return fftcg_module.solve(Stages.of_pair(op), settings)
 
 
 def attitude_scenario(
@@ -102,7 +107,7 @@ HIGH_CASES = {
 def test_high_accuracy_near_the_rounding_of_the_limits(case: str) -> None:
     scenario = attitude_scenario(**HIGH_CASES[case])  # type: ignore[arg-type]
     op = operator_form(build_problem(scenario))
-    result = fftcg(op, FFTCGSettings(eps=1e-9))
+    result = fftcg(op, Settings(eps=1e-9))
     # The absolute targets themselves are met, not only the rounding-floor rule.
     assert result.status == "optimal" and result.message == ""
     assert result.complementarity <= 1e-9
@@ -126,30 +131,32 @@ def test_a_non_finite_step_becomes_a_status_with_the_last_iterate(monkeypatch: p
         return out
 
     monkeypatch.setattr(RiccatiFactor, "first_solution", poisoned)
-    result = fftcg(op, FFTCGSettings(eps=1e-9))
+    result = fftcg(op, Settings(eps=1e-9))
     assert result.status == "inaccurate" and "not finite" in result.message
     assert result.iterations == 3 and np.isfinite(result.x).all()
     assert result.history[-1]["min_slack"] > 0  # the returned iterate is strictly feasible
 
 
-def test_a_division_by_zero_becomes_a_status(monkeypatch: pytest.MonkeyPatch) -> None:
-    op = small_problem()
+def broken_weights(*args: Any) -> Any:
+    """Barrier weights whose kernel divides by zero."""
 
-    def broken(*args: Any) -> None:
+    def weights(k0: int, k1: int) -> Any:
         raise ZeroDivisionError("division by zero")
 
-    monkeypatch.setattr(kern, "sigma", broken)
-    result = fftcg(op, FFTCGSettings(eps=1e-6))
+    return weights
+
+
+def test_a_division_by_zero_becomes_a_status(monkeypatch: pytest.MonkeyPatch) -> None:
+    op = small_problem()
+    monkeypatch.setattr(Rows, "barrier_weights", broken_weights)
+    result = fftcg(op, Settings(eps=1e-6))
     assert result.status == "inaccurate"
     assert "ZeroDivisionError" in result.message and result.iterations == 0
     np.testing.assert_array_equal(result.x, 0.0)
 
 
 def test_the_backend_maps_a_breakdown_and_its_message(monkeypatch: pytest.MonkeyPatch) -> None:
-    def broken(*args: Any) -> None:
-        raise ZeroDivisionError("division by zero")
-
-    monkeypatch.setattr(kern, "sigma", broken)
+    monkeypatch.setattr(Rows, "barrier_weights", broken_weights)
     outcome = solve(attitude_scenario(3, N=400, head_offset=1.0), "fftcg_stored", "operator", "high")
     assert outcome.status == "inaccurate" and outcome.native_status == "inaccurate"
     assert "ZeroDivisionError" in outcome.message and outcome.trajectory is not None
@@ -172,7 +179,7 @@ def test_stall_rule_judges_each_measure_apart() -> None:
 
 def test_inputs_are_snapped_strictly_inside_their_limits() -> None:
     op = small_problem()
-    lims = Limits(op)
+    lims = Rows(Stages.of_pair(op))
     u = np.zeros((op.n_samples, 2))
     u[3] = [op.lim[0], -op.lim[1] * (1 + 1e-16)]
     u[4] = [0.5, 0.25]

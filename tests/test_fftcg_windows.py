@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -174,9 +175,15 @@ def test_mpc_with_fftcg_matches_piqp() -> None:
     piqp = run_mpc(scenario, "piqp", "lifted", "high", settings, offline=False)
     for solver in ("fftcg", "fftcg_stored"):
         result = run_mpc(scenario, solver, None, "high", settings, offline=False)
-        assert result.form == "operator" and result.fallbacks == 0
+        # One window has no interior wider than eps / 10 (step 27, the plan brakes at exactly the
+        # limit: test_a_window_braking_at_exactly_the_limit_has_no_interior): fftcg says "error"
+        # there, nothing is widened, and the loop applies the previous plan.
+        assert result.form == "operator" and result.fallbacks == 1
+        assert [i for i, s in enumerate(result.statuses) if s != "optimal"] == [27]
+        assert result.statuses[27] == "error"
         assert result.trajectory.max_violation_rel <= 1e-9
-        assert abs(result.trajectory.cost - piqp.trajectory.cost) <= 1e-6 * piqp.trajectory.cost
+        # The previous plan at that step costs the closed loop 4e-4 of PIQP's J.
+        assert abs(result.trajectory.cost - piqp.trajectory.cost) <= 1e-3 * piqp.trajectory.cost
 
 
 def test_only_window_backends_take_the_operator_form_in_mpc() -> None:
@@ -253,74 +260,69 @@ def _window_of(
     return problem.window(ride, x0=np.array(x0), p0=np.array(p0), terminal=k0 + size < problem.n)
 
 
-def test_a_window_braking_at_exactly_the_limit_is_solved_in_few_iterations() -> None:
+def _refused(window: WashoutProblem, accuracy: str) -> Any:
+    """fftcg's answer on a window with no interior wider than eps / 10: an error that says so, no widening."""
+    eps = get_profile(accuracy).eps_abs
+    for solver in ("fftcg", "fftcg_stored"):
+        result: Any = get_backend(solver).solve(operator_form(window), get_profile(accuracy))  # type: ignore[misc]
+        assert result.status is Status.ERROR, (solver, result.status, result.message)
+        assert "no strictly feasible start" in result.message and "no limit is widened" in result.message
+        assert f"{0.1 * eps:.3g}" in result.message and result.iterations == 0
+    ref, cert_ref, _ = _solve(window, "piqp", accuracy)  # feasible: the caller falls back (PIQP solves it)
+    return ref
+
+
+def test_a_window_braking_at_exactly_the_limit_has_no_interior() -> None:
     # Pitch-surge ride, H = 1 s, high, the MPC's step 27: the phase-one margin is 2.7e-13 (the plan
     # brakes at the limit). The LP's vertex parked the platform 1e-14 from its travel limit on 58
-    # rows after it stops: 92 iterations before, a stall once the multipliers are kept centred.
-    # Now: the analytic centre of the a_x rows (fftcg_window._centre) and, the margin being below
-    # eps / 10, the limits widened by eps / 10 (fftcg_window.relaxed).
+    # rows after it stops: 92 iterations, or a stall once the multipliers are kept centred; the
+    # analytic centre of the a_x rows then solved it in 14. With an interior thinner than eps / 10
+    # the window is refused (status error, the caller falls back): no limit is widened to find one.
     from qpwash.scenario import load_scenario
 
     x0 = [-5.430895090420386, -9.76612899317141, -0.11353739171153804, 1.8291870800893262]
     x0 += [4.039378149826611, 12.12864133621475, -1.4185587121385237, 93.43606170749064]
     p0 = [0.6530099426447953, 0.07143164307404798, 0.034600784984805996]
     window = _window_of(load_scenario("experiments/scenarios/pitch-surge.toml"), None, 270, x0, p0)
-    ref, _, _ = _solve(window, "piqp", "high")
-    cost, cert, result = _solve(window, "fftcg", "high")
-    assert cert.passes(1e-9), cert.failures(1e-9)
-    assert abs(cost - ref) <= 1e-6 * abs(ref)
-    assert result.iterations <= 30 and "limits widened" in result.message
+    _refused(window, "high")
 
 
 def test_the_roll_sway_window_of_the_six_dof_mpc_braking_at_the_limit() -> None:
     # tests/test_mpc.py::_six(), roll-sway, H = 1 s, every = 5, high, step 4: p0 brakes at the
-    # acceleration limit to stop next to the travel limit (phase-one margin 1.3e-11, below eps / 10:
-    # solved widened); before, the method stalled there with a dual residual of 5 and the MPC fell back.
+    # acceleration limit to stop next to the travel limit (phase-one margin 1.3e-11, below eps / 10):
+    # refused, the MPC falls back there.
     from .test_mpc import _six
 
     x0 = [-0.19394746475331945, 0.011136894605605447, 0.0003100670622847616, -0.042984765869495775]
     x0 += [-0.3020301289981273, -0.02773321610449691, -0.31735150797586653, 0.5244879385782326]
     p0 = [0.04736567078125838, -0.16659999997161257, -0.02308800000390546]
-    window = _window_of(_six(), 1, 20, x0, p0)
-    ref, _, _ = _solve(window, "piqp", "high")
-    cost, cert, _ = _solve(window, "fftcg", "high")
-    assert cert.passes(1e-9), cert.failures(1e-9)
-    assert abs(cost - ref) <= 1e-6 * abs(ref)
+    _refused(_window_of(_six(), 1, 20, x0, p0), "high")
 
 
 @pytest.mark.parametrize("accuracy", ["mid", "high"])
 @pytest.mark.parametrize("m", [8, 20])
-def test_a_window_with_no_interior_is_solved_with_its_limits_widened(m: int, accuracy: str) -> None:
+def test_a_window_with_no_interior_is_refused(m: int, accuracy: str) -> None:
     # Full braking for m samples stops exactly at the travel limit: the only feasible a_x on those
-    # samples is -a_max (phase-one margin 0: no interior). fftcg widens every limit by eps / 10
-    # (fftcg_window.relaxed) and says so; the certificate at eps passes on the true limits.
+    # samples is -a_max (phase-one margin 0: no interior). fftcg says so (status error); before, it
+    # solved the window with every limit widened by eps / 10, an answer beyond the true limits.
     problem = _problem("telban-cardullo", 1.0, theta_max=0.3)
     lim = problem.limit_vector()
     v0 = -m * lim[1] * problem.dt
     p0 = np.array([0.0, v0, -lim[4] - 0.5 * v0 * m * problem.dt])
     window = problem.window(np.ascontiguousarray(problem.u_a[50 : 50 + WINDOW]), p0=p0, terminal=True)
-    eps = get_profile(accuracy).eps_abs
-    ref, _, _ = _solve(window, "piqp", accuracy)
-    cost, cert, result = _solve(window, "fftcg", accuracy)
-    assert "limits widened by that fraction" in result.message
-    assert cert.passes(eps), cert.failures(eps)
-    assert cert.excess_rel <= 0.1 * eps * (1 + 1e-6)
-    assert abs(cost - ref) <= 10 * eps * abs(ref)
+    ref = _refused(window, accuracy)
+    assert math.isfinite(ref)
 
 
-def test_the_roll_sway_window_widened_at_high_is_not_safeguarded() -> None:
-    # _six(), roll-sway, H = 1 s, every = 5, high, step 5: phase-one margin below eps / 10, solved
-    # widened by 1e-10; with the multipliers' safeguard on there it stalled (dual residual 2.5).
+def test_the_roll_sway_window_at_high_with_a_thin_interior_is_refused() -> None:
+    # _six(), roll-sway, H = 1 s, every = 5, high, step 5: phase-one margin below eps / 10; it was
+    # solved widened by 1e-10 (the multipliers' safeguard off there: with it the method stalled).
     from .test_mpc import _six
 
     x0 = [-0.2860178800256613, 0.060776407602747023, 0.0016786990267053607, -0.15908245649378905]
     x0 += [-0.6349507415007789, -0.06687572107839186, -0.22077110057461635, 0.3715034640137824]
     p0 = [0.0500000000049571, -0.06859999999932904, -0.03484800000389898]
-    window = _window_of(_six(), 1, 25, x0, p0)
-    ref, _, _ = _solve(window, "piqp", "high")
-    cost, cert, result = _solve(window, "fftcg", "high")
-    assert cert.passes(1e-9), cert.failures(1e-9)
-    assert abs(cost - ref) <= 1e-6 * abs(ref) and "limits widened" in result.message
+    _refused(_window_of(_six(), 1, 25, x0, p0), "high")
 
 
 def test_a_window_converging_onto_active_rows_keeps_its_dual_residual() -> None:

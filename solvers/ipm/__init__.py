@@ -1,0 +1,1 @@
+"""The in-house solver: one interior point over a stage structure (work in progress)."""

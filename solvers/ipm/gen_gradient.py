@@ -1,0 +1,153 @@
+r"""The gradient ``H u + c`` of one pair, generated for its vestibular model's nonzero pattern.
+
+The same computation as :func:`qpwash.forms.operator.state_space_gradient`
+(the compensated state-space recursion from the sensation error
+``e = K (u - u_a) + f``: forward pass, then the adjoint pass in place in
+the output), with the loops over the model's matrices written out as
+straight-line code for its nonzeros. The terms are added in the same order
+and the exact zeros that the generic recursion skips are left out, so the
+result is the same bit for bit (a zero term leaves a compensated sum
+unchanged). The pair's two inputs are the columns ``col, col + 1`` of a
+stage-major iterate (several pairs side by side). The compensated add is a
+plain compiled function (LLVM inlines it): numba's own inlining
+(``inline="always"``) of its ~100 calls made the compile 4x slower.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .codegen import compiled, indent
+
+__all__ = ["gradient", "prepare", "source"]
+
+FloatArray = NDArray[np.float64]
+
+
+def gradient(op: Any, u: FloatArray, out: FloatArray, col: int = 0) -> FloatArray:
+    """Write ``H u_p + c`` of the pair's operator form ``op`` into the columns ``col, col + 1`` of ``out``.
+
+    Parameters
+    ----------
+    op
+        The pair's operator form (:class:`qpwash.forms.OperatorQP`).
+    u
+        The iterate, shape (n, m), C-contiguous; the pair's inputs are its columns ``col, col + 1``.
+    out
+        Where to write the gradient, shape (n, m) (only the pair's columns are written).
+    col
+        The pair's first input column.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``out``; its columns ``col, col + 1`` equal ``state_space_gradient(op, u[:, col:col + 2])``
+        bit for bit.
+    """
+    n = op.n_samples
+    A, B, C, D = _model(op)
+    s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
+    ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(n, 2))
+    q = np.asarray(op.Q, dtype=float)
+    r = np.asarray(op.R, dtype=float)
+    _kernel(A, B, C, D)(A, B, C, D, q, r, u, ua, s0, out, col)
+    return out
+
+
+def prepare(op: Any) -> None:
+    """Compile (or load) the gradient of ``op``'s model pattern now: one sample of dummy data."""
+    A, B, C, D = _model(op)
+    one = np.zeros((1, 2))
+    _kernel(A, B, C, D)(A, B, C, D, np.ones(2), np.ones(2), one, one.copy(), np.zeros(A.shape[0]), one.copy(), 0)
+
+
+def _model(op: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in op.state_space)
+    return A, B, C, D
+
+
+def _kernel(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray) -> Callable[..., None]:
+    return _cached(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
+
+
+@functools.lru_cache(maxsize=64)
+def _cached(*masks: tuple[tuple[bool, ...], ...]) -> Callable[..., None]:
+    """The compiled gradient for the nonzero masks of ``(A, B, C, D)`` (generated once per process)."""
+    return compiled(source(*(np.array(mask, dtype=bool) for mask in masks)), "gradient").gradient
+
+
+def _compensated(first: list[str], terms: list[tuple[str, str, str]]) -> list[str]:
+    """Lines of a compensated sum: ``first`` products, then ``(coefficient, hi, lo)`` state terms."""
+    lines = []
+    for i, product in enumerate(first):
+        lines.append(f"s, c = _acc({'0.0, 0.0' if i == 0 else 's, c'}, {product})")
+    if not first:
+        lines.append("s = c = 0.0")
+    for coef, hi, lo in terms:
+        lines += [f"s, c = _acc(s, c, {coef} * {hi})", f"c += {coef} * {lo}"]
+    return lines
+
+
+def source(A: NDArray[np.bool_], B: NDArray[np.bool_], C: NDArray[np.bool_], D: NDArray[np.bool_]) -> str:
+    """Python source of ``gradient(A, B, C, D, q, r, x, xa, s0, out, col)`` for the nonzero masks given.
+
+    The arguments are those of the generic recursion in mode ``H``
+    (:func:`qpwash.forms.operator._ss_apply`), with ``xa`` of n rows, and the
+    pair's first column ``col`` in ``x`` and ``out``.
+    """
+    nx = A.shape[0]
+    names = [f"{m}{i}_{j}" for m, M in zip("ABCD", (A, B, C, D), strict=True) for i, j in np.argwhere(M)]
+    load = [f"{name} = {name[0]}[{name[1:].replace('_', ', ')}]" for name in names]
+    load += [f"q{i} = q[{i}]" for i in range(2)] + [f"r{i} = r[{i}]" for i in range(2)]
+    load += [f"h{i} = s0[{i}]" for i in range(nx)] + [f"l{i} = 0.0" for i in range(nx)]
+    load += ["c0 = col", "c1 = col + 1"]
+
+    fwd = ["x0 = x[k, c0] - xa[k, 0]", "x1 = x[k, c1] - xa[k, 1]"]
+    for i in range(2):
+        first = [f"D{i}_{j} * x{j}" for j in range(2) if D[i, j]]
+        fwd += _compensated(first, [(f"C{i}_{j}", f"h{j}", f"l{j}") for j in range(nx) if C[i, j]])
+        fwd.append(f"out[k, c{i}] = q{i} * (s + c)")
+    for i in range(nx):
+        first = [f"B{i}_{j} * x{j}" for j in range(2) if B[i, j]]
+        fwd += _compensated(first, [(f"A{i}_{j}", f"h{j}", f"l{j}") for j in range(nx) if A[i, j]])
+        fwd += ["t = s + c", f"nh{i} = t", f"nl{i} = c - (t - s)"]
+    fwd += [f"h{i} = nh{i}" for i in range(nx)] + [f"l{i} = nl{i}" for i in range(nx)]
+
+    bwd = ["w0 = out[k, c0]", "w1 = out[k, c1]"]
+    for j in range(2):
+        first = [f"D{i}_{j} * w{i}" for i in range(2) if D[i, j]]
+        bwd += _compensated(first, [(f"B{i}_{j}", f"h{i}", f"l{i}") for i in range(nx) if B[i, j]])
+        bwd.append(f"out[k, c{j}] = 2.0 * ((s + c) + r{j} * x[k, c{j}])")
+    for j in range(nx):
+        first = [f"C{i}_{j} * w{i}" for i in range(2) if C[i, j]]
+        bwd += _compensated(first, [(f"A{i}_{j}", f"h{i}", f"l{i}") for i in range(nx) if A[i, j]])
+        bwd += ["t = s + c", f"nh{j} = t", f"nl{j} = c - (t - s)"]
+    bwd += [f"h{i} = nh{i}" for i in range(nx)] + [f"l{i} = nl{i}" for i in range(nx)]
+
+    body = [*load, "n = x.shape[0]", "for k in range(n):", *indent(fwd, 1)]
+    body += [f"h{i} = 0.0" for i in range(nx)] + [f"l{i} = 0.0" for i in range(nx)]
+    body += ["for k in range(n - 1, -1, -1):", *indent(bwd, 1)]
+    text = [
+        '"""The gradient of one pair, generated by qpwash.solvers.ipm.gen_gradient."""',
+        "",
+        "from numba import njit",
+        "",
+        "",
+        "@njit(cache=True)",
+        "def _acc(s, c, x):",
+        "    t = s + x",
+        "    big = (s - t) + x",
+        "    small = (x - t) + s",
+        "    return t, c + (big if abs(s) >= abs(x) else small)",
+        "",
+        "",
+        "@njit(cache=True)",
+        "def gradient(A, B, C, D, q, r, x, xa, s0, out, col):",
+        *indent(body, 1),
+    ]
+    return "\n".join(text) + "\n"

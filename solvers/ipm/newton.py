@@ -1,0 +1,251 @@
+r"""One predictor-corrector step of the interior point (:mod:`.loop`), in place, and its breakdowns.
+
+:func:`step` takes one Mehrotra predictor-corrector step: the Newton matrix
+factorised by the Riccati recursion (:mod:`.riccati`), the slack and multiplier
+steps by the rows' compiled sweeps (:mod:`.rows`), the centring kept above each
+row's rounding level (:meth:`.rows.Rows.set_floor`), and the step cut until
+every recomputed slack is positive. Anything that breaks a step raises
+:class:`Breakdown` with the iterate untouched.
+
+With a terminal condition each pair's equality ``v_n = a_p^T u + v_{0,p} = 0``
+borders the Newton system (:class:`Equality`),
+
+.. math::
+    \begin{bmatrix} S & A \\ A^T & 0 \end{bmatrix}
+    \begin{bmatrix} \Delta u \\ \Delta y \end{bmatrix}
+    = \begin{bmatrix} r - A y \\ -v_n(u) \end{bmatrix},
+
+solved by one more Riccati solve ``W = S^{-1} A`` per pair and the Schur
+complement ``A^T W``: with ``x = S^{-1} (r - A y)``,
+``Delta y = (A^T W)^{-1} (A^T x + v_n(u))`` and ``Delta u = x - W Delta y``.
+The current ``y`` is in the right-hand side so that ``x`` is of the size of the
+step: solving for ``y + Delta y`` instead leaves ``Delta u`` as the difference
+of two vectors of the size of ``W y`` (measured: 1e-15 of 0.5), and the
+rounding of that difference grows the dual residual once slacks are small.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse.linalg import LinearOperator, cg
+
+from .gen_rows import MODE_MAX_STEP, MODE_MU, MODE_UPDATE
+from .riccati import RiccatiFactor, StageModel
+from .rows import Rows
+from .structure import Stages
+
+__all__ = ["Breakdown", "Equality", "Newton", "step"]
+
+FloatArray = NDArray[np.float64]
+
+_BACKTRACK = 8
+"""Halvings of a step whose recomputed slacks are not all positive before giving up."""
+
+
+class Breakdown(ArithmeticError):
+    """A Newton step that cannot be taken (non-finite numbers, a slack lost to rounding)."""
+
+
+class Equality:
+    """Each pair's terminal equality ``v_n = 0`` (a receding-horizon window's), and its multiplier ``y``.
+
+    Attributes
+    ----------
+    y
+        The multipliers (pairs,).
+    scale
+        Each pair's velocity limit (1 where it is infinite): ``|v_n| <= eps scale`` is met.
+    """
+
+    def __init__(self, stages: Stages, rows: Rows) -> None:
+        n, m, dt = stages.n, stages.m, stages.dt
+        self.rows, self.dt = rows, dt
+        self.P = len(stages.pairs)
+        self.a = np.zeros((self.P, n, m))
+        for p in range(self.P):
+            self.a[p, :, 2 * p + 1] = dt  # v_n = v_0 + dt sum_k a_k
+        self.y = np.zeros(self.P)
+        self.scale = np.array([op.lim[3] if math.isfinite(op.lim[3]) else 1.0 for op in stages.pairs])
+
+    def residual(self, u: FloatArray) -> FloatArray:
+        """``v_n(u)`` of each pair."""
+        return self.rows.end_state(u)[:, 1]
+
+    def dual_add(self, out: FloatArray) -> None:
+        """Add ``A y`` to ``out`` (n, m)."""
+        for p in range(self.P):
+            if self.y[p]:
+                out[:, 2 * p + 1] += self.dt * self.y[p]
+
+    def rhs_start(self, r: FloatArray) -> None:
+        """Subtract ``A y`` from a Newton right-hand side ``r`` (n, m)."""
+        for p in range(self.P):
+            if self.y[p]:
+                r[:, 2 * p + 1] -= self.dt * self.y[p]
+
+    def border(self, factor: RiccatiFactor) -> tuple[list[FloatArray], FloatArray]:
+        """``W = S^{-1} A`` (one solve per pair) and the Schur complement ``A^T W`` (pairs, pairs)."""
+        W = [factor.solve(self.a[p]) for p in range(self.P)]
+        schur = np.array([[self.dt * float(np.sum(W[q][:, 2 * p + 1])) for q in range(self.P)] for p in range(self.P)])
+        return W, schur
+
+    def bordered(
+        self, x: FloatArray, border: tuple[list[FloatArray], FloatArray], u: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(du, dy)`` of the bordered system from ``x = S^{-1} (r - A y)``; ``x`` is overwritten."""
+        W, schur = border
+        rhs = np.array([float(np.sum(x[:, 2 * p + 1])) * self.dt for p in range(self.P)]) + self.residual(u)
+        dy = rhs / schur[0, 0] if self.P == 1 else np.linalg.solve(schur, rhs)
+        for p in range(self.P):
+            x -= dy[p] * W[p]
+        return x, np.atleast_1d(dy)
+
+
+@dataclass
+class Newton:
+    """What a step needs besides the iterate: the structure, its rows and model, the settings."""
+
+    stages: Stages
+    rows: Rows
+    model: StageModel
+    two_r: FloatArray
+    segment: int | None
+    step_fraction: float
+    sigma_min: float
+    equality: Equality | None
+    cg_max_iter: int = 0
+    cg_rtol: float = 1e-14
+
+
+def step(newton: Newton, cg_counts: list[int], g: FloatArray, compl: float, iterate: tuple[FloatArray, FloatArray, FloatArray]) -> tuple[float, bool]:
+    """One Mehrotra predictor-corrector step, applied to ``iterate = (u, z_l, z_h)`` in place.
+
+    Returns the step length and whether it had to be cut because rounding left a recomputed
+    slack at or below 0. ``g`` holds ``H u + c`` and is overwritten (the right-hand sides, then
+    the trial point). Raises :class:`Breakdown` (the iterate untouched) when a direction is not
+    finite or the step would leave a slack at or below the rounding of its limit.
+    """
+    u, z_l, z_h = iterate
+    rows, eq = newton.rows, newton.equality
+    n_rows = max(rows.n_rows, 1)
+    mu = compl / n_rows
+    rows.set_floor(u)
+    state = (u, z_l, z_h)
+    try:
+        # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion; the
+        # predictor's right-hand side -(H u + c) rides along with the factor pass.
+        np.negative(g, out=g)
+        if eq is not None:
+            eq.rhs_start(g)  # - A y: the bordered system is solved for the step dy
+        factor = RiccatiFactor.from_weights(
+            newton.model,
+            u.shape[0],
+            rows.barrier_weights(u, z_l, z_h, newton.two_r, newton.segment),
+            segment=newton.segment,
+            rhs=g,
+            terminal=rows.terminal_weights(u, z_l, z_h),
+        )
+        border = eq.border(factor) if eq is not None else None
+
+        # Predictor (affine) direction: S du = -(H u + c).
+        du_aff = _solve(newton, factor, g, cg_counts, state, x=factor.first_solution())
+        if eq is not None and border is not None:
+            du_aff, _ = eq.bordered(du_aff, border, u)
+        _finite(du_aff, "predictor")
+        a_p, a_d = rows.sweep(MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
+        mu_aff, _ = rows.sweep(MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
+        smu = (mu_aff / n_rows / mu) ** 3 * mu if mu > 0 else 0.0
+        smu = max(smu, newton.sigma_min * mu)  # Mehrotra's rule cycled on tight windows
+
+        # Corrector: rhs = -(H u + c) + C'[(ds_h dz_h - sigma mu)/s_h - (ds_l dz_l - sigma mu)/s_l].
+        rows.corrector_rhs(du_aff, smu, u, z_l, z_h, g)
+        dy = None
+        du = _solve(newton, factor, g, cg_counts, state)
+        if eq is not None and border is not None:
+            du, dy = eq.bordered(du, border, u)
+        _finite(du, "corrector")
+        del factor
+        a_p, a_d = rows.sweep(MODE_MAX_STEP, du, du_aff, smu, 0.0, *state)
+    except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:
+        raise Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})") from None
+    alpha = min(1.0, newton.step_fraction * min(a_p, a_d))
+    if not (math.isfinite(alpha) and alpha > 0):
+        raise Breakdown(f"no step possible (primal {a_p:.3g}, dual {a_d:.3g})")
+    # The step to the boundary is computed from C du; the new slacks are recomputed from the
+    # rounded u + alpha du, whose rounding the double integrator of d amplifies (about
+    # dt^2 N^1.5 ulp(u), 1e-13 m at N = 1e5). Near the end a slack of that size would come out
+    # zero or negative: shorten the step until every recomputed slack is positive.
+    trial = g  # the right-hand sides are solved: their memory holds the trial point
+    rounded = False
+    for _ in range(_BACKTRACK):
+        np.multiply(du, alpha, out=trial)
+        trial += u
+        rows.snap_inputs(trial)
+        _, s_min = rows.merit(trial, z_l, z_h)
+        if s_min > 0:
+            break
+        alpha *= 0.5
+        rounded = True
+    else:
+        raise Breakdown(f"a slack is lost to rounding at every step length down to {alpha:.3g}")
+    rows.sweep(MODE_UPDATE, du, du_aff, smu, alpha, *state)
+    if eq is not None and dy is not None:
+        eq.y += alpha * dy
+    u[:] = trial
+    return alpha, rounded
+
+
+def _finite(x: FloatArray, what: str) -> None:
+    if not np.isfinite(x).all():
+        raise Breakdown(f"the {what} direction is not finite")
+
+
+def _solve(
+    newton: Newton,
+    factor: RiccatiFactor,
+    rhs: FloatArray,
+    cg_counts: list[int],
+    iterate: tuple[FloatArray, FloatArray, FloatArray],
+    x: FloatArray | None = None,
+) -> FloatArray:
+    """``S^{-1} rhs`` by the Riccati solve (or ``x``, already solved), refined by PCG on the true ``S`` if asked."""
+    if x is None:
+        x = factor.solve(rhs)
+    if newton.cg_max_iter == 0:
+        cg_counts.append(0)
+        return x
+    stages, rows = newton.stages, newton.rows
+    n, m = x.shape
+    u, z_l, z_h = iterate
+    s_l, s_h = rows.slacks(u)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sig = np.where(rows.active, z_l / s_l + z_h / s_h, 0.0)
+    zero = np.zeros_like(stages.p0)
+
+    def S(v: FloatArray) -> FloatArray:
+        v = v.reshape(n, m)
+        out = np.empty((n, m))
+        for p, op in enumerate(stages.pairs):
+            out[:, 2 * p : 2 * p + 2] = np.asarray(op.H.matvec(np.ascontiguousarray(v[:, 2 * p : 2 * p + 2]).reshape(-1))).reshape(n, 2)
+        rows.adjoint_add(sig * rows.values(v, zero), None, out)
+        return out.reshape(-1)
+
+    def precondition(r: FloatArray) -> FloatArray:
+        return factor.solve(r.reshape(n, m)).reshape(-1)
+
+    count = [0]
+
+    def callback(_: Any) -> None:
+        count[0] += 1
+
+    size = n * m
+    S_op = LinearOperator((size, size), matvec=S, dtype=np.float64)
+    P_op = LinearOperator((size, size), matvec=precondition, dtype=np.float64)
+    refined, _info = cg(S_op, rhs.reshape(-1), x0=x.reshape(-1), rtol=newton.cg_rtol, maxiter=newton.cg_max_iter, M=P_op, callback=callback)
+    cg_counts.append(count[0])
+    return np.asarray(refined).reshape(n, m)

@@ -1,0 +1,317 @@
+r"""A strictly feasible start for the interior point (:mod:`.loop`).
+
+* **At rest** (a whole ride) ``u = 0`` is strictly inside every limit of a
+  pair (symmetric limits) and, usually, every coupled row (``lo < 0 < hi``).
+  When a coupled row excludes it (a sequential QP's trust region around a pose
+  away from rest), the structure's start hint scaled by the largest
+  ``a < 1`` that is strictly inside every row (:func:`_scaled`).
+* **A window** (a start ``p0`` away from rest, or a terminal condition): each
+  pair's own start (:func:`pair_start`): brake ``v`` to 0 at a fraction of the
+  acceleration limit, move ``d`` half-way back to the centre by a symmetric
+  pulse, let ``theta`` decay towards 0; when none of those candidates is
+  strictly inside every row (a platform that must brake at nearly its full
+  acceleration to stop inside its travel), a phase-one LP on ``a_x``
+  (:func:`_phase_one`, HiGHS through SciPy, O(n^2) nonzeros: windows are short)
+  finds the input with the largest margin ``t`` relative to every limit, and
+  damped Newton steps move that vertex to the analytic centre of the ``a_x``
+  rows (:func:`_centre`: the vertex may leave many rows exactly ``t`` from their
+  limits). ``t < 0`` proves the window infeasible (status ``infeasible``);
+  a margin below ``eps / 10`` (:data:`THIN`) is a window whose feasible set has no
+  interior an interior point can start in, e.g. the state reached by braking at
+  exactly the limit (status ``error``, "no strictly feasible start": the caller
+  falls back; no limit is ever widened). The pairs' starts together must be
+  strictly inside the coupled rows too.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .rows import Rows
+from .structure import Stages
+
+__all__ = ["THIN", "pair_start", "start"]
+
+FloatArray = NDArray[np.float64]
+
+THIN = 0.1
+"""A start whose smallest slack is below ``THIN eps`` of its limit is no interior (``eps``: the tolerance)."""
+_BRAKE = (0.5, 0.8, 0.95, 0.99)
+"""Fractions of the acceleration limit tried for braking, gentlest first."""
+_CENTRE_STEPS = 50
+"""Newton steps towards the analytic centre at most (:func:`_centre`)."""
+_CENTRE_TOL = 1.0
+"""Newton decrement ``lambda^2`` at which :func:`_centre` stops (the centre need not be exact)."""
+_THETA_TAU = 10
+"""Samples of the time constant with which the start's ``theta`` decays towards 0."""
+_GOOD_MARGIN = 1e-3
+"""A start candidate with every slack above this fraction of its limit is taken at once.
+
+Below it the next candidates and the phase-one LP are tried, and the one with the largest
+margin is taken: an interior-point method started a rounding error away from a limit (a
+braking candidate that stops just short of the travel limit) takes steps of 1e-12 and stalls.
+"""
+_START_SCALES = tuple(1.0 - np.geomspace(1e-5, 0.7, 17))
+"""Scales of the start hint tried when rest is outside a coupled row (:func:`_scaled`)."""
+
+
+def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[FloatArray | None, str, str]:
+    """A strictly feasible input (n, m), a note on how it was found, and why not (``""`` if found).
+
+    The reason is ``"infeasible"`` (a pair's phase-one LP has a negative margin), ``"no
+    interior"`` (no start strictly inside by more than :data:`THIN` ``eps``), or ``"coupled"``
+    (no start strictly inside the coupled rows). ``zeros`` is a multiplier array of zeros (the
+    rows' shape), which the checks read.
+    """
+    n, m = stages.n, stages.m
+    if not stages.window:
+        u = np.zeros((n, m))
+        if rows.merit(u, zeros, zeros)[1] > 0:
+            return u, "", ""
+        if stages.start is None:
+            return None, "", "coupled"
+        u, scale = _scaled(rows, stages.start)
+        if u is None:
+            return None, "", "coupled"
+        return u, f"started from the given start scaled by {scale:g} (rest is outside a coupled row)", ""
+    if len(stages.pairs) == 1 and not stages.n_coupled:
+        u, why = pair_start(stages.pairs[0], rows, eps)
+        return u, "", why
+    parts = []
+    for op in stages.pairs:
+        u_p, why = pair_start(op, Rows(Stages.of_pair(op)), eps)
+        if u_p is None:
+            return None, "", why
+        parts.append(u_p)
+    u = np.ascontiguousarray(np.concatenate(parts, axis=1))
+    if rows.merit(u, zeros, zeros)[1] > 0:
+        return u, "", ""
+    return None, "", "coupled"
+
+
+def pair_start(op: Any, rows: Rows, eps: float) -> tuple[FloatArray | None, str]:
+    """A strictly feasible input (n, 2) of one pair's window and ``""``, or ``None`` and why not.
+
+    ``rows`` are the pair's own rows. Candidates, in this order: for each braking level in
+    :data:`_BRAKE`, ``a_x`` brakes ``v`` to 0 at that fraction of the acceleration limit
+    (uniform deceleration over the fewest samples), then a symmetric pulse (accelerate, then
+    decelerate as long) moves ``d`` half-way back to 0 over the remaining samples and ends at
+    rest; ``theta_dot`` makes ``theta`` decay towards 0 with a time constant of
+    :data:`_THETA_TAU` samples (at most half its limit); finally ``u = 0``. A candidate is
+    strictly feasible when every recomputed slack, terminal rows included, is positive and
+    ``|v_n|`` is at rounding level; the first with every slack above :data:`_GOOD_MARGIN` of its
+    limit is taken, else the phase-one LP's input (with the same ``theta_dot``) if its margin
+    is larger, else the best candidate, if its margin is above :data:`THIN` ``eps``.
+    """
+    n, dt = op.n_samples, float(op.dt)
+    theta0, v0, d0 = (float(x) for x in op.start)
+    lim = op.lim
+    min_margin = THIN * eps
+    td = np.zeros(n)
+    if math.isfinite(lim[2]) and theta0 != 0.0:
+        cap = 0.5 * lim[0] if math.isfinite(lim[0]) else math.inf
+        theta = theta0
+        for k in range(n):
+            td[k] = -min(max(theta / (_THETA_TAU * dt), -cap), cap)
+            theta += dt * td[k]
+    a_max = lim[1] if math.isfinite(lim[1]) else 1.0
+    candidates = []
+    for beta in _BRAKE:
+        a = _brake_and_centre(n, dt, v0, d0, beta * a_max, lim[3])
+        if a is not None:
+            candidates.append(np.column_stack([td, a]))
+    candidates.append(np.zeros((n, 2)))
+    best, best_margin = None, 0.0
+    for u in candidates:
+        margin = _margin(u, rows)
+        if margin > best_margin and _strictly_feasible(u, op, rows):
+            best, best_margin = u, margin
+            if margin >= _GOOD_MARGIN:
+                return u, ""
+    margin, a = _phase_one(op, bool(op.terminal))
+    if a is not None and margin > max(best_margin, min_margin):
+        u = np.column_stack([td, _centre(op, bool(op.terminal), a)])
+        if _strictly_feasible(u, op, rows):
+            return u, ""
+    if best is not None and best_margin > min_margin:
+        return best, ""
+    return None, "infeasible" if margin < -1e-9 else "no interior"
+
+
+def _margin(u: FloatArray, rows: Rows) -> float:
+    """The smallest slack of ``u`` relative to its limit over every row of one pair (terminal rows included)."""
+    s_l, s_h = rows.slacks(np.ascontiguousarray(u))
+    act = rows.active
+    rel = np.minimum(s_l, s_h) / rows.lim
+    return float(np.min(rel[act], initial=math.inf))
+
+
+def _strictly_feasible(u: FloatArray, op: Any, rows: Rows) -> bool:
+    """Whether ``u`` (snapped inside its box in place) is strictly inside every row and meets ``v_n = 0``."""
+    rows.snap_inputs(u)
+    zeros = rows.zeros()
+    _, s_min = rows.merit(np.ascontiguousarray(u), zeros, zeros)
+    if not op.terminal:
+        return bool(s_min > 0)
+    v_max = float(op.lim[3])
+    scale = v_max if math.isfinite(v_max) else 1.0
+    return bool(s_min > 0 and abs(float(rows.end_state(np.ascontiguousarray(u))[0, 1])) <= 1e-12 * scale)
+
+
+def _scaled(rows: Rows, hint: FloatArray) -> tuple[FloatArray | None, float]:
+    """The scaled hint ``a u_start`` (``a`` in :data:`_START_SCALES`) deepest inside every row, and ``a``.
+
+    Every per-pair limit is symmetric about rest, so scaling a feasible input by ``a < 1``
+    leaves it strictly inside them; the coupled rows (legs about the current pose, a trust
+    region around it) decide ``a``. ``None`` when no scale is strictly inside.
+    """
+    act = rows.active
+    lo, hi = rows._bounds()
+    width = np.where(act, hi - lo, 1.0)
+    best, best_scale, best_depth = None, math.nan, 0.0
+    for scale in _START_SCALES:
+        u = np.ascontiguousarray(scale * hint)
+        y = rows.values(u)
+        depth = float(np.min(np.where(act, np.minimum(y - lo, hi - y) / width, np.inf)))
+        if depth > best_depth:
+            best, best_scale, best_depth = u, float(scale), depth
+    return best, best_scale
+
+
+def _lp_rows(op: Any, terminal: bool) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None, float]:
+    """The window's rows on ``a_x``: ``G a <= h``, the limit ``lim`` of each row, ``v_n = 0`` as ``e a = b``.
+
+    The rows are ``+-v_k``, ``+-d_k`` for ``k = 1 .. n-1`` (with a terminal condition also
+    ``+-d_n``) and ``+-a_k``, from the platform state ``p0`` (dense: O(n^2), windows are short).
+    Returns ``(G, h, lim, e, b)``; ``e`` is ``None`` without a terminal condition.
+    """
+    n, dt = op.n_samples, float(op.dt)
+    _, v0, d0 = (float(x) for x in op.start)
+    a_max, v_max, d_max = (float(op.lim[i]) for i in (1, 3, 4))
+    k = np.arange(n + 1)[:, None]
+    j = np.arange(n)[None, :]
+    Mv = np.where(j < k, dt, 0.0)  # v_k - v0, k = 0..n
+    Md = np.where(j < k, 0.5 * dt * dt * (2 * (k - j) - 1), 0.0)  # d_k - d0 - k dt v0
+    last = n + 1 if terminal else n
+    blocks, rhs, lims = [], [], []
+    for M, off, lim, rows in (
+        (Mv, v0 + 0.0 * k[:, 0], v_max, slice(1, n)),
+        (Md, d0 + dt * v0 * k[:, 0], d_max, slice(1, last)),
+        (np.eye(n), np.zeros(n), a_max, slice(0, n)),
+    ):
+        if not math.isfinite(lim):
+            continue
+        for sign in (1.0, -1.0):
+            blocks.append(sign * M[rows])
+            rhs.append(lim - sign * off[rows])
+            lims.append(np.full(M[rows].shape[0], lim))
+    e = np.ascontiguousarray(Mv[n]) if terminal else None
+    return np.vstack(blocks), np.concatenate(rhs), np.concatenate(lims), e, -v0
+
+
+def _phase_one(op: Any, terminal: bool) -> tuple[float, FloatArray | None]:
+    """``max t`` over ``a_x`` such that every ``v``, ``d`` and ``a_x`` row keeps ``t`` times its limit free.
+
+    Returns ``(t, a)`` (``t`` capped at 1/2; ``-inf`` and ``None`` if the LP fails). The rows are
+    those of :func:`_lp_rows`. The LP's answer is a vertex: besides the rows that fix ``t`` it
+    may leave many others exactly ``t`` from their limits (:func:`_centre` moves it inside).
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    n = op.n_samples
+    G, h, lim, e, b = _lp_rows(op, terminal)
+    A_eq = b_eq = None
+    if e is not None:
+        A_eq = sp.csr_matrix(np.append(e, 0.0)[None, :])
+        b_eq = np.array([b])
+    cost = np.zeros(n + 1)
+    cost[-1] = -1.0
+    bounds = [(None, None)] * n + [(None, 0.5)]
+    try:
+        res = linprog(
+            cost,
+            A_ub=sp.csr_matrix(np.column_stack([G, lim])),
+            b_ub=h,
+            A_eq=A_eq,
+            b_eq=b_eq,
+            bounds=bounds,
+            method="highs",
+        )
+    except ValueError:
+        return -math.inf, None
+    if res.status != 0 or res.x is None:
+        return -math.inf, None
+    return float(res.x[-1]), np.ascontiguousarray(res.x[:n])
+
+
+def _centre(op: Any, terminal: bool, a: FloatArray) -> FloatArray:
+    """The analytic centre of the window's rows on ``a_x`` (:func:`_lp_rows`), from a strictly feasible ``a``.
+
+    Damped Newton steps on ``-sum log s`` (slacks relative to their limits) with ``v_n = 0``
+    kept (the step lies in the null space of ``e``), at most :data:`_CENTRE_STEPS`, each to at
+    most ``0.9`` of the way to the boundary. On the windows reached by braking at exactly the
+    limit the phase-one vertex left 58 of the 100 ``d`` rows 1e-14 from the travel limit (a
+    platform parked there after it stops) besides the braking rows that fix the margin; the
+    interior-point method from there stalled with a dual residual of 30. The centre keeps
+    only the rows the geometry pins near their limits. ``a`` is returned if no step helps.
+    """
+    G, h, lim, e, b = _lp_rows(op, terminal)
+    x = np.array(a, dtype=float)
+    s = (h - G @ x) / lim
+    if not np.all(s > 0):
+        return x
+    Gs = G / lim[:, None]
+    for _ in range(_CENTRE_STEPS):
+        w = 1.0 / s
+        grad = Gs.T @ w  # gradient of -sum log s
+        hess = (Gs * (w * w)[:, None]).T @ Gs
+        if e is not None:
+            kkt = np.block([[hess, e[:, None]], [e[None, :], np.zeros((1, 1))]])
+            rhs = np.append(-grad, b - e @ x)
+        else:
+            kkt, rhs = hess, -grad
+        try:
+            dx = np.linalg.solve(kkt, rhs)[: x.size]
+        except np.linalg.LinAlgError:
+            break
+        decrement = float(-grad @ dx)
+        ds = -(Gs @ dx)
+        with np.errstate(divide="ignore"):
+            limit = float(np.min(np.where(ds < 0, -s / ds, math.inf)))
+        t = min(1.0, 0.9 * limit) if decrement > 0.25 else 1.0
+        if not (math.isfinite(t) and t > 0):
+            break
+        trial = x + t * dx
+        s_new = (h - G @ trial) / lim
+        if not np.all(s_new > 0):
+            break
+        x, s = trial, s_new
+        if decrement < _CENTRE_TOL:
+            break
+    return x
+
+
+def _brake_and_centre(n: int, dt: float, v0: float, d0: float, a_b: float, v_max: float) -> FloatArray | None:
+    """``a_x`` (n,): brake ``v0`` to 0 at most at ``a_b``, then a pulse that halves ``d``.
+
+    ``None`` if the window is too short to stop.
+    """
+    a = np.zeros(n)
+    m = math.ceil(abs(v0) / (a_b * dt)) if v0 != 0.0 else 0
+    if m > n:
+        return None
+    if m:
+        a[:m] = -v0 / (m * dt)
+    d_stop = d0 + 0.5 * v0 * m * dt  # exact for the uniform deceleration
+    p = (n - m) // 2
+    if p and d_stop != 0.0:
+        a_p = -0.5 * d_stop / (dt * dt * p * p)  # displacement of the pulse: a_p dt^2 p^2
+        if abs(a_p) < a_b and abs(a_p) * p * dt < 0.5 * v_max:
+            a[m : m + p] = a_p
+            a[m + p : m + 2 * p] = -a_p
+    return a
