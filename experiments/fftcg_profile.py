@@ -7,16 +7,15 @@ at N samples (operator form, spectra released as the pipeline does for
 fftcg), loads the compiled kernels by the backend's warm-up, then solves it
 once at mid accuracy (``eps = 1e-6``) with ``segment`` = SEGMENT
 (``none``: every gain stored, ``fftcg_stored``; ``4096``: ``fftcg``) while
-every compiled pass is wrapped by a timer: the Riccati passes (the generic
-``riccati._factor``, ``_backward``, ``_forward`` or the generated
-``factor``, ``backward``, ``forward`` of :mod:`qpwash.solvers.riccati_codegen`,
-whichever the tree has), the sweeps of :mod:`qpwash.solvers.fftcg_kernels`
-and the gradient. ``rest`` is the solve time outside them (Python, numpy).
-``cpu_s`` is the process's CPU time for the solve (on a loaded machine a
-steadier measure than the wall-clock times, which include waiting for a core).
-Works on any tree of this repository since the Riccati solver (run it with
-that tree on ``PYTHONPATH``), so that before and after are profiled alike.
-The timers add a few microseconds a call (about 100 calls an iteration).
+every compiled pass is wrapped by a timer: the generated Riccati passes
+(``factor``, ``backward``, ``forward`` of :mod:`qpwash.solvers.ipm.gen_riccati`),
+the generated row sweeps (:mod:`qpwash.solvers.ipm.gen_rows`) and the gradient
+(:mod:`qpwash.solvers.ipm.gen_gradient`). ``rest`` is the solve time outside them
+(Python, numpy). ``cpu_s`` is the process's CPU time for the solve (on a loaded
+machine a steadier measure than the wall-clock times, which include waiting for
+a core). Revisions before ``solvers/ipm`` have their own version of this
+script (its history). The timers add a few microseconds a call (about 100
+calls an iteration).
 """
 
 from __future__ import annotations
@@ -35,11 +34,9 @@ SCENARIO = Path(__file__).resolve().parent / "scenarios" / "random-ride.toml"
 
 def main(N: int, segment: int | None, out: Path) -> int:
     """Profile one solve and write the per-pass totals to ``out``."""
-    import qpwash.solvers.fftcg as F
-    import qpwash.solvers.fftcg_kernels as K
-    import qpwash.solvers.riccati as R
-    from qpwash.solvers import fftcg_ as backend
-    from qpwash.solvers.fftcg import FFTCGSettings, fftcg
+    from qpwash.solvers.ipm import backend, gen_gradient, loop, riccati, rows
+    from qpwash.solvers.ipm.loop import Settings
+    from qpwash.solvers.ipm.structure import Stages
 
     from qpwash.forms import operator_form
     from qpwash.problem import build_problem
@@ -64,22 +61,29 @@ def main(N: int, segment: int | None, out: Path) -> int:
 
         return run
 
-    for name in ("_factor", "_backward", "_forward"):
-        setattr(R, name, timed(getattr(R, name), name.lstrip("_")))
-    if hasattr(R, "kernels"):  # generated kernels: wrap what the factor gets
-        generated = R.kernels
+    generated = riccati.kernels
 
-        def wrapped_kernels(pattern: Any) -> Any:
-            k = generated(pattern)
-            return type(k)(*(timed(f, name) for f, name in zip(k, k._fields, strict=True)))
+    def wrapped_kernels(pattern: Any) -> Any:
+        k = generated(pattern)
+        return type(k)(*(timed(f, name) for f, name in zip(k, k._fields, strict=True)))
 
-        R.kernels = wrapped_kernels
-    for name in ("sweep", "sigma", "merit", "adjoint_add", "kinematics_at"):
-        setattr(K, name, timed(getattr(K, name), name))
-    grad = "gradient" if hasattr(F, "gradient") else "state_space_gradient"
-    setattr(F, grad, timed(getattr(F, grad), "gradient"))
+    riccati.kernels = wrapped_kernels  # type: ignore[assignment]
+    sweeps = rows.gen_rows.kernels
+
+    class Timed:
+        def __init__(self, module: Any) -> None:
+            self.module = module
+
+        def __getattr__(self, name: str) -> Any:
+            return timed(getattr(self.module, name), name)
+
+    rows.gen_rows.kernels = lambda pattern: Timed(sweeps(pattern))  # type: ignore[assignment]
+    gen_gradient.gradient = timed(gen_gradient.gradient, "gradient")  # type: ignore[assignment]
+    fftcg = loop.solve
+    stages = Stages.of_pair(op)
+    settings = Settings(eps=1e-6, segment=segment)
     t0, c0 = time.perf_counter(), time.process_time()
-    result = fftcg(op, FFTCGSettings(eps=1e-6, segment=segment))
+    result = fftcg(stages, settings)
     solve, cpu = time.perf_counter() - t0, time.process_time() - c0
     it = result.iterations
     passes = {

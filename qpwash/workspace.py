@@ -21,7 +21,7 @@ ties the pairs together within each sample, so every pair it touches becomes
 a variable and the six-DOF QP is no longer a sum of independent QPs: the
 condensed, lifted and operator forms carry the rows (:mod:`qpwash.forms.stacked`,
 :mod:`qpwash.forms.coupled_rows`), and ``fftcg`` solves them in one interior
-point over the pairs (:mod:`qpwash.solvers.fftcg_coupled`).
+point over the pairs (:mod:`qpwash.solvers.ipm`: one stage structure of the coupled pairs).
 """
 
 from __future__ import annotations

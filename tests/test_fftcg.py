@@ -2,8 +2,7 @@
 
 import numpy as np
 import pytest
-from qpwash.solvers.ipm import gen_rows
-from qpwash.solvers.ipm import loop
+from qpwash.solvers.ipm import gen_rows, loop
 from qpwash.solvers.ipm.loop import Settings
 from qpwash.solvers.ipm.riccati import RiccatiFactor, StageModel, augmented_model
 from qpwash.solvers.ipm.structure import KINEMATIC, Stages
@@ -96,7 +95,9 @@ def test_riccati_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="unknown kinematic"):
         augmented_model(m.A, m.B, m.C, m.D, problem.dt, ("x",))
     with pytest.raises(ValueError, match="segment"):
-        RiccatiFactor(StageModel.of_pair(model, 2 * problem.Q, 3), np.ones((5, 2)), np.zeros((5, 3)), segment=0)
+        RiccatiFactor(
+            StageModel.of_pair(model, 2 * problem.Q, 3), np.ones((5, 2)), np.zeros((5, 3)), segment=0
+        )
 
 
 REFERENCE = {"doublet-pitch": 218.567, "surge-ramp": 0.199798, "pitch-surge": 220.674}
@@ -161,9 +162,7 @@ def test_limited_quantities_and_their_adjoint_match_the_operator_form() -> None:
     assert float(np.sum(out * u)) == pytest.approx(float(np.sum(w * y)), rel=1e-12)
 
 
-@pytest.mark.parametrize(
-    "settings", [Settings(eps=1e-9, segment=16), Settings(eps=1e-9, cg_max_iter=3)]
-)
+@pytest.mark.parametrize("settings", [Settings(eps=1e-9, segment=16), Settings(eps=1e-9, cg_max_iter=3)])
 def test_segmented_and_refined_solves_give_the_same_answer(settings: Settings) -> None:
     op = operator_form(
         build_problem(make_scenario(trajectory={"builtin": "random", "duration": 3.0, "seed": 1}))

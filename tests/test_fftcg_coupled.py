@@ -115,7 +115,10 @@ def test_the_coupled_riccati_solve_is_exact(which: str) -> None:
     z_l, z_h = 0.5 * sig * s_l, 0.5 * sig * s_h
     two_r = np.concatenate([2.0 * np.asarray(p.R) for p in op.parts])
     factor = RiccatiFactor.from_weights(
-        model, problem.n, rows.barrier_weights(u0, z_l, z_h, two_r, None), terminal=rows.terminal_weights(u0, z_l, z_h)
+        model,
+        problem.n,
+        rows.barrier_weights(u0, z_l, z_h, two_r, None),
+        terminal=rows.terminal_weights(u0, z_l, z_h),
     )
     r = rng.standard_normal((problem.n, 2 * len(op.parts)))
     x = factor.solve(r)

@@ -268,7 +268,7 @@ def _refused(window: WashoutProblem, accuracy: str) -> Any:
         assert result.status is Status.ERROR, (solver, result.status, result.message)
         assert "no strictly feasible start" in result.message and "no limit is widened" in result.message
         assert f"{0.1 * eps:.3g}" in result.message and result.iterations == 0
-    ref, cert_ref, _ = _solve(window, "piqp", accuracy)  # feasible: the caller falls back (PIQP solves it)
+    ref, _cert_ref, _ = _solve(window, "piqp", accuracy)  # feasible: the caller falls back (PIQP solves it)
     return ref
 
 

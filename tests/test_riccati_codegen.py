@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from qpwash.solvers.ipm import codegen, gen_gradient, gen_riccati
+from qpwash.solvers.ipm.loop import stages_of
 from qpwash.solvers.ipm.riccati import RiccatiFactor, StageModel, augmented_model, stage_model
 from qpwash.solvers.ipm.structure import KINEMATIC
 
@@ -17,12 +18,14 @@ from qpwash.scenario import scenario_from_dict
 
 from .conftest import make_scenario
 from .test_fftcg_coupled import BINDING, problem_of, scenario
-from qpwash.solvers.ipm.loop import stages_of
 
 
 def _pair_model(kinematic: tuple[str, ...], head_offset: float) -> StageModel:
     problem = build_problem(
-        make_scenario(trajectory={"builtin": "random", "duration": 1.0, "seed": 3}, simulator={"head_offset": head_offset})
+        make_scenario(
+            trajectory={"builtin": "random", "duration": 1.0, "seed": 3},
+            simulator={"head_offset": head_offset},
+        )
     )
     m = problem.model
     Aa, Ba, Ca, Da = augmented_model(m.A, m.B, m.C, m.D, problem.dt, kinematic)
@@ -30,12 +33,18 @@ def _pair_model(kinematic: tuple[str, ...], head_offset: float) -> StageModel:
 
 
 def _coupled_model() -> StageModel:
-    form = build_form(problem_of(scenario(0.4, preset="telban-cardullo", head_offset=0.6, hexapod=BINDING)), "operator")
+    form = build_form(
+        problem_of(scenario(0.4, preset="telban-cardullo", head_offset=0.6, hexapod=BINDING)), "operator"
+    )
     return stage_model(stages_of(form))
 
 
 MODELS = {
-    **{f"pair {k} {h}": (lambda k=k, h=h: _pair_model(k, h)) for k in (KINEMATIC, ("v", "d"), ("theta",), ()) for h in (0.0, 0.9)},
+    **{
+        f"pair {k} {h}": (lambda k=k, h=h: _pair_model(k, h))
+        for k in (KINEMATIC, ("v", "d"), ("theta",), ())
+        for h in (0.0, 0.9)
+    },
     "coupled pairs": _coupled_model,
 }
 
@@ -47,7 +56,12 @@ def _dense(model: StageModel, w_state: np.ndarray, d_in: np.ndarray, P: np.ndarr
     A[tuple(np.array(pat.a).T)] = model.a
     B[tuple(np.array(pat.b).T)] = model.b
     n, nz = d_in.shape[0], A.shape[0]
-    gains, Gs, out, p = np.empty((n, model.m, nz)), np.empty((n, model.m, model.m)), np.empty_like(r), np.zeros(nz)
+    gains, Gs, out, p = (
+        np.empty((n, model.m, nz)),
+        np.empty((n, model.m, model.m)),
+        np.empty_like(r),
+        np.zeros(nz),
+    )
     for k in range(n - 1, -1, -1):
         G = model.Ry + np.diag(d_in[k]) + B.T @ P @ B
         H = model.Sy + B.T @ P @ A
@@ -81,7 +95,25 @@ def test_generated_passes_equal_a_dense_recursion(name: str) -> None:
     kern = gen_riccati.kernels(pat)
     P, p, out = P0.copy(), np.zeros(nz), np.empty((n, m))
     gains, gmats = np.empty((n, m, nz)), np.empty((n, gen_riccati.n_gmats(pat)))
-    kern.factor(model.a, model.b, model.Qy, model.Sy, model.Ry, w_state, d_in, 0, n, P, gains, gmats, True, True, r, out, p)
+    kern.factor(
+        model.a,
+        model.b,
+        model.Qy,
+        model.Sy,
+        model.Ry,
+        w_state,
+        d_in,
+        0,
+        n,
+        P,
+        gains,
+        gmats,
+        True,
+        True,
+        r,
+        out,
+        p,
+    )
     ref_P, ref_gains, ref_G, ref_out, ref_p, ref_u = _dense(model, w_state, d_in, P0.copy(), r)
     for got, ref in ((P, ref_P), (gains, ref_gains), (out, ref_out), (p, ref_p)):
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))

@@ -8,7 +8,7 @@ solves the whole QP in one call; nothing in it knows about pairs. The
 operator form keeps the pairs' operators apart (:attr:`StackedQP.parts`);
 structure-exploiting backends (``fftcg``) solve them one by one, which is the
 same QP, unless coupled rows tie pairs together (then ``fftcg`` solves the
-pairs they read in one interior point, :mod:`qpwash.solvers.fftcg_coupled`).
+pairs they read as one stage structure of its interior point, :mod:`qpwash.solvers.ipm`).
 
 ``to_inputs`` maps a solution to the six-DOF input (N+1, 6) and
 ``limit_multipliers`` to one (N+1, 5) array per pair, on that pair's 2-DOF

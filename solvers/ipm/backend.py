@@ -57,7 +57,12 @@ def prepare(form: Any) -> float:
     t0 = time.perf_counter()
     seen: set[Any] = set()
     for stages in structures(form):
-        key = (stages.rows, tuple(op.state_space[0].shape for op in stages.pairs), stages.channels, stages.kept)
+        key = (
+            stages.rows,
+            tuple(op.state_space[0].shape for op in stages.pairs),
+            stages.channels,
+            stages.kept,
+        )
         if key not in seen:
             seen.add(key)
             prepare_stages(stages)
@@ -153,7 +158,7 @@ def _solve_coupled(form: Any, profile: AccuracyProfile, segment: int | None) -> 
 
 
 def warmup() -> None:
-    """Compile (or load) the kernels of the usual structures: a 2-DOF ride, a window, coupled hexapod pairs."""
+    """Compile (or load) the kernels of the usual structures: a 2-DOF ride, a window, hexapod pairs."""
     from qpwash.forms import build_form, operator_form
     from qpwash.problem import build_problem
     from qpwash.scenario import Scenario, scenario_from_dict

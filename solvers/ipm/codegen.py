@@ -25,7 +25,7 @@ _LOADED: dict[str, ModuleType] = {}
 
 
 def compiled(text: str, prefix: str) -> ModuleType:
-    """The module of the generated source ``text`` (written to the cache folder, imported once per process)."""
+    """The module of the generated source ``text`` (written to the cache folder, imported once a process)."""
     key = f"{prefix}_{hashlib.sha1(text.encode()).hexdigest()[:16]}"
     if key not in _LOADED:
         path = _write(f"{key}.py", text)

@@ -63,7 +63,9 @@ def prepare(op: Any) -> None:
     """Compile (or load) the gradient of ``op``'s model pattern now: one sample of dummy data."""
     A, B, C, D = _model(op)
     one = np.zeros((1, 2))
-    _kernel(A, B, C, D)(A, B, C, D, np.ones(2), np.ones(2), one, one.copy(), np.zeros(A.shape[0]), one.copy(), 0)
+    _kernel(A, B, C, D)(
+        A, B, C, D, np.ones(2), np.ones(2), one, one.copy(), np.zeros(A.shape[0]), one.copy(), 0
+    )
 
 
 def _model(op: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:

@@ -162,13 +162,18 @@ class _Shape:
     def forward(self) -> list[str]:
         nz = self.p.nz
         lines = ["@njit(cache=True)", "def forward(av, bv, gains, k0, k1, out, z):"]
-        body = self.load + [f"z{j} = z[{j}]" for j in range(nz)] + ["for k in range(k0, k1):", "    s = k - k0"]
+        body = (
+            self.load + [f"z{j} = z[{j}]" for j in range(nz)] + ["for k in range(k0, k1):", "    s = k - k0"]
+        )
         body += indent(self.forward_step(lambda c, j: f"gains[s, {c}, {j}]"), 1)
         body += [f"z[{j}] = z{j}" for j in range(nz)]
         return lines + indent(body, 1)
 
     def affine_step(self, gain: Callable[[int, int], str], solve: list[str]) -> list[str]:
-        """One stage of the backward affine pass: ``h = -r + B^T p``, ``out[k] = G^{-1} h``, ``p <- A^T p - K^T h``."""
+        """One stage of the backward affine pass: ``h = -r + B^T p``, ``G^{-1} h``, ``p <- A^T p - K^T h``.
+
+        ``gain(c, j)`` is the source of ``K[c, j]``; ``solve`` the lines of ``out[k] = G^{-1} h``.
+        """
         nz, m = self.p.nz, self.p.m
         lines = ["# backward affine pass: feed-forward term to out[k], p updated"]
         for c in range(m):
@@ -186,7 +191,9 @@ class _Shape:
         lines = ["@njit(cache=True)", "def backward(av, bv, gains, gmats, k0, k1, r, out, p):"]
         body = self.load + [f"p{j} = p[{j}]" for j in range(nz)]
         body += ["for k in range(k1 - 1, k0 - 1, -1):", "    s = k - k0"]
-        body += indent(self.load_g() + self.affine_step(lambda c, j: f"gains[s, {c}, {j}]", self.solve_g()), 1)
+        body += indent(
+            self.load_g() + self.affine_step(lambda c, j: f"gains[s, {c}, {j}]", self.solve_g()), 1
+        )
         body += [f"p[{j}] = p{j}" for j in range(nz)]
         return lines + indent(body, 1)
 
@@ -201,7 +208,12 @@ class _Scalar(_Shape):
     """Straight-line code on scalars (two inputs, few states)."""
 
     def load_g(self) -> list[str]:
-        return ["g00 = gmats[s, 0]", "g01 = gmats[s, 1]", "g11 = gmats[s, 2]", "idet = 1.0 / (g00 * g11 - g01 * g01)"]
+        return [
+            "g00 = gmats[s, 0]",
+            "g01 = gmats[s, 1]",
+            "g11 = gmats[s, 2]",
+            "idet = 1.0 / (g00 * g11 - g01 * g01)",
+        ]
 
     def solve_g(self) -> list[str]:
         return ["out[k, 0] = (g11 * h0 - g01 * h1) * idet", "out[k, 1] = (g00 * h1 - g01 * h0) * idet"]
@@ -224,7 +236,9 @@ class _Scalar(_Shape):
         lines.append("idet = 1.0 / (g00 * g11 - g01 * g01)")
         for c in range(2):
             for j in range(nz):
-                terms = ([f"s{c}_{j}"] if (c, j) in sy else []) + [f"W{m}_{c} * a{e}" for e, m in self.a_col[j]]
+                terms = ([f"s{c}_{j}"] if (c, j) in sy else []) + [
+                    f"W{m}_{c} * a{e}" for e, m in self.a_col[j]
+                ]
                 lines.append(f"H{c}_{j} = " + terms_sum(terms))
         for j in range(nz):
             lines.append(f"K0_{j} = (g11 * H0_{j} - g01 * H1_{j}) * idet")
@@ -279,15 +293,23 @@ class _Rows(_Shape):
         for i in range(m):
             lines.append(f"e{i} = (h{i}" + "".join(f" - L{i}_{q} * e{q}" for q in range(i)) + f") * iL{i}")
         for i in range(m - 1, -1, -1):
-            lines.append(f"f{i} = (e{i}" + "".join(f" - L{q}_{i} * f{q}" for q in range(i + 1, m)) + f") * iL{i}")
+            lines.append(
+                f"f{i} = (e{i}" + "".join(f" - L{q}_{i} * f{q}" for q in range(i + 1, m)) + f") * iL{i}"
+            )
         return lines + [f"out[k, {c}] = f{c}" for c in range(m)]
 
     def affine(self, gains: str, offset: str) -> list[str]:
-        """One stage of the backward affine pass on the array ``p`` (the gains at ``gains[offset:]``, flat)."""
+        """One stage of the backward affine pass on the array ``p`` (the gains at ``gains[offset:]``)."""
         nz, m = self.p.nz, self.p.m
-        lines = [f"h{c} = -r[k, {c}] + " + terms_sum([f"b{e} * p[{i}]" for e, i in self.b_col[c]]) for c in range(m)]
+        lines = [
+            f"h{c} = -r[k, {c}] + " + terms_sum([f"b{e} * p[{i}]" for e, i in self.b_col[c]])
+            for c in range(m)
+        ]
         lines += self.solve_g()
-        lines += ["for j in range(nzr):", "    q_[j] = -(" + " + ".join(f"{gains}[{offset} + {c * nz} + j] * h{c}" for c in range(m)) + ")"]
+        lines += [
+            "for j in range(nzr):",
+            "    q_[j] = -(" + " + ".join(f"{gains}[{offset} + {c * nz} + j] * h{c}" for c in range(m)) + ")",
+        ]
         for j in range(nz):
             if self.a_col[j]:
                 lines.append(f"q_[{j}] += " + " + ".join(f"a{e} * p[{i}]" for e, i in self.a_col[j]))
@@ -298,12 +320,25 @@ class _Rows(_Shape):
         a_col, b_col = self.a_col, self.b_col
         L = ["# T = A' P, V = B' P (rows); U = T' = P A; H = Sy + B' U; P <- A' U"]
         L.append("for j in range(nzr):")
-        L += [f"    T[{c * nz} + j] = " + terms_sum([f"a{e} * P_[{r * nz} + j]" for e, r in a_col[c]]) for c in range(nz)]
+        L += [
+            f"    T[{c * nz} + j] = " + terms_sum([f"a{e} * P_[{r * nz} + j]" for e, r in a_col[c]])
+            for c in range(nz)
+        ]
         L.append("for j in range(nzr):")
-        L += [f"    V[{c * nz} + j] = " + terms_sum([f"b{e} * P_[{r * nz} + j]" for e, r in b_col[c]]) for c in range(m)]
-        L += ["for i in range(nzr):", "    for j in range(nzr):", f"        U[i * {nz} + j] = T[j * {nz} + i]"]
+        L += [
+            f"    V[{c * nz} + j] = " + terms_sum([f"b{e} * P_[{r * nz} + j]" for e, r in b_col[c]])
+            for c in range(m)
+        ]
+        L += [
+            "for i in range(nzr):",
+            "    for j in range(nzr):",
+            f"        U[i * {nz} + j] = T[j * {nz} + i]",
+        ]
         L.append("for j in range(nzr):")
-        L += [f"    H[{c * nz} + j] = " + terms_sum([f"b{e} * U[{r * nz} + j]" for e, r in b_col[c]]) for c in range(m)]
+        L += [
+            f"    H[{c * nz} + j] = " + terms_sum([f"b{e} * U[{r * nz} + j]" for e, r in b_col[c]])
+            for c in range(m)
+        ]
         L += [f"H[{c * nz + j}] += s{c}_{j}" for c, j in sorted(set(self.p.sy))]
         L.append("# G = Ry + diag(d) + B' V' = L L'")
         for c in range(m):
@@ -327,12 +362,21 @@ class _Rows(_Shape):
             t = f"y{i}" + "".join(f" - L{q}_{i} * x{q}" for q in range(i + 1, m))
             L += [f"    x{i} = ({t}) * iL{i}", f"    Kb[ko + {i * nz} + j] = x{i}"]
         L.append("for j in range(nzr):")
-        L += [f"    P_[{c * nz} + j] = " + terms_sum([f"a{e} * U[{r * nz} + j]" for e, r in a_col[c]]) for c in range(nz)]
-        L.append("# P -= Y' Y, its upper triangle mirrored (exactly symmetric), plus Qy and the stage state weight")
+        L += [
+            f"    P_[{c * nz} + j] = " + terms_sum([f"a{e} * U[{r * nz} + j]" for e, r in a_col[c]])
+            for c in range(nz)
+        ]
+        L.append(
+            "# P -= Y' Y, its upper triangle mirrored (exactly symmetric), plus Qy and the stage state weight"
+        )
         rank = " + ".join(f"yi[{c}] * Y[{c * nz} + j]" for c in range(m))
         L += ["for i in range(nzr):", f"    for c in range({m}):", f"        yi[c] = Y[c * {nz} + i]"]
         L += ["    for j in range(nzr):", f"        P_[i * {nz} + j] -= {rank}"]
-        L += ["for i in range(nzr):", "    for j in range(i):", f"        P_[i * {nz} + j] = P_[j * {nz} + i]"]
+        L += [
+            "for i in range(nzr):",
+            "    for j in range(i):",
+            f"        P_[i * {nz} + j] = P_[j * {nz} + i]",
+        ]
         entries: dict[tuple[int, int], list[str]] = {}
         for i, j in sorted(set(self.p.qy)):
             entries.setdefault((i, j), []).append(f"q{i}_{j}")
@@ -354,7 +398,11 @@ class _Rows(_Shape):
         body += [f"{x} = np.empty({m * nz})" for x in ("V", "H", "Y", "K")]
         body += ["for i in range(nzr):", "    for j in range(nzr):", f"        P_[i * {nz} + j] = P[i, j]"]
         body += ["Gf = gains.reshape(-1)", "Kb = Gf if store else K"]
-        body += ["for k in range(k1 - 1, k0 - 1, -1):", "    row = k - k0", f"    ko = row * {m * nz} if store else 0"]
+        body += [
+            "for k in range(k1 - 1, k0 - 1, -1):",
+            "    row = k - k0",
+            f"    ko = row * {m * nz} if store else 0",
+        ]
         body += indent(self.riccati_step(), 1)
         store = [f"gmats[row, {i * (i + 1) // 2 + j}] = L{i}_{j}" for i in range(m) for j in range(i + 1)]
         body += indent(["if store:"], 1) + indent(store, 2)
@@ -364,15 +412,19 @@ class _Rows(_Shape):
 
     def backward(self) -> list[str]:
         lines = ["@njit(cache=True)", "def backward(av, bv, gains, gmats, k0, k1, r, out, p):"]
-        body = self.load + ["nzr = p.shape[0]", f"q_ = np.empty({self.p.nz})", "Gf = gains.reshape(-1)"]
-        body += ["for k in range(k1 - 1, k0 - 1, -1):", "    s = k - k0", f"    ko = s * {self.p.m * self.p.nz}"]
+        body = [*self.load, "nzr = p.shape[0]", f"q_ = np.empty({self.p.nz})", "Gf = gains.reshape(-1)"]
+        body += [
+            "for k in range(k1 - 1, k0 - 1, -1):",
+            "    s = k - k0",
+            f"    ko = s * {self.p.m * self.p.nz}",
+        ]
         body += indent(self.load_g() + self.affine("Gf", "ko"), 1)
         return lines + indent(body, 1)
 
     def forward(self) -> list[str]:
         nz, m = self.p.nz, self.p.m
         lines = ["@njit(cache=True)", "def forward(av, bv, gains, k0, k1, out, z):"]
-        body = self.load + ["nzr = z.shape[0]", f"q_ = np.empty({nz})"]
+        body = [*self.load, "nzr = z.shape[0]", f"q_ = np.empty({nz})"]
         step = []
         for c in range(m):
             step += [f"u{c} = -out[k, {c}]", "for j in range(nzr):", f"    u{c} -= gains[s, {c}, j] * z[j]"]

@@ -125,7 +125,7 @@ class _Source:
 
     # ------------------------------------------------------------------ one sample
     def pose_lines(self, prefixes: tuple[str, ...]) -> list[str]:
-        """The pose coordinates the coupled rows read, from the sums (iterate ``i``, directions ``j``, ``k``)."""
+        """The pose coordinates the coupled rows read, from the sums (``i``: the iterate's; ``j``, ``k``)."""
         lines = []
         for j, p, q, sign in self.p.pose:
             s = _STATE[q]
@@ -137,7 +137,9 @@ class _Source:
     def coupled_value(self, prefix: str, kf: str) -> str:
         return "(" + " + ".join(f"F[{kf}, i, {j}] * q{prefix}{j}" for j, _, _, _ in self.p.pose) + ")"
 
-    def sample(self, body: _Body, prefixes: tuple[str, ...], k: str = "k", terminal: bool = False) -> list[str]:
+    def sample(
+        self, body: _Body, prefixes: tuple[str, ...], k: str = "k", terminal: bool = False
+    ) -> list[str]:
         """One sample's rows: each pair's columns (a loop over its table), then the coupled rows."""
         kf = ("n" if self.p.per_sample else "0") if terminal else ("k" if self.p.per_sample else "0")
         lines: list[str] = []
@@ -153,8 +155,16 @@ class _Source:
             lines += loop + indent(body(k, "c", y, dy, dya, "lim", True), 1)
         if self.p.pose:
             col = "nc + i"
-            block = self.pose_lines(prefixes) + ["for i in range(mc):"]
-            rows = body(k, col, self.coupled_value("i", kf), self.coupled_value("j", kf), self.coupled_value("k", kf), kf, False)
+            block = [*self.pose_lines(prefixes), "for i in range(mc):"]
+            rows = body(
+                k,
+                col,
+                self.coupled_value("i", kf),
+                self.coupled_value("j", kf),
+                self.coupled_value("k", kf),
+                kf,
+                False,
+            )
             block += indent(rows, 1)
             lines += block if terminal else [f"if {k} > 0:", *indent(block, 1)]
         return lines
@@ -190,7 +200,11 @@ class _Source:
                     f"iv{p}, cv{p} = _add(iv{p}, cv{p}, dt * {a1})",
                 ]
             else:
-                lines += [f"{prefix}d{p} += dt * {prefix}v{p} + h * {a1}", f"{prefix}t{p} += dt * {a0}", f"{prefix}v{p} += dt * {a1}"]
+                lines += [
+                    f"{prefix}d{p} += dt * {prefix}v{p} + h * {a1}",
+                    f"{prefix}t{p} += dt * {a0}",
+                    f"{prefix}v{p} += dt * {a1}",
+                ]
         return lines
 
     def loop(self, body: _Body, prefixes: tuple[str, ...]) -> list[str]:
@@ -202,7 +216,7 @@ class _Source:
         inner += self.sample(body, prefixes)
         inner += self.advance("i")
         if "j" in prefixes:
-            inner += self.advance("j") + ["if corr:", *indent(self.advance("k"), 1)]
+            inner += [*self.advance("j"), "if corr:", *indent(self.advance("k"), 1)]
         lines = ["for k in range(n):", *indent(inner, 1)]
         if self.p.terminal:
             lines += self.sample(body, prefixes, "n", terminal=True)
@@ -231,7 +245,7 @@ class _Source:
 
         args = "u, dt, p0, span, cols, zl, zh, lim, F, lo, hi"
         head = self.head("merit", args, ("i",), ["comp = 0.0", "smin = np.inf"])
-        return head + indent(self.loop(body, ("i",)) + ["return comp, smin"], 1)
+        return head + indent([*self.loop(body, ("i",)), "return comp, smin"], 1)
 
     def centre(self) -> list[str]:
         def body(k: str, col: str, y: str, dy: str, dya: str, bounds: str, pair_row: bool) -> list[str]:
@@ -248,10 +262,15 @@ class _Source:
 
     def sweep(self) -> list[str]:
         def body(k: str, col: str, y: str, dy: str, dya: str, bounds: str, pair_row: bool) -> list[str]:
-            rhs = [f"    w_ = (-cdu * dzh - th_) / sh - (cdu * dzl - tl) / sl"]
+            rhs = ["    w_ = (-cdu * dzh - th_) / sh - (cdu * dzl - tl) / sl"]
             if pair_row:
                 p_col = "2 * pp + q"
-                rhs += ["    if q < 2:", f"        g[{k}, {p_col}] += w_", "    else:", f"        out[{k}, cols[c, 3]] = w_"]
+                rhs += [
+                    "    if q < 2:",
+                    f"        g[{k}, {p_col}] += w_",
+                    "    else:",
+                    f"        out[{k}, cols[c, 3]] = w_",
+                ]
             else:
                 rhs += [f"    out[{k}, n_other + i] = w_"]
             return [
@@ -276,7 +295,8 @@ class _Source:
                 "        r0 = min(r0, (-sl if cdu < 0.0 else sh) / cdu)",
                 "    r1 = min(r1, _ratio(z_l, dzl), _ratio(z_h, dzh))",
                 "elif mode == 1:",
-                "    r0 += (sl + alpha * cdu) * (z_l + alpha * dzl) + (sh - alpha * cdu) * (z_h + alpha * dzh)",
+                "    r0 += (sl + alpha * cdu) * (z_l + alpha * dzl) + (sh - alpha * cdu) * "
+                "(z_h + alpha * dzh)",
                 "elif mode == 2:",
                 f"    zl[{k}, {col}] = z_l + alpha * dzl",
                 f"    zh[{k}, {col}] = z_h + alpha * dzh",
@@ -285,9 +305,16 @@ class _Source:
             ]
 
         args = "mode, du, dua, corr, smu, alpha, u, dt, p0, span, cols, zl, zh, lim, F, lo, hi, floor, g, out"
-        extra = ["r0 = np.inf", "r1 = np.inf", "if mode == 1:", "    r0 = 0.0", "    r1 = 0.0", "n_other = out.shape[1] - mc"]
+        extra = [
+            "r0 = np.inf",
+            "r1 = np.inf",
+            "if mode == 1:",
+            "    r0 = 0.0",
+            "    r1 = 0.0",
+            "n_other = out.shape[1] - mc",
+        ]
         head = self.head("sweep", args, ("i", "j", "k"), extra)
-        return head + indent(self.loop(body, ("i", "j", "k")) + ["return r0, r1"], 1)
+        return head + indent([*self.loop(body, ("i", "j", "k")), "return r0, r1"], 1)
 
     def sigma(self) -> list[str]:
         n_pose = len(self.p.pose)
@@ -297,16 +324,28 @@ class _Source:
             lines = [f"y = {y}"]
             if pair_row:
                 lines += [f"sg = zl[{k}, {col}] / (y + lim[{col}]) + zh[{k}, {col}] / (lim[{col}] - y)"]
-                return [*lines, "if q < 2:", "    d_in[r, 2 * pp + q] += sg", "else:", "    w_state[r, cols[c, 2]] += sg"]
+                return [
+                    *lines,
+                    "if q < 2:",
+                    "    d_in[r, 2 * pp + q] += sg",
+                    "else:",
+                    "    w_state[r, cols[c, 2]] += sg",
+                ]
             lines += [*self.slacks(bounds, False, col), f"sg = zl[{k}, {col}] / sl + zh[{k}, {col}] / sh"]
             for idx, (a, b) in enumerate(block):
                 (ja, _, _, sa), (jb, _, _, sb) = self.p.pose[a], self.p.pose[b]
-                lines.append(f"w_state[r, n_rows + {idx}] += {sa * sb!r} * F[{bounds}, i, {ja}] * sg * F[{bounds}, i, {jb}]")
+                lines.append(
+                    f"w_state[r, n_rows + {idx}] += {sa * sb!r} * F[{bounds}, i, {ja}] * sg"
+                    f" * F[{bounds}, i, {jb}]"
+                )
             return lines
 
         pre = []
         for p in range(self.P):
-            pre += [f"{name}{p} = kin0[{6 * p + i}]" for i, name in enumerate(("it", "iv", "id", "ct", "cv", "cd"))]
+            pre += [
+                f"{name}{p} = kin0[{6 * p + i}]"
+                for i, name in enumerate(("it", "iv", "id", "ct", "cv", "cd"))
+            ]
         pre.append(f"n_rows = w_state.shape[1] - {len(block)}")
         loop = ["for r in range(d_in.shape[0]):", "    k = k0 + r", "    if k < n:"]
         loop += indent(self.sample(body, ("i",)) + self.advance("i"), 2)
@@ -333,7 +372,9 @@ class _Source:
         loop += indent([f"x{p}{q} = u[k, {2 * p + q}]" for p in range(self.P) for q in range(2)], 1)
         loop += indent(self.advance("i"), 1)
         for p in range(self.P):
-            loop += [f"out[{6 * p + i}] = {name}{p}" for i, name in enumerate(("it", "iv", "id", "ct", "cv", "cd"))]
+            loop += [
+                f"out[{6 * p + i}] = {name}{p}" for i, name in enumerate(("it", "iv", "id", "ct", "cv", "cd"))
+            ]
         head = ["@njit(cache=True)", "def end_state(u, dt, p0, out):"]
         return head + indent(["h = 0.5 * dt * dt", *self.start_sums(("i",)), *loop], 1)
 
@@ -356,14 +397,28 @@ class _Source:
                 skip = "q != 2 and q != 4" if terminal else "k_ < cols[c, 1]"
                 if other:
                     skip += " or q < 2"
-                loop = [f"for c in range(span[{p}, 0], span[{p}, 1]):", "    q = cols[c, 0]", f"    if {skip}:", "        continue"]
+                loop = [
+                    f"for c in range(span[{p}, 0], span[{p}, 1]):",
+                    "    q = cols[c, 0]",
+                    f"    if {skip}:",
+                    "        continue",
+                ]
                 loop += [f"    x = {read('c', False)}"]
                 loop += ["    if q == 0:", f"        g{p}0 += x", "    elif q == 1:", f"        g{p}1 += x"]
-                loop += ["    elif q == 2:", f"        wt{p} += x", "    elif q == 3:", f"        wv{p} += x", "    else:", f"        wd{p} += x"]
+                loop += [
+                    "    elif q == 2:",
+                    f"        wt{p} += x",
+                    "    elif q == 3:",
+                    f"        wv{p} += x",
+                    "    else:",
+                    f"        wd{p} += x",
+                ]
                 lines += loop
             if self.p.pose:
                 block = [f"s{j} = 0.0" for j, _, _, _ in self.p.pose]
-                inner = [f"x = {read('nc + i', True)}"] + [f"s{j} += F[{kf}, i, {j}] * x" for j, _, _, _ in self.p.pose]
+                inner = [f"x = {read('nc + i', True)}"] + [
+                    f"s{j} += F[{kf}, i, {j}] * x" for j, _, _, _ in self.p.pose
+                ]
                 block += ["for i in range(mc):", *indent(inner, 1)]
                 block += [f"w{'t' if q == 2 else 'd'}{p} += {sign!r} * s{j}" for j, p, q, sign in self.p.pose]
                 lines += block if terminal else ["if k_ > 0:", *indent(block, 1)]
@@ -384,7 +439,7 @@ class _Source:
             inner += [f"out[k_, {2 * p}] += g{p}0", f"out[k_, {2 * p + 1}] += g{p}1"]
             inner += [f"lv{p} += dt * ld{p} + wv{p}", f"lt{p} += wt{p}", f"ld{p} += wd{p}"]
         args = "w, dt, span, cols, F, out" if other else "w, w_minus, minus, dt, span, cols, F, out"
-        body = pre + ["for k_ in range(n - 1, -1, -1):", *indent(inner, 1)]
+        body = [*pre, "for k_ in range(n - 1, -1, -1):", *indent(inner, 1)]
         return ["@njit(cache=True)", f"def {name}({args}):", *indent(body, 1)]
 
     def text(self) -> str:
@@ -421,7 +476,7 @@ class _Source:
             "",
             "@njit(cache=True, inline='always')",
             "def _ratio(z, dz):",
-            '    """``-z / dz`` where ``dz < 0`` (the step to ``z = 0``), else ``inf``; no branch on the sign."""',
+            '    """``-z / dz`` where ``dz < 0`` (the step to ``z = 0``), else ``inf``; no branch."""',
             "    neg = dz < 0.0",
             "    return -z / (dz if neg else -1.0) if neg else np.inf",
         ]

@@ -237,7 +237,7 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
     """
     settings = settings or Settings()
     t_start = time.perf_counter()
-    n, m = stages.n, stages.m
+    m = stages.m
     rows = Rows(stages)
     model = stage_model(stages)
     # The kernels generated for this structure: compiled once per pattern and machine (numba
@@ -252,7 +252,9 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
     z_l, z_h = rows.zeros(), rows.zeros()
     u, note, why = start(stages, rows, settings.eps, z_l)
     if u is None:
-        return _no_start(stages, why, settings.eps, time.perf_counter() - t_start - compile_time, compile_time)
+        return _no_start(
+            stages, why, settings.eps, time.perf_counter() - t_start - compile_time, compile_time
+        )
     rows.start_multipliers(u, z_l, z_h)
     eq = Equality(stages, rows) if stages.terminal else None
     newton = Newton(
@@ -400,7 +402,9 @@ class _Progress:
 
 
 _WHY = {
-    "infeasible": "the window is infeasible: the platform cannot stop within its limits (phase-one margin < 0)",
+    "infeasible": (
+        "the window is infeasible: the platform cannot stop within its limits (phase-one margin < 0)"
+    ),
     "no interior": (
         "no strictly feasible start: the window's interior is thinner than {thin:.3g} of its limits "
         "(e.g. a platform braking at exactly its limit); an interior-point method cannot start there "
@@ -417,7 +421,9 @@ def _no_start(stages: Stages, why: str, eps: float, setup_time: float, compile_t
     """The result when there is no strictly feasible start (``x = 0``, zero multipliers)."""
     rows = Rows(stages)
     zeros = rows.zeros()
-    x, z, z_box, y = stages.form_answer(np.zeros((stages.n, stages.m)), zeros, zeros, np.zeros(len(stages.pairs)) if stages.terminal else None)
+    x, z, z_box, y = stages.form_answer(
+        np.zeros((stages.n, stages.m)), zeros, zeros, np.zeros(len(stages.pairs)) if stages.terminal else None
+    )
     return Result(
         x=x,
         status="infeasible" if why == "infeasible" else "error",

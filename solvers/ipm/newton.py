@@ -91,7 +91,9 @@ class Equality:
     def border(self, factor: RiccatiFactor) -> tuple[list[FloatArray], FloatArray]:
         """``W = S^{-1} A`` (one solve per pair) and the Schur complement ``A^T W`` (pairs, pairs)."""
         W = [factor.solve(self.a[p]) for p in range(self.P)]
-        schur = np.array([[self.dt * float(np.sum(W[q][:, 2 * p + 1])) for q in range(self.P)] for p in range(self.P)])
+        schur = np.array(
+            [[self.dt * float(np.sum(W[q][:, 2 * p + 1])) for q in range(self.P)] for p in range(self.P)]
+        )
         return W, schur
 
     def bordered(
@@ -122,7 +124,13 @@ class Newton:
     cg_rtol: float = 1e-14
 
 
-def step(newton: Newton, cg_counts: list[int], g: FloatArray, compl: float, iterate: tuple[FloatArray, FloatArray, FloatArray]) -> tuple[float, bool]:
+def step(
+    newton: Newton,
+    cg_counts: list[int],
+    g: FloatArray,
+    compl: float,
+    iterate: tuple[FloatArray, FloatArray, FloatArray],
+) -> tuple[float, bool]:
     """One Mehrotra predictor-corrector step, applied to ``iterate = (u, z_l, z_h)`` in place.
 
     Returns the step length and whether it had to be cut because rounding left a recomputed
@@ -213,7 +221,7 @@ def _solve(
     iterate: tuple[FloatArray, FloatArray, FloatArray],
     x: FloatArray | None = None,
 ) -> FloatArray:
-    """``S^{-1} rhs`` by the Riccati solve (or ``x``, already solved), refined by PCG on the true ``S`` if asked."""
+    """``S^{-1} rhs`` by the Riccati solve (or ``x``, already solved), refined by PCG on the true ``S``."""
     if x is None:
         x = factor.solve(rhs)
     if newton.cg_max_iter == 0:
@@ -231,7 +239,9 @@ def _solve(
         v = v.reshape(n, m)
         out = np.empty((n, m))
         for p, op in enumerate(stages.pairs):
-            out[:, 2 * p : 2 * p + 2] = np.asarray(op.H.matvec(np.ascontiguousarray(v[:, 2 * p : 2 * p + 2]).reshape(-1))).reshape(n, 2)
+            out[:, 2 * p : 2 * p + 2] = np.asarray(
+                op.H.matvec(np.ascontiguousarray(v[:, 2 * p : 2 * p + 2]).reshape(-1))
+            ).reshape(n, 2)
         rows.adjoint_add(sig * rows.values(v, zero), None, out)
         return out.reshape(-1)
 
@@ -246,6 +256,14 @@ def _solve(
     size = n * m
     S_op = LinearOperator((size, size), matvec=S, dtype=np.float64)
     P_op = LinearOperator((size, size), matvec=precondition, dtype=np.float64)
-    refined, _info = cg(S_op, rhs.reshape(-1), x0=x.reshape(-1), rtol=newton.cg_rtol, maxiter=newton.cg_max_iter, M=P_op, callback=callback)
+    refined, _info = cg(
+        S_op,
+        rhs.reshape(-1),
+        x0=x.reshape(-1),
+        rtol=newton.cg_rtol,
+        maxiter=newton.cg_max_iter,
+        M=P_op,
+        callback=callback,
+    )
     cg_counts.append(count[0])
     return np.asarray(refined).reshape(n, m)

@@ -163,12 +163,11 @@ class StageModel:
         )
         return cls(np.asarray(Aa), np.asarray(Ba), Qy, Sy, Ry, pattern, a[2], b[2])
 
-
     @classmethod
     def of_pair(
         cls, model: tuple[FloatArray, FloatArray, FloatArray, FloatArray], w_out: FloatArray, n_states: int
     ) -> StageModel:
-        """One pair's augmented model (:func:`augmented_model`), barrier weights on its last ``n_states`` states."""
+        """One pair's augmented model (:func:`augmented_model`), weights on its last ``n_states`` states."""
         nz = model[0].shape[0]
         weights = tuple((i, i) for i in range(nz - n_states, nz))
         return cls.build([model], [np.asarray(w_out, dtype=float)], weights)
@@ -194,7 +193,9 @@ def stage_model(stages: Stages) -> StageModel:
             (_, pa, qa, _), (_, pb, qb, _) = stages.rows.pose[a], stages.rows.pose[b]
             i, j = stages.state_index(pa, qa, sizes), stages.state_index(pb, qb, sizes)
             weights.append((min(i, j), max(i, j)))
-    return StageModel.build(blocks, [2.0 * np.asarray(op.Q, dtype=float) for op in stages.pairs], tuple(weights))
+    return StageModel.build(
+        blocks, [2.0 * np.asarray(op.Q, dtype=float) for op in stages.pairs], tuple(weights)
+    )
 
 
 def _nonzeros(M: FloatArray, rel: float) -> tuple[IntArray, IntArray, FloatArray]:

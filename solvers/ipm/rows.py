@@ -19,7 +19,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from . import gen_rows
-from .gen_rows import MODE_MU, MODE_RHS
+from .gen_rows import MODE_RHS
 from .riccati import Weights
 from .structure import Stages
 
@@ -27,6 +27,8 @@ __all__ = ["Rows"]
 
 FloatArray = NDArray[np.float64]
 
+_NO_G = np.zeros((1, 2))
+_NO_OUT = np.zeros((1, 1))
 _FLOOR_FACTOR = 16.0
 """Safety factor on a row's rounding level for the lowest slack the centring aims at."""
 _KAPPA = 100.0
@@ -50,6 +52,7 @@ class Rows:
         self.dt, self.n = stages.dt, stages.n
         self.n_pair_rows = len(stages.columns)
         self.span, self.cols = stages.column_table()
+        self.table = (self.span, self.cols)
         self.n_cols = self.n_pair_rows + stages.n_coupled
         self.n_rows = stages.n_rows
         self.n_other = sum(1 for _, q in stages.columns if q >= 2) + stages.n_coupled
@@ -94,12 +97,14 @@ class Rows:
     # ------------------------------------------------------------------ at an iterate
     def merit(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> tuple[float, float]:
         """``(s^T z, min s)`` over every row at ``u``."""
-        return self.k.merit(u, self.dt, self.p0, self.span, self.cols, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        return self.k.merit(u, self.dt, self.p0, *self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
 
     def values(self, u: FloatArray, p0: FloatArray | None = None) -> FloatArray:
         """Every row's value at ``u`` (n + terminal, columns); ``p0`` zeros for a direction."""
         out = np.empty(self.shape)
-        self.k.values(np.ascontiguousarray(u), self.dt, self.p0 if p0 is None else p0, self.span, self.cols, self.F, out)
+        self.k.values(
+            np.ascontiguousarray(u), self.dt, self.p0 if p0 is None else p0, *self.table, self.F, out
+        )
         return out
 
     def slacks(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -115,8 +120,12 @@ class Rows:
         lo[:, : self.n_pair_rows] = -self.lim
         hi[:, : self.n_pair_rows] = self.lim
         if self.stages.n_coupled:
-            lo[:, self.n_pair_rows :] = np.broadcast_to(self.lo, (rows, self.stages.n_coupled)) if self.lo.shape[0] == 1 else self.lo
-            hi[:, self.n_pair_rows :] = np.broadcast_to(self.hi, (rows, self.stages.n_coupled)) if self.hi.shape[0] == 1 else self.hi
+            lo[:, self.n_pair_rows :] = (
+                np.broadcast_to(self.lo, (rows, self.stages.n_coupled)) if self.lo.shape[0] == 1 else self.lo
+            )
+            hi[:, self.n_pair_rows :] = (
+                np.broadcast_to(self.hi, (rows, self.stages.n_coupled)) if self.hi.shape[0] == 1 else self.hi
+            )
         return lo, hi
 
     def end_state(self, u: FloatArray) -> FloatArray:
@@ -177,7 +186,7 @@ class Rows:
         kin = np.empty((-(-n // step), 6 * len(self.stages.pairs)))
         self.k.kinematics_at(u, self.dt, step, self.p0, kin)
         n_w = len(self.stages.weight_columns)
-        args = (self.span, self.cols, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        args = (*self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
 
         def weights(k0: int, k1: int) -> tuple[FloatArray, FloatArray]:
             d_in = np.empty((k1 - k0, two_r.size))
@@ -194,19 +203,42 @@ class Rows:
             return None
         w = np.zeros((1, len(self.stages.weight_columns)))
         d_in = np.zeros((1, 2 * len(self.stages.pairs)))
-        args = (self.span, self.cols, z_l, z_h, self.lim, self.F, self.lo, self.hi, self.n, self._end_sums(u), d_in, w)
+        args = (
+            self.span,
+            self.cols,
+            z_l,
+            z_h,
+            self.lim,
+            self.F,
+            self.lo,
+            self.hi,
+            self.n,
+            self._end_sums(u),
+            d_in,
+            w,
+        )
         self.k.sigma(u, self.dt, *args)
         return w[0]
 
     def sweep(
-        self, mode: int, du: FloatArray, dua: FloatArray | None, smu: float, alpha: float, *state: Any
+        self,
+        mode: int,
+        du: FloatArray,
+        dua: FloatArray | None,
+        smu: float,
+        alpha: float,
+        *state: Any,
+        g: FloatArray = _NO_G,
+        out: FloatArray = _NO_OUT,
     ) -> tuple[float, float]:
         """Run the rows' sweep (``dua``: the predictor's step, for the corrector) on ``(u, z_l, z_h)``."""
         u, z_l, z_h = state
         corr = dua is not None
         other = dua if dua is not None else du
-        args = (u, self.dt, self.p0, self.span, self.cols, z_l, z_h, self.lim, self.F, self.lo, self.hi, self.floor)
-        return self.k.sweep(mode, du, other, corr, smu, alpha, *args, _NO_G, _NO_OUT)
+        data = (self.lim, self.F, self.lo, self.hi, self.floor)
+        return self.k.sweep(
+            mode, du, other, corr, smu, alpha, u, self.dt, self.p0, *self.table, z_l, z_h, *data, g, out
+        )
 
     def corrector_rhs(
         self, du_aff: FloatArray, smu: float, u: FloatArray, z_l: FloatArray, z_h: FloatArray, g: FloatArray
@@ -217,15 +249,14 @@ class Rows:
         work array of their own columns and the adjoint.
         """
         work = np.empty((self.shape[0], self.n_other))
-        args = (u, self.dt, self.p0, self.span, self.cols, z_l, z_h, self.lim, self.F, self.lo, self.hi, self.floor)
-        self.k.sweep(MODE_RHS, du_aff, du_aff, False, smu, 0.0, *args, g, work)
+        self.sweep(MODE_RHS, du_aff, None, smu, 0.0, u, z_l, z_h, g=g, out=work)
         if self.n_other:
-            self.k.adjoint_other(work, self.dt, self.span, self.cols, self.F, g)
+            self.k.adjoint_other(work, self.dt, *self.table, self.F, g)
 
     def adjoint_add(self, w: FloatArray, w_minus: FloatArray | None, out: FloatArray) -> None:
         """``out += C^T w`` (``C^T (w - w_minus)`` when given) over every row."""
         minus = w_minus is not None
-        self.k.adjoint_add(w, w_minus if minus else w, minus, self.dt, self.span, self.cols, self.F, out)
+        self.k.adjoint_add(w, w_minus if minus else w, minus, self.dt, *self.table, self.F, out)
 
     # ------------------------------------------------------------------ starts and safeguards
     def start_multipliers(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> None:
@@ -238,7 +269,7 @@ class Rows:
         """
         z_l[:] = 0.0
         z_h[:] = 0.0
-        self.k.centre(u, self.dt, self.p0, self.span, self.cols, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        self.k.centre(u, self.dt, self.p0, *self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
 
     def safeguard(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> None:
         """Keep every product ``s z`` at least ``mu / kappa`` (:data:`_KAPPA`), in place, after each step.
@@ -267,10 +298,6 @@ class Rows:
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
             np.maximum(z_l, np.where(act, lo / s_l, 0.0), out=z_l)
             np.maximum(z_h, np.where(act, lo / s_h, 0.0), out=z_h)
-
-
-_NO_G = np.zeros((1, 2))
-_NO_OUT = np.zeros((1, 1))
 
 
 @njit(cache=True)

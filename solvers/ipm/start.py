@@ -69,15 +69,15 @@ def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[Fl
     """
     n, m = stages.n, stages.m
     if not stages.window:
-        u = np.zeros((n, m))
-        if rows.merit(u, zeros, zeros)[1] > 0:
-            return u, "", ""
+        rest = np.zeros((n, m))
+        if rows.merit(rest, zeros, zeros)[1] > 0:
+            return rest, "", ""
         if stages.start is None:
             return None, "", "coupled"
-        u, scale = _scaled(rows, stages.start)
-        if u is None:
+        scaled, scale = _scaled(rows, stages.start)
+        if scaled is None:
             return None, "", "coupled"
-        return u, f"started from the given start scaled by {scale:g} (rest is outside a coupled row)", ""
+        return scaled, f"started from the given start scaled by {scale:g} (rest is outside a coupled row)", ""
     if len(stages.pairs) == 1 and not stages.n_coupled:
         u, why = pair_start(stages.pairs[0], rows, eps)
         return u, "", why
@@ -143,7 +143,7 @@ def pair_start(op: Any, rows: Rows, eps: float) -> tuple[FloatArray | None, str]
 
 
 def _margin(u: FloatArray, rows: Rows) -> float:
-    """The smallest slack of ``u`` relative to its limit over every row of one pair (terminal rows included)."""
+    """The smallest slack of ``u`` relative to its limit over every row of one pair (terminal rows too)."""
     s_l, s_h = rows.slacks(np.ascontiguousarray(u))
     act = rows.active
     rel = np.minimum(s_l, s_h) / rows.lim

@@ -156,8 +156,10 @@ class Stages:
         return cls.of_pairs((op,))
 
     @classmethod
-    def of_pairs(cls, ops: tuple[Any, ...], coupling: Any = None, names: tuple[str, ...] = (), start: Any = None) -> Stages:
-        """The structure of pairs side by side, coupled by ``coupling`` (:class:`~qpwash.workspace.CouplingRows`).
+    def of_pairs(
+        cls, ops: tuple[Any, ...], coupling: Any = None, names: tuple[str, ...] = (), start: Any = None
+    ) -> Stages:
+        """The structure of pairs side by side, coupled by ``coupling`` (a ``CouplingRows``).
 
         ``names`` are the pairs' names (for the pose the coupled rows read); ``start`` a six-DOF
         input hint split into pairs (:attr:`start`).
@@ -182,11 +184,15 @@ class Stages:
         p0 = np.ascontiguousarray(np.array([op.start for op in ops], dtype=float).reshape(len(ops), 3))
         kept = []
         for p, chan in enumerate(channels):
-            need = {KINEMATIC[q - 2] for q in chan if q >= 2} | {KINEMATIC[q - 2] for _, pp, q, _ in pose if pp == p}
+            need = {KINEMATIC[q - 2] for q in chan if q >= 2} | {
+                KINEMATIC[q - 2] for _, pp, q, _ in pose if pp == p
+            }
             if "d" in need:
                 need.add("v")
             kept.append(tuple(name for name in KINEMATIC if name in need))
-        hint = None if start is None else np.ascontiguousarray(np.concatenate(list(start), axis=1), dtype=float)
+        hint = (
+            None if start is None else np.ascontiguousarray(np.concatenate(list(start), axis=1), dtype=float)
+        )
         return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint)
 
     def state_index(self, p: int, quantity: int, sizes: list[int]) -> int:
@@ -234,7 +240,11 @@ class Stages:
         if self.n_coupled:
             zs.append(np.ascontiguousarray(z_h[:, tail:].T).reshape(-1))
             zs.append(np.ascontiguousarray(z_l[:, tail:].T).reshape(-1))
-        x = u.reshape(-1) if len(self.pairs) == 1 else np.concatenate([u[:, 2 * p : 2 * p + 2].reshape(-1) for p in range(len(self.pairs))])
+        x = (
+            u.reshape(-1)
+            if len(self.pairs) == 1
+            else np.concatenate([u[:, 2 * p : 2 * p + 2].reshape(-1) for p in range(len(self.pairs))])
+        )
         z_all = zs[0] if len(zs) == 1 else np.concatenate(zs)
         box_all = boxes[0] if len(boxes) == 1 else np.concatenate(boxes)
         return x, z_all, box_all, y
@@ -249,7 +259,11 @@ def _coupled_arrays(coupling: Any, rows: int) -> tuple[FloatArray, FloatArray, F
             np.ascontiguousarray(coupling.hi[None], dtype=float),
         )
     F, lo, hi = coupling.at(rows)
-    return (np.ascontiguousarray(F, dtype=float), np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float))
+    return (
+        np.ascontiguousarray(F, dtype=float),
+        np.ascontiguousarray(lo, dtype=float),
+        np.ascontiguousarray(hi, dtype=float),
+    )
 
 
 def split_coupled(form: Any) -> tuple[Any, list[int], list[int]]:
