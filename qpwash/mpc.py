@@ -304,6 +304,14 @@ def run_mpc(
             result = solve(qp, profile, initvals=start) if start is not None else solve(qp, profile)
         return qp, result, float(result.solve_time_s), start is not None
 
+    # Whatever the windows' solves compile (the first windows' and the last ones', without a
+    # terminal condition) is compiled or loaded before any step's clock.
+    if backend.prepare is not None:
+        for k0 in sorted({0, max(n - window, 0)}):
+            edge = _window_problem(
+                problem, k0, min(window, n - k0), np.zeros(8), np.zeros(3), settings.preview
+            )
+            backend.prepare(build_form(edge, base, dense=dense))
     # Warm-up: one window (imports, compiled kernels, caches), not timed.
     warm = _window_problem(problem, 0, min(window, n), np.zeros(8), np.zeros(3), settings.preview)
     qp_w, res_w, _, _ = solve_window(warm, None)

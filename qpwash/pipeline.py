@@ -77,6 +77,8 @@ class SolveOutcome:
     extras: dict[str, Any] = field(default_factory=dict)
     certificate: Certificate | None = None
     found: bool = False
+    compile_time_s: float = 0.0
+    """Seconds the backend's ``prepare`` took before the clock (compiling or loading its kernels)."""
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (the ``OUT.json`` of ``qpwash solve``)."""
@@ -115,6 +117,7 @@ class SolveOutcome:
             "found": self.found,
             "certificate": self.certificate.as_dict() if self.certificate else None,
             "build_time_s": self.build_time_s,
+            "compile_time_s": self.compile_time_s,
             "setup_time_s": self.setup_time_s,
             "solve_time_s": self.solve_time_s,
             "iterations": self.iterations,
@@ -253,6 +256,8 @@ def _solve_once(
                 part.toeplitz.release()
 
     assert backend.solve is not None  # installed backends always have one
+    # Whatever the backend compiles for this form is compiled (or loaded) now, before its clock.
+    compile_time = backend.prepare(qp) if backend.prepare is not None else 0.0
     try:
         result = backend.solve(qp, profile)
     except Exception as exc:  # a backend that raises is recorded, not fatal
@@ -320,4 +325,5 @@ def _solve_once(
         extras=result.extras,
         certificate=certificate,
         found=found,
+        compile_time_s=compile_time,
     )

@@ -166,6 +166,77 @@ class SixDofProblem:
         return all(p.at_rest for p in self.problems)
 
     @property
+    def terminal(self) -> bool:
+        """Whether the pairs have a terminal condition (a receding-horizon window's)."""
+        return self.problems[0].terminal
+
+    @property
+    def rows(self) -> int:
+        """Samples with rows: N+1, or N+2 with a terminal condition (the state after the last input)."""
+        return self.n + int(self.terminal)
+
+    def window(
+        self,
+        u_a: FloatArray,
+        *,
+        x0: list[FloatArray | None] | None = None,
+        p0: list[FloatArray | None] | None = None,
+        terminal: bool = False,
+        coupling: CouplingRows | None = None,
+    ) -> SixDofProblem:
+        """The same pairs, limits, weights and coupled rows over another ride, from another start.
+
+        Each pair is the window of its 2-DOF problem (:meth:`~qpwash.problem.WashoutProblem.window`)
+        from its vestibular error state ``x0[p]`` and platform state ``p0[p] = (theta, v, d)`` (in
+        the pair's own, mirrored, variables), with the terminal condition on each pair. The coupled
+        rows hold at every sample of the window and, with ``terminal``, at the state after its
+        last input: ``coupling`` gives them for those samples (rows the same at every sample are
+        reused when omitted). The window's problem is judged by :func:`certify6`.
+
+        Parameters
+        ----------
+        u_a
+            The six-DOF ride over the window (n, 6).
+        x0, p0
+            Per active pair, the start (``None``: at rest).
+        terminal
+            Whether each pair ends at rest in velocity with its angle and displacement (and the
+            coupled rows) inside their limits.
+        coupling
+            The coupled rows for the window's samples; default: this problem's if they are the
+            same at every sample.
+        """
+        u_a = np.asarray(u_a, dtype=float)
+        if u_a.ndim != 2 or u_a.shape[1] != 6:
+            raise ValueError(f"a six-DOF window's ride must have shape (n, 6), got {u_a.shape}")
+        size = len(self.pairs)
+        x0s = list(x0) if x0 is not None else [None] * size
+        p0s = list(p0) if p0 is not None else [None] * size
+        if len(x0s) != size or len(p0s) != size:
+            raise ValueError(
+                f"x0 and p0 need one entry per active pair ({size}), got {len(x0s)} and {len(p0s)}"
+            )
+        if coupling is None and self.coupling is not None:
+            if self.coupling.F.ndim == 3:
+                raise ValueError(
+                    "per-sample coupled rows must be given for the window's samples (coupling=...)"
+                )
+            coupling = self.coupling
+        rides = [u_a[:, list(PAIR_INPUTS[p])] * np.array(PAIR_SIGNS[p]) for p in self.pairs]
+        problems = tuple(
+            prob.window(np.ascontiguousarray(ride), x0=x, p0=q, terminal=terminal)
+            for prob, ride, x, q in zip(self.problems, rides, x0s, p0s, strict=True)
+        )
+        return SixDofProblem(
+            pairs=self.pairs,
+            problems=problems,
+            u_a=u_a,
+            limits=self.limits,
+            coupling=coupling,
+            workspace=None,
+        )
+
+    @property
     def hexapod(self) -> HexapodGeometry | None:
         """The hexapod whose exact legs are checked after a solve, or ``None``."""
         return None if self.workspace is None else self.workspace.hexapod
@@ -192,9 +263,13 @@ class SixDofProblem:
         )
 
     def pose(self, u: FloatArray) -> FloatArray:
-        """The platform pose (N+1, 6) of a six-DOF input, by the exact kinematics of each pair."""
+        """The platform pose (:attr:`rows`, 6) of a six-DOF input, by the exact kinematics of each pair.
+
+        A window's starts at its pairs' ``p0``; with a terminal condition its last row is the pose
+        after the last input.
+        """
         quantities = [limit_quantities(p, up) for p, up in zip(self.problems, self.split(u), strict=True)]
-        return pose_of_pairs(self.pairs, quantities, self.n)
+        return pose_of_pairs(self.pairs, quantities, self.rows)
 
     def split(self, u: FloatArray) -> list[FloatArray]:
         """The pairs' 2-DOF inputs (N+1, 2) of a six-DOF input (N+1, 6)."""
@@ -275,9 +350,9 @@ def certify6(
         Per active pair, the signed multipliers (N+1, 5) of its limit rows
         (its 2-DOF variables), or ``None`` without multipliers.
     coupling_lam
-        Signed multipliers (N+1, m) of the coupling rows (positive where the
-        upper bound is active); required when the problem has coupling rows
-        and ``lams`` is given.
+        Signed multipliers (rows, m) of the coupling rows (positive where the
+        upper bound is active; ``rows`` is :attr:`SixDofProblem.rows`); required
+        when the problem has coupling rows and ``lams`` is given.
 
     Coupling rows enter as in :mod:`qpwash.certificate`: their multipliers'
     share ``F^T lambda_c`` on the pose is added to the pairs' angle and
@@ -302,7 +377,7 @@ def certify6(
                 if pair in problem.pairs:
                     i = problem.pairs.index(pair)
                     previous = extras[i]
-                    extra = np.zeros((problem.n, 5)) if previous is None else previous
+                    extra = np.zeros((problem.rows, 5)) if previous is None else previous
                     extra[:, column] += sign * share[:, j]
                     extras[i] = extra
         terms.append(

@@ -164,12 +164,12 @@ def sequential_qp(
     best.extras["trust_active"] = trust_active
     best.extras["sqp_stop"] = stop
     if solves:
-        best.build_time_s, best.setup_time_s, best.solve_time_s = spent
+        best.build_time_s, best.setup_time_s, best.solve_time_s, best.compile_time_s = spent
     return best
 
 
 def _times(outcome: SolveOutcome) -> list[float]:
-    times = (outcome.build_time_s, outcome.setup_time_s, outcome.solve_time_s)
+    times = (outcome.build_time_s, outcome.setup_time_s, outcome.solve_time_s, outcome.compile_time_s)
     return [t if np.isfinite(t) else 0.0 for t in times]
 
 

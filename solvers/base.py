@@ -162,6 +162,13 @@ class Backend:
         Optional ``warmup()`` that loads what the first solve would load
         lazily (compiled kernels); benchmark children call it before they take
         their memory baseline and start the clock.
+    prepare
+        Optional ``prepare(form) -> seconds`` that compiles (or loads from a disk cache)
+        whatever a solve of ``form`` would compile (fftcg's kernels generated for the form's
+        structure). Every path that times a solve calls it first, outside the clock
+        (:func:`qpwash.pipeline.solve`, the runner's children, :func:`qpwash.mpc.run_mpc`, the
+        baselines' comparisons through the pipeline), and reports its seconds as
+        ``compile_time_s``.
     fft_spectra
         Whether the backend multiplies by the operator form's FFT kernels.
         ``False`` (``fftcg``: Riccati steps and state-space products) lets
@@ -180,6 +187,7 @@ class Backend:
     description: str = ""
     warmup: Callable[[], None] | None = None
     fft_spectra: bool = True
+    prepare: Callable[[Any], float] | None = None
 
 
 def solve_parts(

@@ -169,13 +169,17 @@ def standard_form(form: Any) -> StandardQP:
 
         pair_h = view.h
         assert callable(pair_h)
-        lo = np.ascontiguousarray(rows.lo.T).reshape(-1)
-        hi = np.ascontiguousarray(rows.hi.T).reshape(-1)
+        shift = rows.offset()  # a window's start: the rows' part the variables do not move
+        lo = np.ascontiguousarray((rows.lo - shift).T).reshape(-1)
+        hi = np.ascontiguousarray((rows.hi - shift).T).reshape(-1)
         return replace(view, G=RowsWithCoupling(view.G, rows), h=lambda: np.concatenate([pair_h(), hi, -lo]))
     if kind == "condensed":
         return StandardQP(P=form.H, q=form.c, G=form.G, h=form.h, lb=form.lb, ub=form.ub)
     if kind == "lifted":
-        return StandardQP(P=form.P, q=form.q, A=form.A, b=form.b, lb=form.lb, ub=form.ub)
+        G = getattr(form, "G", None)  # a window's terminal rows (and a six-DOF form's coupled rows)
+        return StandardQP(
+            P=form.P, q=form.q, G=G, h=getattr(form, "h", None), A=form.A, b=form.b, lb=form.lb, ub=form.ub
+        )
     if kind == "operator":
         return StandardQP(
             P=form.H,
@@ -229,11 +233,16 @@ def _stacked(parts: tuple[Any, ...]) -> StandardQP:
     def joined(name: str) -> Callable[[], FloatArray]:
         return lambda: np.concatenate([np.asarray(v.array(name), dtype=float) for v in views])
 
+    equalities = [v for v in views if v.A is not None]  # windows with a terminal condition: v = 0
     return StandardQP(
         P=_BlockDiagonal([v.P for v in views]),
         q=np.concatenate([v.q for v in views]),
         G=_BlockDiagonal([v.G for v in views]),
         h=joined("h"),
+        A=_BlockDiagonal([v.A for v in views]) if len(equalities) == len(views) else None,
+        b=np.concatenate([np.asarray(v.b, dtype=float) for v in views])
+        if len(equalities) == len(views)
+        else None,
         lb=joined("lb"),
         ub=joined("ub"),
     )

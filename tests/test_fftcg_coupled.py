@@ -277,3 +277,63 @@ def test_a_poisoned_newton_step_returns_a_status_and_the_last_iterate(
     assert result.status == "inaccurate"
     assert "predictor direction is not finite" in result.message
     assert np.all(np.isfinite(result.x)) and result.iterations == 3
+
+
+# ---------------------------------------------------------------- a window with coupled rows (issue 21)
+def coupled_window(terminal: bool = True, moving: bool = True) -> SixDofProblem:
+    """A 0.5 s window of the binding-legs ride from a moving platform (seeded x0, p0 inside the limits)."""
+    problem = problem_of(scenario(2.0, hexapod=BINDING, cylinder={"radius": 0.03}))
+    rng = np.random.default_rng(0)
+    p0 = [np.array([0.02, 0.05, 0.005]) * rng.uniform(-1, 1, 3) if moving else None for _ in problem.pairs]
+    x0 = [0.05 * rng.standard_normal(p.model.A.shape[0]) for p in problem.problems]
+    return problem.window(problem.u_a[20:46], x0=x0, p0=p0, terminal=terminal)
+
+
+def window_answer(window: SixDofProblem, solver: str, kind: str, accuracy: str = "high") -> tuple[Any, Any]:
+    """A backend's answer on a six-DOF window, judged by the six-DOF certificate."""
+    from qpwash.sixdof import certify6
+
+    qp = build_form(window, kind)
+    result = get_backend(solver).solve(qp, get_profile(accuracy))  # type: ignore[misc]
+    assert result.status == Status.OPTIMAL, (solver, result.native_status, result.message)
+    lam, lam_c = qp.limit_multipliers(result.y, result.z, result.z_box), qp.coupling_multipliers(result.z)
+    return result, certify6(window, qp.to_inputs(result.x), lam, lam_c)
+
+
+@pytest.mark.parametrize("terminal", [True, False])
+def test_a_six_dof_window_with_coupled_rows_from_a_moving_platform_equals_piqp(terminal: bool) -> None:
+    # The building block of the receding horizon on a hexapod: each pair a window with its start
+    # p0 (and terminal rows), the legs and the cylinder coupling them, one interior point.
+    window = coupled_window(terminal)
+    assert window.terminal == terminal and not window.at_rest and window.rows == window.n + int(terminal)
+    _, ref = window_answer(window, "piqp", "lifted")
+    assert ref.passes(1e-9), ref.failures(1e-9)
+    for solver in ("fftcg", "fftcg_stored"):
+        result, cert = window_answer(window, solver, "operator")
+        assert result.extras.get("coupled") is True
+        assert cert.passes(1e-9), (solver, cert.failures(1e-9))
+        assert abs(cert.cost - ref.cost) <= 1e-6 * ref.cost, (solver, cert.cost, ref.cost)
+    # The start and the legs both matter: from rest, or without the coupled rows, the optimum moves.
+    _, still = window_answer(coupled_window(terminal, moving=False), "fftcg", "operator")
+    free = dataclasses.replace(window, coupling=None)
+    _, loose = window_answer(free, "fftcg", "operator")
+    assert abs(still.cost - ref.cost) > 1e-3 * ref.cost and abs(loose.cost - ref.cost) > 1e-3 * ref.cost
+
+
+def test_the_coupled_rows_of_a_window_are_the_same_in_every_form() -> None:
+    window = coupled_window()
+    op, cond, lifted = (build_form(window, f) for f in ("operator", "condensed", "lifted"))
+    rng = np.random.default_rng(0)
+    u = 0.1 * rng.standard_normal(window.u_a.shape)
+    x_op, x_lifted = cond.from_inputs(u), lifted.from_inputs(u)
+    tail = 2 * window.coupling.m * window.rows
+    views = [standard_form(f) for f in (op, cond, lifted)]
+    values = [
+        (v.G @ x)[-tail:] - v.array("h")[-tail:] for v, x in zip(views, (x_op, x_op, x_lifted), strict=True)
+    ]
+    for other in values[1:]:
+        np.testing.assert_allclose(values[0], other, rtol=0, atol=1e-12)
+    # G x - h of the upper rows is F q - hi with the exact pose from the pairs' starts.
+    F, _, hi = window.coupling.at(window.rows)
+    exact = np.einsum("nij,nj->ni", F, window.pose(u)) - hi
+    np.testing.assert_allclose(values[0][: tail // 2], exact.T.reshape(-1), rtol=0, atol=1e-12)

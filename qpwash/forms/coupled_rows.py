@@ -77,7 +77,7 @@ def kinematics_adjoint(
 
 
 class CouplingOperator:
-    """``C`` (m n x n_var): the coupled rows ``F_k q(k)`` of a six-DOF operator form, in O(N).
+    """``C`` (m r x n_var): the coupled rows ``F_k q(k)`` of a six-DOF operator form, in O(N).
 
     Parameters
     ----------
@@ -88,62 +88,97 @@ class CouplingOperator:
         pair's variables interleaved ``[u_k0, u_k1]``).
     n, dt
         Samples and sample period [s].
+    terminal
+        Whether the rows hold at the state after the last input too (a window's terminal
+        condition): ``r = n + 1`` row samples, else ``r = n``.
+    starts
+        Each pair's platform state ``(theta, v, d)`` at the first sample (a window's start; rest
+        if omitted): its free motion is the pose's part the variables do not move
+        (:meth:`offset`), so ``C`` stays linear.
 
     Attributes
     ----------
     F, lo, hi
-        The rows (n, m, 6) and bounds (n, m) at every sample (``coupling.at(n)``).
+        The rows (r, m, 6) and bounds (r, m) at every row sample (``coupling.at(r)``).
     shape
-        ``(m n, 2 n len(pairs))``.
+        ``(m r, 2 n len(pairs))``.
     """
 
-    def __init__(self, coupling: Any, pairs: tuple[str, ...], n: int, dt: float) -> None:
+    def __init__(
+        self,
+        coupling: Any,
+        pairs: tuple[str, ...],
+        n: int,
+        dt: float,
+        *,
+        terminal: bool = False,
+        starts: dict[str, FloatArray] | None = None,
+    ) -> None:
         self.coupling = coupling
         self.pairs = tuple(pairs)
         self.n, self.dt, self.m = int(n), float(dt), int(coupling.m)
-        self.F, self.lo, self.hi = coupling.at(self.n)
-        self.shape = (self.m * self.n, 2 * self.n * len(self.pairs))
+        self.rows_n = self.n + int(terminal)
+        self.F, self.lo, self.hi = coupling.at(self.rows_n)
+        self.shape = (self.m * self.rows_n, 2 * self.n * len(self.pairs))
         self.dtype = np.dtype(np.float64)
+        self.starts = {pair: np.asarray(v, dtype=float) for pair, v in (starts or {}).items()}
 
     def _split(self, x: FloatArray) -> list[FloatArray]:
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.size != self.shape[1]:
             raise ValueError(f"expected {self.shape[1]} variables, got {x.size}")
-        return [part.reshape(self.n, 2) for part in np.split(x, len(self.pairs))]
+        rows = self.rows_n
+        parts = []
+        for part in np.split(x, len(self.pairs)):
+            padded = np.zeros((rows, 2))  # after the last input: the state it leaves, no input
+            padded[: self.n] = part.reshape(self.n, 2)
+            parts.append(padded)
+        return parts
 
     def pose(self, x: FloatArray) -> FloatArray:
-        """The pose (n, 6) of the variables ``x`` (zeros for the coordinates of inactive pairs)."""
+        """The pose (r, 6) that the variables ``x`` move (from rest; zeros for inactive pairs)."""
         parts = self._split(x)
         kin = {pair: kinematics(u, self.dt) for pair, u in zip(self.pairs, parts, strict=True)}
-        pose = np.zeros((self.n, 6))
+        pose = np.zeros((self.rows_n, 6))
         for j, (pair, column, sign) in enumerate(POSE_SOURCE):
             if pair in kin:
                 pose[:, j] = sign * kin[pair][0 if column == 2 else 2]
         return pose
 
+    def offset(self) -> FloatArray:
+        """``F_k q_0(k)`` (r, m): the rows' part from the pairs' starts (the free motion), zeros from rest."""
+        pose = np.zeros((self.rows_n, 6))
+        k = np.arange(self.rows_n, dtype=float)
+        for j, (pair, column, sign) in enumerate(POSE_SOURCE):
+            if pair in self.starts:
+                theta0, v0, d0 = self.starts[pair]
+                pose[:, j] = sign * (theta0 if column == 2 else d0 + k * self.dt * v0)
+        return np.einsum("nij,nj->ni", self.F, pose)
+
     def rows(self, x: FloatArray) -> FloatArray:
-        """``F_k q(k)`` (n, m) of the variables ``x``."""
+        """``F_k q(k)`` (r, m) of the variables ``x`` from rest (add :meth:`offset` for a window's start)."""
         return np.einsum("nij,nj->ni", self.F, self.pose(x))
 
     def pose_adjoint(self, share: FloatArray) -> FloatArray:
-        """The variables' weights (n_var,) of weights ``share`` (n, 6) on the pose."""
+        """The variables' weights (n_var,) of weights ``share`` (r, 6) on the pose."""
         out = []
         for pair in self.pairs:
-            w_theta = np.zeros(self.n)
-            w_d = np.zeros(self.n)
+            w_theta = np.zeros(self.rows_n)
+            w_d = np.zeros(self.rows_n)
             for j, (src, column, sign) in enumerate(POSE_SOURCE):
                 if src == pair:
                     (w_theta if column == 2 else w_d)[:] += sign * share[:, j]
-            out.append(kinematics_adjoint(w_theta, None, w_d, self.dt, self.n).reshape(-1))
+            adjoint = kinematics_adjoint(w_theta, None, w_d, self.dt, self.rows_n)
+            out.append(adjoint[: self.n].reshape(-1))
         return np.concatenate(out)
 
     def matvec(self, x: FloatArray) -> FloatArray:
-        """``C x``, entry ``i n + k`` = ``(F_k q(k))_i``."""
+        """``C x``, entry ``i r + k`` = ``(F_k q(k))_i`` (from rest)."""
         return np.ascontiguousarray(self.rows(x).T).reshape(-1)
 
     def rmatvec(self, y: FloatArray) -> FloatArray:
-        """``C^T y`` for ``y`` (m n,) in the layout of :meth:`matvec`."""
-        w = np.asarray(y, dtype=float).reshape(self.m, self.n).T
+        """``C^T y`` for ``y`` (m r,) in the layout of :meth:`matvec`."""
+        w = np.asarray(y, dtype=float).reshape(self.m, self.rows_n).T
         return self.pose_adjoint(np.einsum("nij,ni->nj", self.F, w))
 
     def __matmul__(self, x: FloatArray) -> FloatArray:

@@ -17,7 +17,8 @@ limit rows, which is what :func:`qpwash.sixdof.certify6` takes.
 Coupled workspace rows (:mod:`qpwash.workspace`: hexapod legs, the cylinder)
 are appended to ``G`` of the condensed and the lifted form, after the pairs'
 rows: ``[C; -C]`` with ``h = [hi; -lo]``, row ``i`` of sample ``k`` at
-``i (N+1) + k``, where ``C`` maps the variables onto ``F_k q(k)`` (the
+``i r + k`` (``r = N+1``, or ``N+2`` for a window with a terminal condition: its
+rows hold at the stage after the last input too), where ``C`` maps the variables onto ``F_k q(k)`` (the
 pose from the pairs' ``theta`` and ``d``: the kinematic rows ``M``, ``L`` in
 the condensed form, the state columns in the lifted form). The operator form
 takes them as :class:`~qpwash.forms.coupled_rows.CouplingOperator` (attribute
@@ -161,11 +162,14 @@ class StackedQP:
         return None if any(lam is None for lam in lams) else lams
 
     def coupling_multipliers(self, z: FloatArray | None) -> FloatArray | None:
-        """Signed multipliers (N+1, m) of the coupling rows from ``z`` (``None`` if there are none)."""
+        """Signed multipliers (rows, m) of the coupling rows from ``z`` (``None`` if there are none).
+
+        ``rows`` is N+1, or N+2 for a window with a terminal condition (the stage after the last input).
+        """
         coupling = self.problem.coupling
         if coupling is None or z is None:
             return None
-        n, m = self.n_samples, coupling.m
+        n, m = self.problem.rows, coupling.m
         tail = np.asarray(z, dtype=float)[sum(self._row_sizes("G")) :]
         if tail.size != 2 * m * n:
             raise ValueError(f"expected {2 * m * n} coupling multipliers, got {tail.size}")
@@ -196,7 +200,10 @@ def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> S
     if form == "operator" and problem.coupling is not None:
         from .coupled_rows import CouplingOperator
 
-        arrays["coupling_operator"] = CouplingOperator(problem.coupling, problem.pairs, problem.n, problem.dt)
+        starts = {pair: p.start for pair, p in zip(problem.pairs, problem.problems, strict=True)}
+        arrays["coupling_operator"] = CouplingOperator(
+            problem.coupling, problem.pairs, problem.n, problem.dt, terminal=problem.terminal, starts=starts
+        )
     if form in ("condensed", "lifted"):
         arrays["constant"] = float(sum(p.constant for p in parts))
         if problem.coupling is not None:
@@ -214,45 +221,76 @@ def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> S
     return StackedQP(form=form, parts=parts, problem=problem, dense=dense, arrays=arrays)
 
 
-def _quantity_rows(part: Any, column: int, n: int, dt: float) -> sp.csr_matrix:
-    """Sparse (n, n_var) rows giving a pair's ``theta`` (column 2) or ``d`` (column 4) from its variables."""
+def _quantity_rows(
+    part: Any, pair: Any, column: int, rows: int, dt: float
+) -> tuple[sp.csr_matrix, FloatArray]:
+    """A pair's ``theta`` (column 2) or ``d`` (column 4) at the row samples: sparse (rows, n_var) and offset.
+
+    ``rows`` is ``n`` or, with a terminal condition, ``n + 1`` (the state after the last input).
+    The lifted form's stage states start at the pair's ``p0`` (offset 0); the condensed form's
+    rows are the kinematic sums from rest, and ``p0``'s free motion (of the pair's problem
+    ``pair``) is the offset.
+    """
+    n = part.n_samples
     if part.form == "lifted":
         from .lifted import STAGE_SIZE
 
         offset = {2: 8, 4: 10}[column]
         cols = np.arange(n) * STAGE_SIZE + offset
-        return sp.csr_matrix((np.ones(n), (np.arange(n), cols)), shape=(n, part.n_var))
+        Q = sp.lil_matrix((rows, part.n_var))
+        Q[np.arange(n), cols] = 1.0
+        if rows > n:  # after the last input: the last stage's states and inputs
+            last = (n - 1) * STAGE_SIZE
+            if column == 2:
+                Q[n, last + 8], Q[n, last + 11] = 1.0, dt
+            else:
+                Q[n, last + 10], Q[n, last + 9], Q[n, last + 12] = 1.0, dt, 0.5 * dt * dt
+        return sp.csr_matrix(Q), np.zeros(rows)
     from .condensed import kinematic_L, kinematic_M
 
     if column == 2:
-        return sp.kron(kinematic_M(n, dt), sp.csr_matrix([[1.0, 0.0]]), format="csr")
-    return sp.kron(kinematic_L(n, dt), sp.csr_matrix([[0.0, 1.0]]), format="csr")
+        Q = sp.kron(kinematic_M(rows, dt)[:, :n], sp.csr_matrix([[1.0, 0.0]]), format="csr")
+    else:
+        Q = sp.kron(kinematic_L(rows, dt)[:, :n], sp.csr_matrix([[0.0, 1.0]]), format="csr")
+    if pair.p0 is None:
+        return Q, np.zeros(rows)
+    return Q, np.ascontiguousarray(pair.platform_offsets()[:rows, 0 if column == 2 else 2])
 
 
 def coupling_matrix(
     problem: SixDofProblem, parts: tuple[Any, ...]
 ) -> tuple[sp.csr_matrix, FloatArray, FloatArray]:
-    """``C`` (m n, n_var) with ``(C x)[i n + k] = (F_k q(k))_i``, and the bounds ``lo``, ``hi`` (m n,)."""
+    """``C`` (m r, n_var) with ``(C x + c_0)[i r + k] = (F_k q(k))_i``, and the bounds less ``c_0``.
+
+    ``r = n + terminal`` row samples; ``c_0`` is the pose's part that the variables do not
+    move (a window's start in the condensed form; 0 in the lifted form, whose states start there).
+    """
     coupling = problem.coupling
     assert coupling is not None
-    n = problem.n
-    F, lo, hi = coupling.at(n)
+    rows = problem.rows
+    F, lo, hi = coupling.at(rows)
     offsets = np.concatenate([[0], np.cumsum([p.n_var for p in parts])])
     total = int(offsets[-1])
-    blocks = []
+    blocks, shift = [], np.zeros((rows, coupling.m))
     for i in range(coupling.m):
-        row = sp.csr_matrix((n, total))
+        row = sp.csr_matrix((rows, total))
         for j, (pair, column, sign) in enumerate(POSE_SOURCE):
             weights = F[:, i, j]
             if pair not in problem.pairs or not np.any(weights):
                 continue
             p = problem.pairs.index(pair)
-            Q = _quantity_rows(parts[p], column, n, problem.dt)
+            Q, q0 = _quantity_rows(parts[p], problem.problems[p], column, rows, problem.dt)
             placed = sp.hstack(
-                [sp.csr_matrix((n, int(offsets[p]))), Q, sp.csr_matrix((n, total - int(offsets[p + 1])))],
+                [
+                    sp.csr_matrix((rows, int(offsets[p]))),
+                    Q,
+                    sp.csr_matrix((rows, total - int(offsets[p + 1]))),
+                ],
                 format="csr",
             )
             row = row + sp.diags(sign * weights) @ placed
+            shift[:, i] += sign * weights * q0
         blocks.append(row)
     C = sp.vstack(blocks, format="csr")
-    return C, np.ascontiguousarray(lo.T).reshape(-1), np.ascontiguousarray(hi.T).reshape(-1)
+    flat = np.ascontiguousarray(shift.T).reshape(-1)
+    return C, np.ascontiguousarray(lo.T).reshape(-1) - flat, np.ascontiguousarray(hi.T).reshape(-1) - flat

@@ -76,6 +76,7 @@ def solve_row(job: SolveJob) -> dict[str, Any]:
         "duality_gap",
         "iterations",
         "build_time_s",
+        "compile_time_s",
         "setup_time_s",
         "solve_time_s",
         "n_var",

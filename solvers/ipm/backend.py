@@ -125,19 +125,21 @@ def _solve_coupled(form: Any, profile: AccuracyProfile, segment: int | None) -> 
     if not apart:
         return out
     n = form.n_samples
-    xs, zs, boxes = {}, {}, {}
+    rows = 6 * n + (4 if form.problem.terminal else 0)  # each pair's rows (a window's terminal rows too)
+    xs, zs, boxes, ys = {}, {}, {}, {}
     for j, i in enumerate(joint):
         xs[i] = result.x[2 * n * j : 2 * n * (j + 1)]
-        zs[i] = result.z[6 * n * j : 6 * n * (j + 1)]
+        zs[i] = result.z[rows * j : rows * (j + 1)]
         boxes[i] = result.z_box[2 * n * j : 2 * n * (j + 1)]
-    tail = result.z[6 * n * len(joint) :]
+        ys[i] = None if result.y is None else result.y[j : j + 1]
+    tail = result.z[rows * len(joint) :]
     worst = out
     for i in apart:
         left = profile.time_limit_s - (time.perf_counter() - start)
         part = _solve(form.parts[i], profile.with_time_limit(max(left, 1e-3)), segment)
         if part.x is None or part.z is None or part.z_box is None:
             return part
-        xs[i], zs[i], boxes[i] = part.x, part.z, part.z_box
+        xs[i], zs[i], boxes[i], ys[i] = part.x, part.z, part.z_box, part.y
         out.iterations = (out.iterations or 0) + (part.iterations or 0)
         out.setup_time_s += part.setup_time_s
         out.solve_time_s += part.solve_time_s
@@ -152,6 +154,8 @@ def _solve_coupled(form: Any, profile: AccuracyProfile, segment: int | None) -> 
     out.x = np.concatenate([xs[i] for i in order])
     out.z = np.concatenate([*(zs[i] for i in order), tail])
     out.z_box = np.concatenate([boxes[i] for i in order])
+    y_parts = [ys[i] for i in order]
+    out.y = None if any(y is None for y in y_parts) else np.concatenate([np.asarray(y) for y in y_parts])
     out.status, out.native_status = worst.status, worst.native_status
     out.extras["apart_pairs"] = [form.problem.pairs[i] for i in apart]
     return out
@@ -213,6 +217,7 @@ def backends() -> list[Backend]:
             description=description,
             warmup=warmup,
             fft_spectra=False,
+            prepare=prepare,
         )
         for name, segment, description in variants
     ]

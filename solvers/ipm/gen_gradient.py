@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from .codegen import compiled, indent
 
-__all__ = ["gradient", "prepare", "source"]
+__all__ = ["gradient", "pattern", "prepare", "source"]
 
 FloatArray = NDArray[np.float64]
 
@@ -71,6 +71,11 @@ def prepare(op: Any) -> None:
 def _model(op: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in op.state_space)
     return A, B, C, D
+
+
+def pattern(op: Any) -> tuple[tuple[tuple[bool, ...], ...], ...]:
+    """The nonzero masks of ``op``'s model ``(A, B, C, D)``: what the gradient is generated for."""
+    return tuple(tuple(map(tuple, M != 0.0)) for M in _model(op))
 
 
 def _kernel(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray) -> Callable[..., None]:

@@ -85,6 +85,7 @@ from .newton import Breakdown, Equality, Newton, step
 from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
 from .rows import Rows
+from .rows import prepare as rows_prepare
 from .start import THIN, start
 from .structure import Stages
 
@@ -189,16 +190,27 @@ class Result:
     y: FloatArray | None = None
 
 
+_PREPARED: set[Any] = set()
+"""The structures whose kernels this process has called (compiled or loaded) already."""
+
+
 def prepare(stages: Stages, model: StageModel | None = None) -> float:
     """Compile (or load from numba's disk cache) every kernel a solve of ``stages`` runs; the seconds taken.
 
-    A new structure compiles once per machine; a loaded one takes milliseconds.
+    A new structure compiles once per machine; a loaded one takes milliseconds, and one already
+    prepared in this process nothing.
     """
     t0 = time.perf_counter()
+    model = stage_model(stages) if model is None else model
+    key = (stages.rows, model.pattern, *(gen_gradient.pattern(op) for op in stages.pairs))
+    if key in _PREPARED:
+        return 0.0
     _touch_rows(stages)
-    prepare_riccati(stage_model(stages) if model is None else model)
+    prepare_riccati(model)
     for op in stages.pairs:
         gen_gradient.prepare(op)
+    rows_prepare()
+    _PREPARED.add(key)
     return time.perf_counter() - t0
 
 

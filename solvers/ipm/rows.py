@@ -23,7 +23,7 @@ from .gen_rows import MODE_RHS
 from .riccati import Weights
 from .structure import Stages
 
-__all__ = ["Rows"]
+__all__ = ["Rows", "prepare"]
 
 FloatArray = NDArray[np.float64]
 
@@ -298,6 +298,13 @@ class Rows:
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
             np.maximum(z_l, np.where(act, lo / s_l, 0.0), out=z_l)
             np.maximum(z_h, np.where(act, lo / s_h, 0.0), out=z_h)
+
+
+def prepare() -> None:
+    """Compile (or load) the column reductions of :meth:`Rows.set_floor` and :meth:`Rows.floor_gap`."""
+    x = np.zeros((1, 2))
+    _column_abs_max(x, 1.0, np.empty(2))
+    _column_sums(x, x, np.empty(2))
 
 
 @njit(cache=True)
