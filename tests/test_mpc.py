@@ -217,9 +217,12 @@ def test_six_dof_mpc_runs_each_pair_and_never_beats_the_offline_optimum(solver: 
     result = run_mpc6(problem, solver, form, "high", settings)
     summary = result.summary()
     assert result.offline_status == "optimal"
-    # fftcg fell back on 4 of these roll-sway windows (thin windows: a plan braking at exactly the
-    # acceleration limit next to the travel limit) before its windows were widened by eps/10
-    assert result.fallbacks == 0
+    # A few roll-sway windows have no interior wider than eps / 10 (a plan braking at exactly the
+    # acceleration limit next to the travel limit): fftcg refuses them (status error, no limit is
+    # widened) and the loop applies the previous plan there; PIQP solves them.
+    refused = [s for s in result.statuses if s != "optimal"]
+    assert result.fallbacks == len(refused) and set(refused) <= {"error"}
+    assert result.fallbacks == (0 if solver == "piqp" else 5)
     assert result.trajectory.max_violation_rel <= 1e-9
     # The closed loop is feasible for the whole ride, so it costs at least the offline optimum.
     assert summary["J_ratio"] >= 1 - 1e-6

@@ -1,0 +1,130 @@
+"""The speed targets of issue 21, side by side: the revision before ``solvers/ipm`` and this checkout.
+
+    python experiments/ipm/speed.py BASE_REV OUT_DIR [MEASURE ...]
+
+Exports ``BASE_REV`` like ``experiments/ipm/ab.py`` and runs each measurement in a
+fresh process per tree (``qpwash`` and ``qpwash.solvers`` from that tree), the
+trees alternating, ``REPEATS`` times each; writes ``OUT_DIR/speed.json`` (every
+run) and ``OUT_DIR/speed.md`` (medians and ratios). Measurements (default: all):
+
+* ``factor``: the coupled Riccati factor per sample at N = 1e5
+  (``experiments/ipm/factor_probe.py``; target: new >= 5x faster);
+* ``hexapod-1e5``: one hexapod QP at N = 1e5, ``fftcg``, mid (the scenario of the
+  committed ``results/hexapod/fftcg``: ``experiments/scenarios/hexapod-random6-qp.toml``;
+  target: >= 4x faster);
+* ``hexapod-1e4``: the same at N = 1e4 and the box six-DOF QP of the same ride (its
+  hexapod and cylinder left out), ``fftcg``; target: hexapod / box <= 2.5 (new);
+* ``2dof-1e5``: ``experiments/fftcg_large.py``'s random ride at N = 1e5 with ``fftcg``
+  and ``fftcg_stored`` (target: not slower than 5 %).
+
+Times are medians of ``REPEATS`` (3) runs; the CPU time of the solve is given beside the
+wall clock (on the shared 2-core machine the wall clock includes waiting for a core).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+REPEATS = 3
+HEXAPOD = ROOT / "experiments" / "scenarios" / "hexapod-random6-qp.toml"
+ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MALLOC_MMAP_THRESHOLD_": "131072"}
+
+
+def _load(name: str, path: Path) -> Any:
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def run(tree: Path, script: Path, *args: str) -> dict[str, Any]:
+    """``script args OUT`` with ``tree``'s code in a fresh process; the JSON it writes."""
+    boot = _load("fftcg_ab", ROOT / "experiments" / "fftcg_ab.py").BOOT
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out.json"
+        env = {**os.environ, **ENV}
+        env.pop("PYTHONPATH", None)
+        cmd = [sys.executable, "-c", boot, str(tree), str(script), *args, str(out)]
+        subprocess.run(cmd, check=True, env=env, cwd=tmp, stdout=subprocess.DEVNULL)
+        result: dict[str, Any] = json.loads(out.read_text())
+    return result
+
+
+MEASURES: dict[str, list[tuple[str, Path, tuple[str, ...]]]] = {
+    "factor": [("factor", HERE / "factor_probe.py", ("100000",))],
+    "hexapod-1e5": [("hexapod N=1e5", HERE / "speed_probe.py", (str(HEXAPOD), "100000", "fftcg"))],
+    "hexapod-1e4": [
+        ("hexapod N=1e4", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg")),
+        ("box N=1e4", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg", "--box")),
+    ],
+    "2dof-1e5": [
+        ("2-DOF fftcg N=1e5", ROOT / "experiments" / "fftcg_large.py", ("100000",)),
+        ("2-DOF fftcg_stored N=1e5", ROOT / "experiments" / "fftcg_large.py", ("100000", "fftcg_stored")),
+    ],
+}
+
+
+def _large(tree: Path, args: tuple[str, ...]) -> dict[str, Any]:
+    """``fftcg_large.py N OUT [SOLVER]`` (its output path is its second argument)."""
+    boot = _load("fftcg_ab", ROOT / "experiments" / "fftcg_ab.py").BOOT
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run.json"
+        env = {**os.environ, **ENV}
+        env.pop("PYTHONPATH", None)
+        script = ROOT / "experiments" / "fftcg_large.py"
+        cmd = [sys.executable, "-c", boot, str(tree), str(script), args[0], str(out), *args[1:]]
+        subprocess.run(cmd, check=True, env=env, cwd=tmp, stdout=subprocess.DEVNULL)
+        result: dict[str, Any] = json.loads(out.read_text())
+    return result
+
+
+def main(base: str, out: Path, measures: tuple[str, ...]) -> int:
+    ab = _load("ab", HERE / "ab.py")
+    trees = {"old": ab.export(base, out / "trees" / base), "new": ROOT}
+    path = out / "speed.json"
+    runs: dict[str, Any] = json.loads(path.read_text()) if path.is_file() else {}
+    for measure in measures:
+        for label, script, args in MEASURES[measure]:
+            runs[label] = {"old": [], "new": []}
+            for rep in range(REPEATS):
+                for side, tree in trees.items():
+                    result = (
+                        _large(tree, args) if script.name == "fftcg_large.py" else run(tree, script, *args)
+                    )
+                    runs[label][side].append(result)
+                    print(label, side, rep, json.dumps(result)[:300], flush=True)
+            out.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(runs, indent=1, default=str) + "\n")
+    lines = [f"# Speed of issue 21: {base} (old) against this checkout (new), medians of {REPEATS}", ""]
+    lines += ["| measure | figure | old | new | old / new |", "|---|---|---:|---:|---:|"]
+    for label, sides in runs.items():
+        figures = (
+            "factor_wall_us_per_sample_median",
+            "factor_cpu_us_per_sample_min",
+            "solve_time_s",
+            "cpu_s",
+        )
+        keys = [k for k in figures if k in sides["old"][0]]
+        for key in keys:
+            a = statistics.median(r[key] for r in sides["old"])
+            b = statistics.median(r[key] for r in sides["new"])
+            lines.append(f"| {label} | {key} | {a:.4g} | {b:.4g} | {a / b:.3g} |")
+    (out / "speed.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    a = sys.argv[1:]
+    sys.exit(main(a[0], Path(a[1]), tuple(a[2:]) or tuple(MEASURES)))
