@@ -2,7 +2,7 @@
 
     python experiments/ipm/ab.py BASE_REV OUT_DIR [SUITE ...]
 
-Exports ``BASE_REV`` (``git archive``) to ``OUT_DIR/trees/BASE_REV`` once, then runs
+Exports ``BASE_REV`` (``git archive``) to ``TMPDIR/qpwash-ab-trees/BASE_REV`` once, then runs
 ``experiments/ipm/ab_probe.py`` for every suite (default: ``robustness-0
 robustness-1 sixdof hexapod mpc``) in a fresh process per tree, with ``qpwash``
 and ``qpwash.solvers`` imported from that tree (as ``experiments/fftcg_ab.py``
@@ -33,6 +33,8 @@ ROOT = HERE.parents[1]
 PROBE = HERE / "ab_probe.py"
 SUITES = ("robustness-0", "robustness-1", "sixdof", "hexapod", "mpc")
 REL = 1e-10
+TREES = Path(tempfile.gettempdir()) / "qpwash-ab-trees"
+"""Where the base revisions are exported (outside the checkout)."""
 ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MALLOC_MMAP_THRESHOLD_": "131072"}
 
 
@@ -78,7 +80,7 @@ def agree(old: dict[str, Any], new: dict[str, Any]) -> tuple[float, bool]:
 
 def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
     out.mkdir(parents=True, exist_ok=True)
-    trees = {"old": export(base, out / "trees" / base), "new": ROOT}
+    trees = {"old": export(base, TREES / base), "new": ROOT}
     revisions = {"old": base, "new": _fftcg_ab().revision(ROOT)}
     rows, steps = [], []
     for suite in suites:

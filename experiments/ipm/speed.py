@@ -91,7 +91,7 @@ def _large(tree: Path, args: tuple[str, ...]) -> dict[str, Any]:
 
 def main(base: str, out: Path, measures: tuple[str, ...]) -> int:
     ab = _load("ab", HERE / "ab.py")
-    trees = {"old": ab.export(base, out / "trees" / base), "new": ROOT}
+    trees = {"old": ab.export(base, ab.TREES / base), "new": ROOT}
     path = out / "speed.json"
     runs: dict[str, Any] = json.loads(path.read_text()) if path.is_file() else {}
     for measure in measures:
