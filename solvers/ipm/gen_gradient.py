@@ -60,12 +60,16 @@ def gradient(op: Any, u: FloatArray, out: FloatArray, col: int = 0) -> FloatArra
 
 
 def prepare(op: Any) -> None:
-    """Compile (or load) the gradient of ``op``'s model pattern now: one sample of dummy data."""
+    """Compile (or load) the gradient of ``op``'s model pattern now: its first sample.
+
+    The arguments are those :func:`gradient` passes (the ride's array as the form holds it: a
+    read-only ride is another compiled signature than a writable one).
+    """
     A, B, C, D = _model(op)
-    one = np.zeros((1, 2))
-    _kernel(A, B, C, D)(
-        A, B, C, D, np.ones(2), np.ones(2), one, one.copy(), np.zeros(A.shape[0]), one.copy(), 0
-    )
+    ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(op.n_samples, 2))[:1]
+    s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
+    q, r = np.asarray(op.Q, dtype=float), np.asarray(op.R, dtype=float)
+    _kernel(A, B, C, D)(A, B, C, D, q, r, np.zeros((1, 2)), ua, s0, np.empty((1, 2)), 0)
 
 
 def _model(op: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
