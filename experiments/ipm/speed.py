@@ -9,11 +9,12 @@ run) and ``OUT_DIR/speed.md`` (medians and ratios). Measurements (default: all):
 
 * ``factor``: the coupled Riccati factor per sample at N = 1e5
   (``experiments/ipm/factor_probe.py``; target: new >= 5x faster);
-* ``hexapod-1e5``: one hexapod QP at N = 1e5, ``fftcg``, mid (the scenario of the
-  committed ``results/hexapod/fftcg``: ``experiments/scenarios/hexapod-random6-qp.toml``;
-  target: >= 4x faster);
+* ``hexapod-1e5``: one hexapod QP at N = 1e5, mid (the scenario of the committed
+  ``results/hexapod/fftcg``: ``experiments/scenarios/hexapod-random6-qp.toml``), ``fftcg``
+  and ``fftcg_stored`` (before ``solvers/ipm`` both stored the coupled gains); target:
+  >= 4x faster;
 * ``hexapod-1e4``: the same at N = 1e4 and the box six-DOF QP of the same ride (its
-  hexapod and cylinder left out), ``fftcg``; target: hexapod / box <= 2.5 (new);
+  hexapod and cylinder left out), both variants; target: hexapod / box <= 2.5 (new);
 * ``2dof-1e5``: ``experiments/fftcg_large.py``'s random ride at N = 1e5 with ``fftcg``
   and ``fftcg_stored`` (target: not slower than 5 %).
 
@@ -63,10 +64,15 @@ def run(tree: Path, script: Path, *args: str) -> dict[str, Any]:
 
 MEASURES: dict[str, list[tuple[str, Path, tuple[str, ...]]]] = {
     "factor": [("factor", HERE / "factor_probe.py", ("100000",))],
-    "hexapod-1e5": [("hexapod N=1e5", HERE / "speed_probe.py", (str(HEXAPOD), "100000", "fftcg"))],
+    "hexapod-1e5": [
+        ("hexapod N=1e5 fftcg", HERE / "speed_probe.py", (str(HEXAPOD), "100000", "fftcg")),
+        ("hexapod N=1e5 fftcg_stored", HERE / "speed_probe.py", (str(HEXAPOD), "100000", "fftcg_stored")),
+    ],
     "hexapod-1e4": [
-        ("hexapod N=1e4", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg")),
-        ("box N=1e4", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg", "--box")),
+        ("hexapod N=1e4 fftcg", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg")),
+        ("box N=1e4 fftcg", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg", "--box")),
+        ("hexapod N=1e4 fftcg_stored", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg_stored")),
+        ("box N=1e4 fftcg_stored", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg_stored", "--box")),
     ],
     "2dof-1e5": [
         ("2-DOF fftcg N=1e5", ROOT / "experiments" / "fftcg_large.py", ("100000",)),
