@@ -488,6 +488,16 @@ def _receding_horizon(
             result = solve(qp, profile, initvals=start) if start is not None else solve(qp, profile)
         return qp, result, start is not None
 
+    # Whatever the windows' solves compile (the first windows' and the last ones', without a
+    # terminal condition) is compiled or loaded before any step's clock.
+    compile_s = 0.0
+    if backend.prepare is not None:
+        for plant in plants:
+            for k0 in sorted({0, max(n - window, 0)}):
+                edge = _window_problem(
+                    plant.window_problem, k0, min(window, n - k0), plant.x_e, plant.p, settings.preview
+                )
+                compile_s += backend.prepare(build_form(edge, base, dense=dense))
     # Warm-up: one window per pair (imports, compiled kernels, caches, sessions), not timed.
     for i, plant in enumerate(plants):
         warm = _window_problem(plant.window_problem, 0, min(window, n), plant.x_e, plant.p, settings.preview)
@@ -569,6 +579,7 @@ def _receding_horizon(
         emitted_excess_rel=worst_emitted,
         extras={
             "certified_steps": certified,
+            "compile_time_s": compile_s,
             "max_window_excess_rel": worst_window,
             "fallbacks_by_pair": fallbacks,
             "fallback_reasons": reasons,

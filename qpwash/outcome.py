@@ -39,6 +39,8 @@ class SolveOutcome:
     extras: dict[str, Any] = field(default_factory=dict)
     certificate: Certificate | None = None
     found: bool = False
+    compile_time_s: float = 0.0
+    """Seconds the backend's ``prepare`` took before the clock (compiling or loading its kernels)."""
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (the ``OUT.json`` of ``qpwash solve``)."""
@@ -77,6 +79,7 @@ class SolveOutcome:
             "found": self.found,
             "certificate": self.certificate.as_dict() if self.certificate else None,
             "build_time_s": self.build_time_s,
+            "compile_time_s": self.compile_time_s,
             "setup_time_s": self.setup_time_s,
             "solve_time_s": self.solve_time_s,
             "iterations": self.iterations,

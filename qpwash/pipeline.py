@@ -181,6 +181,8 @@ def _solve_once(
                 part.toeplitz.release()
 
     assert backend.solve is not None  # installed backends always have one
+    # Whatever the backend compiles for this form is compiled (or loaded) now, before its clock.
+    compile_time = backend.prepare(qp) if backend.prepare is not None else 0.0
     try:
         result = backend.solve(qp, profile)
     except Exception as exc:  # a backend that raises is recorded, not fatal
@@ -248,4 +250,5 @@ def _solve_once(
         extras=result.extras,
         certificate=certificate,
         found=found,
+        compile_time_s=compile_time,
     )

@@ -9,9 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 from qpwash.solvers import Status, get_backend, get_profile
-from qpwash.solvers.fftcg_coupled import CoupledSettings, _Rows, fftcg_coupled, joint_model
+from qpwash.solvers.ipm import loop
+from qpwash.solvers.ipm.loop import Settings, stages_of
+from qpwash.solvers.ipm.riccati import RiccatiFactor, stage_model
+from qpwash.solvers.ipm.rows import Rows
+from qpwash.solvers.ipm.structure import split_coupled
 from qpwash.solvers.quality import residuals, standard_form
-from qpwash.solvers.riccati_coupled import CoupledRiccati
 
 from qpwash.forms import build_form
 from qpwash.forms.stacked import coupling_matrix
@@ -103,13 +106,25 @@ def test_the_coupled_riccati_solve_is_exact(which: str) -> None:
         "per sample": lambda: relinearised(problem_of(scenario(0.6, hexapod=BINDING))),
     }[which]()
     op = build_form(problem, "operator")
-    rows = _Rows(list(op.parts), problem.coupling, problem.pairs, problem.n, problem.dt)
-    model = joint_model(list(op.parts), rows.pose_source)
+    stages = stages_of(op)
+    rows = Rows(stages)
+    model = stage_model(stages)
     rng = np.random.default_rng(1)
-    sig = np.where(rows.active, rng.uniform(0.0, 1e4, rows.lo.shape), 0.0)
-    factor = CoupledRiccati(model, *rows.split_weights(sig))
+    sig = np.where(rows.active, rng.uniform(0.0, 1e4, rows.active.shape), 0.0)
+    # Multipliers whose barrier weights z_l/s_l + z_h/s_h are sig at the rest start u = 0.
+    u0 = np.zeros((problem.n, stages.m))
+    s_l, s_h = rows.slacks(u0)
+    z_l, z_h = 0.5 * sig * s_l, 0.5 * sig * s_h
+    two_r = np.concatenate([2.0 * np.asarray(p.R) for p in op.parts])
+    factor = RiccatiFactor.from_weights(
+        model,
+        problem.n,
+        rows.barrier_weights(u0, z_l, z_h, two_r, None),
+        terminal=rows.terminal_weights(u0, z_l, z_h),
+    )
     r = rng.standard_normal((problem.n, 2 * len(op.parts)))
     x = factor.solve(r)
+    zero = np.zeros_like(stages.p0)
 
     def S(v: np.ndarray) -> np.ndarray:  # H v + C' Sigma C v, by the forms' operators
         out = np.column_stack(
@@ -118,7 +133,8 @@ def test_the_coupled_riccati_solve_is_exact(which: str) -> None:
                 for i, p in enumerate(op.parts)
             ]
         )
-        return out + rows.adjoint(sig * rows.values(v))
+        rows.adjoint_add(sig * rows.values(v, zero), None, out)
+        return out
 
     assert np.max(np.abs(S(x) - r)) <= 1e-9 * np.max(np.abs(r))
 
@@ -249,23 +265,84 @@ def test_no_strictly_feasible_start_is_an_error_status() -> None:
     assert "no strictly feasible start" in outcome.message
 
 
-def test_a_poisoned_newton_step_returns_a_status_and_the_best_iterate(
+def test_a_poisoned_newton_step_returns_a_status_and_the_last_iterate(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     problem = problem_of(scenario(0.4, hexapod=BINDING))
     form = build_form(problem, "operator")
     calls = [0]
-    real = CoupledRiccati.solve
+    real = RiccatiFactor.first_solution
 
-    def poisoned(self: CoupledRiccati, r: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    def poisoned(self: RiccatiFactor) -> np.ndarray:
         calls[0] += 1
-        out = real(self, r, out)
-        if calls[0] > 6:  # the fourth iteration's predictor
+        out = real(self)
+        if calls[0] > 3:  # the fourth iteration's predictor
             out[3, 0] = np.nan
         return out
 
-    monkeypatch.setattr(CoupledRiccati, "solve", poisoned)
-    result = fftcg_coupled(form, CoupledSettings(eps=1e-9))
+    monkeypatch.setattr(RiccatiFactor, "first_solution", poisoned)
+    joint, _, _ = split_coupled(form)
+    result = loop.solve(stages_of(joint), Settings(eps=1e-9))
     assert result.status == "inaccurate"
     assert "predictor direction is not finite" in result.message
     assert np.all(np.isfinite(result.x)) and result.iterations == 3
+
+
+# ---------------------------------------------------------------- a window with coupled rows (issue 21)
+def coupled_window(terminal: bool = True, moving: bool = True) -> SixDofProblem:
+    """A 0.5 s window of the binding-legs ride from a moving platform (seeded x0, p0 inside the limits)."""
+    problem = problem_of(scenario(2.0, hexapod=BINDING, cylinder={"radius": 0.03}))
+    rng = np.random.default_rng(0)
+    p0 = [np.array([0.02, 0.05, 0.005]) * rng.uniform(-1, 1, 3) if moving else None for _ in problem.pairs]
+    x0 = [0.05 * rng.standard_normal(p.model.A.shape[0]) for p in problem.problems]
+    return problem.window(problem.u_a[20:46], x0=x0, p0=p0, terminal=terminal)
+
+
+def window_answer(window: SixDofProblem, solver: str, kind: str, accuracy: str = "high") -> tuple[Any, Any]:
+    """A backend's answer on a six-DOF window, judged by the six-DOF certificate."""
+    from qpwash.sixdof import certify6
+
+    qp = build_form(window, kind)
+    result = get_backend(solver).solve(qp, get_profile(accuracy))  # type: ignore[misc]
+    assert result.status == Status.OPTIMAL, (solver, result.native_status, result.message)
+    lam, lam_c = qp.limit_multipliers(result.y, result.z, result.z_box), qp.coupling_multipliers(result.z)
+    return result, certify6(window, qp.to_inputs(result.x), lam, lam_c)
+
+
+@pytest.mark.parametrize("terminal", [True, False])
+def test_a_six_dof_window_with_coupled_rows_from_a_moving_platform_equals_piqp(terminal: bool) -> None:
+    # The building block of the receding horizon on a hexapod: each pair a window with its start
+    # p0 (and terminal rows), the legs and the cylinder coupling them, one interior point.
+    window = coupled_window(terminal)
+    assert window.terminal == terminal and not window.at_rest and window.rows == window.n + int(terminal)
+    _, ref = window_answer(window, "piqp", "lifted")
+    assert ref.passes(1e-9), ref.failures(1e-9)
+    for solver in ("fftcg", "fftcg_stored"):
+        result, cert = window_answer(window, solver, "operator")
+        assert result.extras.get("coupled") is True
+        assert cert.passes(1e-9), (solver, cert.failures(1e-9))
+        assert abs(cert.cost - ref.cost) <= 1e-6 * ref.cost, (solver, cert.cost, ref.cost)
+    # The start and the legs both matter: from rest, or without the coupled rows, the optimum moves.
+    _, still = window_answer(coupled_window(terminal, moving=False), "fftcg", "operator")
+    free = dataclasses.replace(window, coupling=None)
+    _, loose = window_answer(free, "fftcg", "operator")
+    assert abs(still.cost - ref.cost) > 1e-3 * ref.cost and abs(loose.cost - ref.cost) > 1e-3 * ref.cost
+
+
+def test_the_coupled_rows_of_a_window_are_the_same_in_every_form() -> None:
+    window = coupled_window()
+    op, cond, lifted = (build_form(window, f) for f in ("operator", "condensed", "lifted"))
+    rng = np.random.default_rng(0)
+    u = 0.1 * rng.standard_normal(window.u_a.shape)
+    x_op, x_lifted = cond.from_inputs(u), lifted.from_inputs(u)
+    tail = 2 * window.coupling.m * window.rows
+    views = [standard_form(f) for f in (op, cond, lifted)]
+    values = [
+        (v.G @ x)[-tail:] - v.array("h")[-tail:] for v, x in zip(views, (x_op, x_op, x_lifted), strict=True)
+    ]
+    for other in values[1:]:
+        np.testing.assert_allclose(values[0], other, rtol=0, atol=1e-12)
+    # G x - h of the upper rows is F q - hi with the exact pose from the pairs' starts.
+    F, _, hi = window.coupling.at(window.rows)
+    exact = np.einsum("nij,nj->ni", F, window.pose(u)) - hi
+    np.testing.assert_allclose(values[0][: tail // 2], exact.T.reshape(-1), rtol=0, atol=1e-12)

@@ -237,10 +237,15 @@ def test_six_dof_mpc_runs_each_pair_and_never_beats_the_offline_optimum(solver: 
     result = run_mpc6(problem, solver, form, "high", settings)
     summary = result.summary()
     assert result.offline_status == "optimal"
-    # A window whose plan fails falls back to the previous plan, and says why; what is emitted is
-    # within every limit exactly (thin windows here: a plan braking at the acceleration limit next to
-    # the travel limit).
-    assert result.fallbacks == sum(summary["fallback_reasons"].values()) <= 2
+    # A few roll-sway windows have no interior wider than eps / 10 (a plan braking at exactly the
+    # acceleration limit next to the travel limit): fftcg refuses them (status error, no limit is
+    # widened) and the loop applies the previous plan there, and says why; what is emitted is
+    # within every limit exactly.
+    refused = [s for s in result.statuses if s != "optimal"]
+    assert result.fallbacks == len(refused) == sum(summary["fallback_reasons"].values())
+    if solver == "fftcg":  # its refusal of a window without an interior (PIQP's path is CPU-dependent)
+        assert set(refused) <= {"error"}
+    assert result.fallbacks <= (2 if solver == "piqp" else 6)
     assert result.emitted_excess_rel == 0.0 and result.trajectory.max_violation_rel == 0.0
     # The closed loop is feasible for the whole ride, so it costs at least the offline optimum.
     assert summary["J_ratio"] >= 1 - 1e-6

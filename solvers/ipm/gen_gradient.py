@@ -1,4 +1,4 @@
-r"""The gradient ``H u + c`` of :mod:`.fftcg`, generated for the vestibular model's nonzero pattern.
+r"""The gradient ``H u + c`` of one pair, generated for its vestibular model's nonzero pattern.
 
 The same computation as :func:`qpwash.forms.operator.state_space_gradient`
 (the compensated state-space recursion from the sensation error
@@ -7,9 +7,9 @@ the output), with the loops over the model's matrices written out as
 straight-line code for its nonzeros. The terms are added in the same order
 and the exact zeros that the generic recursion skips are left out, so the
 result is the same bit for bit (a zero term leaves a compensated sum
-unchanged); only the loop and branch overhead is gone. Generated and cached
-as :mod:`.riccati_codegen` does for the Riccati kernels. The compensated
-add is a plain compiled function (LLVM inlines it): numba's own inlining
+unchanged). The pair's two inputs are the columns ``col, col + 1`` of a
+stage-major iterate (several pairs side by side). The compensated add is a
+plain compiled function (LLVM inlines it): numba's own inlining
 (``inline="always"``) of its ~100 calls made the compile 4x slower.
 """
 
@@ -22,55 +22,74 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .riccati_codegen import compiled
+from .codegen import compiled, indent
 
-__all__ = ["gradient", "prepare", "source"]
+__all__ = ["gradient", "pattern", "prepare", "source"]
 
 FloatArray = NDArray[np.float64]
 
 
-def gradient(op: Any, u: FloatArray, out: FloatArray | None = None) -> FloatArray:
-    """``H u + c`` of the operator form ``op`` at ``u`` (n, 2), into ``out`` (a new array if omitted).
+def gradient(op: Any, u: FloatArray, out: FloatArray, col: int = 0) -> FloatArray:
+    """Write ``H u_p + c`` of the pair's operator form ``op`` into the columns ``col, col + 1`` of ``out``.
 
     Parameters
     ----------
     op
-        The operator form (:class:`qpwash.forms.OperatorQP`).
+        The pair's operator form (:class:`qpwash.forms.OperatorQP`).
     u
-        The input, shape (n, 2), C-contiguous.
+        The iterate, shape (n, m), C-contiguous; the pair's inputs are its columns ``col, col + 1``.
     out
-        Where to write the gradient, shape (n, 2).
+        Where to write the gradient, shape (n, m) (only the pair's columns are written).
+    col
+        The pair's first input column.
 
     Returns
     -------
     numpy.ndarray
-        ``H u + c``, equal bit for bit to ``state_space_gradient(op, u)``.
+        ``out``; its columns ``col, col + 1`` equal ``state_space_gradient(op, u[:, col:col + 2])``
+        bit for bit.
     """
     n = op.n_samples
-    if out is None:
-        out = np.empty((n, 2))
-    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in op.state_space)
+    A, B, C, D = _model(op)
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(n, 2))
     q = np.asarray(op.Q, dtype=float)
     r = np.asarray(op.R, dtype=float)
-    kernel = _kernel(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
-    kernel(A, B, C, D, q, r, np.ascontiguousarray(u, dtype=float), ua, s0, out)
+    _kernel(A, B, C, D)(A, B, C, D, q, r, u, ua, s0, out, col)
     return out
 
 
+def prepare(op: Any) -> None:
+    """Compile (or load) the gradient of ``op``'s model pattern now: its first sample.
+
+    The arguments are those :func:`gradient` passes (the ride's array as the form holds it: a
+    read-only ride is another compiled signature than a writable one).
+    """
+    A, B, C, D = _model(op)
+    ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(op.n_samples, 2))[:1]
+    s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
+    q, r = np.asarray(op.Q, dtype=float), np.asarray(op.R, dtype=float)
+    _kernel(A, B, C, D)(A, B, C, D, q, r, np.zeros((1, 2)), ua, s0, np.empty((1, 2)), 0)
+
+
+def _model(op: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in op.state_space)
+    return A, B, C, D
+
+
+def pattern(op: Any) -> tuple[tuple[tuple[bool, ...], ...], ...]:
+    """The nonzero masks of ``op``'s model ``(A, B, C, D)``: what the gradient is generated for."""
+    return tuple(tuple(map(tuple, M != 0.0)) for M in _model(op))
+
+
+def _kernel(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray) -> Callable[..., None]:
+    return _cached(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
+
+
 @functools.lru_cache(maxsize=64)
-def _kernel(*masks: tuple[tuple[bool, ...], ...]) -> Callable[..., None]:
+def _cached(*masks: tuple[tuple[bool, ...], ...]) -> Callable[..., None]:
     """The compiled gradient for the nonzero masks of ``(A, B, C, D)`` (generated once per process)."""
     return compiled(source(*(np.array(mask, dtype=bool) for mask in masks)), "gradient").gradient
-
-
-def prepare(op: Any) -> None:
-    """Compile the gradient of ``op``'s model pattern now (a no-op once loaded): one sample of dummy data."""
-    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in op.state_space)
-    kernel = _kernel(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
-    one = np.zeros((1, 2))
-    kernel(A, B, C, D, np.ones(2), np.ones(2), one, one.copy(), np.zeros(A.shape[0]), np.empty((1, 2)))
 
 
 def _compensated(first: list[str], terms: list[tuple[str, str, str]]) -> list[str]:
@@ -86,47 +105,46 @@ def _compensated(first: list[str], terms: list[tuple[str, str, str]]) -> list[st
 
 
 def source(A: NDArray[np.bool_], B: NDArray[np.bool_], C: NDArray[np.bool_], D: NDArray[np.bool_]) -> str:
-    """Python source of ``gradient(A, B, C, D, q, r, x, xa, s0, out)`` for the nonzero masks given.
+    """Python source of ``gradient(A, B, C, D, q, r, x, xa, s0, out, col)`` for the nonzero masks given.
 
     The arguments are those of the generic recursion in mode ``H``
-    (:func:`qpwash.forms.operator._ss_apply`), with ``xa`` of n rows.
+    (:func:`qpwash.forms.operator._ss_apply`), with ``xa`` of n rows, and the
+    pair's first column ``col`` in ``x`` and ``out``.
     """
     nx = A.shape[0]
     names = [f"{m}{i}_{j}" for m, M in zip("ABCD", (A, B, C, D), strict=True) for i, j in np.argwhere(M)]
     load = [f"{name} = {name[0]}[{name[1:].replace('_', ', ')}]" for name in names]
     load += [f"q{i} = q[{i}]" for i in range(2)] + [f"r{i} = r[{i}]" for i in range(2)]
     load += [f"h{i} = s0[{i}]" for i in range(nx)] + [f"l{i} = 0.0" for i in range(nx)]
+    load += ["c0 = col", "c1 = col + 1"]
 
-    fwd = ["x0 = x[k, 0] - xa[k, 0]", "x1 = x[k, 1] - xa[k, 1]"]
+    fwd = ["x0 = x[k, c0] - xa[k, 0]", "x1 = x[k, c1] - xa[k, 1]"]
     for i in range(2):
         first = [f"D{i}_{j} * x{j}" for j in range(2) if D[i, j]]
         fwd += _compensated(first, [(f"C{i}_{j}", f"h{j}", f"l{j}") for j in range(nx) if C[i, j]])
-        fwd.append(f"out[k, {i}] = q{i} * (s + c)")
+        fwd.append(f"out[k, c{i}] = q{i} * (s + c)")
     for i in range(nx):
         first = [f"B{i}_{j} * x{j}" for j in range(2) if B[i, j]]
         fwd += _compensated(first, [(f"A{i}_{j}", f"h{j}", f"l{j}") for j in range(nx) if A[i, j]])
         fwd += ["t = s + c", f"nh{i} = t", f"nl{i} = c - (t - s)"]
     fwd += [f"h{i} = nh{i}" for i in range(nx)] + [f"l{i} = nl{i}" for i in range(nx)]
 
-    bwd = ["w0 = out[k, 0]", "w1 = out[k, 1]"]
+    bwd = ["w0 = out[k, c0]", "w1 = out[k, c1]"]
     for j in range(2):
         first = [f"D{i}_{j} * w{i}" for i in range(2) if D[i, j]]
         bwd += _compensated(first, [(f"B{i}_{j}", f"h{i}", f"l{i}") for i in range(nx) if B[i, j]])
-        bwd.append(f"out[k, {j}] = 2.0 * ((s + c) + r{j} * x[k, {j}])")
+        bwd.append(f"out[k, c{j}] = 2.0 * ((s + c) + r{j} * x[k, c{j}])")
     for j in range(nx):
         first = [f"C{i}_{j} * w{i}" for i in range(2) if C[i, j]]
         bwd += _compensated(first, [(f"A{i}_{j}", f"h{i}", f"l{i}") for i in range(nx) if A[i, j]])
         bwd += ["t = s + c", f"nh{j} = t", f"nl{j} = c - (t - s)"]
     bwd += [f"h{i} = nh{i}" for i in range(nx)] + [f"l{i} = nl{i}" for i in range(nx)]
 
-    def indent(lines: list[str], depth: int) -> list[str]:
-        return [" " * (4 * depth) + line for line in lines]
-
     body = [*load, "n = x.shape[0]", "for k in range(n):", *indent(fwd, 1)]
     body += [f"h{i} = 0.0" for i in range(nx)] + [f"l{i} = 0.0" for i in range(nx)]
     body += ["for k in range(n - 1, -1, -1):", *indent(bwd, 1)]
     text = [
-        '"""The fftcg gradient generated by qpwash.solvers.fftcg_gradient."""',
+        '"""The gradient of one pair, generated by qpwash.solvers.ipm.gen_gradient."""',
         "",
         "from numba import njit",
         "",
@@ -140,7 +158,7 @@ def source(A: NDArray[np.bool_], B: NDArray[np.bool_], C: NDArray[np.bool_], D: 
         "",
         "",
         "@njit(cache=True)",
-        "def gradient(A, B, C, D, q, r, x, xa, s0, out):",
+        "def gradient(A, B, C, D, q, r, x, xa, s0, out, col):",
         *indent(body, 1),
     ]
     return "\n".join(text) + "\n"
