@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from ..problem import WashoutProblem
 
-__all__ = ["N_STATES", "STAGE_SIZE", "LiftedQP", "lifted_form"]
+__all__ = ["N_STATES", "STAGE_SIZE", "LiftedQP", "StageMatrices", "lifted_form", "stage_matrices"]
 
 N_STATES = 11
 """States per stage: 8 vestibular error states and theta, v, d."""
@@ -126,13 +126,34 @@ class LiftedQP:
         return stage.reshape(-1)
 
 
-def lifted_form(problem: WashoutProblem) -> LiftedQP:
-    """Build the lifted QP in O(N) time and memory."""
-    n, dt = problem.n, problem.dt
+@dataclass(frozen=True, eq=False)
+class StageMatrices:
+    """The matrices every stage of the lifted form shares (the problem is time-invariant).
+
+    Attributes
+    ----------
+    W
+        Stage Hessian (13, 13) in ``z_k = [x_e, theta, v, d, theta_dot, a_x]``:
+        ``W = 2 (E^T Q E + diag(0, R))`` with ``e_k = E z_k - D u_a(k)``.
+    E
+        Sensation error map (2, 13): ``[C^d, 0, D^d]``.
+    Phi, Gamma
+        Dynamics of the 11 states, ``x(k+1) = Phi x(k) + Gamma u(k) + w(k)``
+        (11, 11) and (11, 2).
+    """
+
+    W: NDArray[np.float64]
+    E: NDArray[np.float64]
+    Phi: NDArray[np.float64]
+    Gamma: NDArray[np.float64]
+
+
+def stage_matrices(problem: WashoutProblem) -> StageMatrices:
+    """The stage blocks of the lifted form of ``problem`` (:class:`StageMatrices`)."""
+    dt = problem.dt
     Ad, Bd, Cd, Dd = problem.model.A, problem.model.B, problem.model.C, problem.model.D
     Q = np.diag(problem.Q)
     R = np.diag(problem.R)
-
     # Stage cost: e = E z - D u_a, E = [C, 0, D].
     E = np.zeros((2, STAGE_SIZE))
     E[:, :8] = Cd
@@ -140,18 +161,28 @@ def lifted_form(problem: WashoutProblem) -> LiftedQP:
     W = E.T @ Q @ E
     W[N_STATES:, N_STATES:] += R
     W = 2.0 * W
-    P = sp.kron(sp.eye(n), sp.csc_matrix(W), format="csc")
-    ua = problem.u_a
-    q = (-2.0 * (ua @ (E.T @ Q @ Dd).T)).reshape(-1)
-    constant = float(np.einsum("ki,ij,kj->", ua, Dd.T @ Q @ Dd, ua))
-
-    # Dynamics z_state(k+1) = Phi z_state(k) + Gamma u(k) + w(k).
     Phi = np.zeros((N_STATES, N_STATES))
     Phi[:8, :8] = Ad
     Phi[8:, 8:] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, dt, 1.0]]
     Gamma = np.zeros((N_STATES, 2))
     Gamma[:8] = Bd
     Gamma[8:] = [[dt, 0.0], [0.0, dt], [0.0, 0.5 * dt**2]]
+    return StageMatrices(W=W, E=E, Phi=Phi, Gamma=Gamma)
+
+
+def lifted_form(problem: WashoutProblem) -> LiftedQP:
+    """Build the lifted QP in O(N) time and memory."""
+    n, dt = problem.n, problem.dt
+    Bd, Dd = problem.model.B, problem.model.D
+    Q = np.diag(problem.Q)
+    blocks = stage_matrices(problem)
+    E, W, Phi, Gamma = blocks.E, blocks.W, blocks.Phi, blocks.Gamma
+    P = sp.kron(sp.eye(n), sp.csc_matrix(W), format="csc")
+    ua = problem.u_a
+    q = (-2.0 * (ua @ (E.T @ Q @ Dd).T)).reshape(-1)
+    constant = float(np.einsum("ki,ij,kj->", ua, Dd.T @ Q @ Dd, ua))
+
+    # Dynamics z_state(k+1) = Phi z_state(k) + Gamma u(k) + w(k).
     select = np.hstack([np.eye(N_STATES), np.zeros((N_STATES, 2))])
     step = np.hstack([Phi, Gamma])
     A = (sp.kron(sp.eye(n), sp.csc_matrix(select)) - sp.kron(sp.eye(n, k=-1), sp.csc_matrix(step))).tocsc()
