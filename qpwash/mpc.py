@@ -23,9 +23,11 @@ instead and the step is counted as a fallback.
 
 Warm start
 ----------
-OSQP and PIQP are kept alive across the windows (:mod:`qpwash.mpc_sessions`):
-set up once per window length, then updated (OSQP also warm-started from the
-previous plan shifted by ``K``, extended by zero inputs). Other backends get
+OSQP, PIQP, HPIPM, qpOASES, FATROP and DAQP through CasADi are kept alive
+across the windows (:mod:`qpwash.mpc_sessions`): set up once per window
+length, then updated; OSQP, HPIPM and FATROP are also warm-started from the
+previous plan shifted by ``K``, extended by zero inputs, and qpOASES hot
+starts from the previous window's active set. Other backends get
 that shifted plan as the initial point in the form's variables where their
 qpsolvers interface uses one (``WARM_START``: ProxQP, QPALM, SCS); the rest
 start cold each window. The result counts the warm starts and the updates.
@@ -294,7 +296,7 @@ def run_mpc(
     def solve_window(wp: WashoutProblem, plan: FloatArray | None) -> tuple[Any, Any, float, bool]:
         qp = build_form(wp, base, dense=dense)
         if session is not None:
-            result, used = session.solve(qp, _initial_point(qp, plan) if solver == "osqp" else None)
+            result, used = session.solve(qp, _initial_point(qp, plan) if session.takes_initial else None)
             return qp, result, float(result.solve_time_s), used
         start = _initial_point(qp, plan) if solver in WARM_START else None
         solve = backend.solve

@@ -9,11 +9,25 @@ on, calls its update interface instead of a new set-up:
 * **OSQP** (``osqp.OSQP``): ``update(q, l, u)`` and ``warm_start(x)`` with the
   previous plan shifted (the solver also keeps its previous dual);
 * **PIQP** (``piqp.SparseSolver``): ``update(c, b, h_u, x_l, x_u)``, which
-  reuses its symbolic factorisation (PIQP has no primal warm start).
+  reuses its symbolic factorisation (PIQP has no primal warm start);
+* **HPIPM** (:class:`qpwash.solvers.hpipm_.HpipmSolver`): its dim, qp, sol,
+  arg and workspace are allocated once; each window's stage data is copied
+  into them and the IPM starts from the previous plan shifted
+  (``warm_start = 1``, primal: HPIPM pushes the slacks and multipliers off
+  zero itself);
+* **qpOASES** (through CasADi, :class:`qpwash.solvers.casadi_.Conic`): one
+  constructed solver; from the second call on CasADi calls qpOASES's
+  ``hotstart`` from the previous window's active set and factorisation
+  (CasADi passes ``H`` and ``A`` again, so qpOASES refactorises them);
+* **FATROP** and **DAQP through CasADi**: one constructed solver per window
+  length (CasADi's construction is the expensive part), FATROP started from
+  the shifted plan (``x0``), DAQP cold (it has no warm start there).
 
-The profile's options are those of :func:`qpwash.solvers.qpsolvers_.profile_options`,
-so a session solves the same problem to the same tolerances as the stateless
-adapter; the answer is translated into the same
+The profile's options are those of the stateless adapters
+(:func:`qpwash.solvers.qpsolvers_.profile_options`,
+:class:`~qpwash.solvers.hpipm_.HpipmSolver`,
+:func:`qpwash.solvers.casadi_.conic_options`), so a session solves the same
+problem to the same tolerances; the answer is translated into the same
 :class:`~qpwash.solvers.base.BackendResult` (qpsolvers' multiplier
 convention). Every other backend goes through its stateless adapter.
 """
@@ -26,13 +40,16 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .forms.ocp import ocp_form
 from .solvers import AccuracyProfile, BackendResult
 from .solvers.qpsolvers_ import _map_status, profile_options
 
-__all__ = ["NATIVE_SESSIONS", "Session", "make_session"]
+__all__ = ["NATIVE_SESSIONS", "WARM_SESSIONS", "Session", "make_session"]
 
-NATIVE_SESSIONS = ("osqp", "piqp")
+NATIVE_SESSIONS = ("osqp", "piqp", "hpipm", "qpoases", "fatrop", "casadi-daqp")
 """Backends with a session (an update interface used across windows)."""
+WARM_SESSIONS = frozenset({"osqp", "hpipm", "fatrop"})
+"""Sessions that take the shifted previous plan as a primal start (qpOASES warm-starts by itself)."""
 
 
 def _pieces(qp: Any) -> tuple[Any, ...]:
@@ -61,54 +78,32 @@ def _pieces(qp: Any) -> tuple[Any, ...]:
     )
 
 
-class Session:
-    """One backend across the windows; :meth:`solve` sets up or updates as the structure allows."""
+class _QpsolversEngine:
+    """OSQP or PIQP: set up on the sparse pieces, then ``update`` the vectors."""
 
     def __init__(self, solver: str, profile: AccuracyProfile) -> None:
-        if solver not in NATIVE_SESSIONS:
-            raise ValueError(f"no session for {solver!r}; sessions exist for {', '.join(NATIVE_SESSIONS)}")
         self.solver = solver
         self.profile = profile
-        self._engine: Any = None
-        self._key: tuple[Any, ...] | None = None
-        self._sizes = (0, 0)
-        self.setups = 0
-        self.updates = 0
+        self.engine: Any = None
+        self.sizes = (0, 0)
+        self.pieces: tuple[Any, ...] = ()
 
-    def solve(self, qp: Any, initial: np.ndarray | None = None) -> tuple[BackendResult, bool]:
-        """Solve the window ``qp``; return the result and whether a warm start was used."""
-        P, q, A, b, G, h, lb, ub = _pieces(qp)
-        key = (qp.form, qp.n_var, A.shape, G.shape, P.nnz, A.nnz, G.nnz)
-        t0 = time.perf_counter()
-        fresh = key != self._key
-        if fresh:
-            self._setup(P, q, A, b, G, h, lb, ub)
-            self._key = key
-            self.setups += 1
-        setup_s = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        if not fresh:
-            self._update(q, b, h, lb, ub)
-            self.updates += 1
-        warm = False
-        if self.solver == "osqp" and initial is not None:
-            self._engine.warm_start(x=np.asarray(initial, dtype=float))
-            warm = True
-        result = self._solve()
-        result.setup_time_s = setup_s
-        result.solve_time_s = time.perf_counter() - t1
-        result.extras["updated"] = not fresh
-        return result, warm
+    def key(self, qp: Any) -> tuple[Any, ...]:
+        self.pieces = _pieces(qp)
+        P, _, A, _, G, *_ = self.pieces
+        return (qp.form, qp.n_var, A.shape, G.shape, P.nnz, A.nnz, G.nnz)
 
-    # ------------------------------------------------------------ OSQP and PIQP
-    def _setup(self, P: Any, q: Any, A: Any, b: Any, G: Any, h: Any, lb: Any, ub: Any) -> None:
+    def setup(self, qp: Any) -> None:
+        P, q, A, b, G, h, lb, ub = self.pieces
         options = profile_options(self.solver, self.profile)
-        self._sizes = (A.shape[0], G.shape[0])
+        self.sizes = (A.shape[0], G.shape[0])
         if self.solver == "osqp":
             import osqp
 
             engine = osqp.OSQP()
-            C, lower, upper = self._stack(A, b, G, h, lb, ub)
+            C = sp.vstack([A, G, sp.eye(A.shape[1], format="csc")], format="csc")
+            lower = np.concatenate([b, np.full(G.shape[0], -np.inf), lb])
+            upper = np.concatenate([b, h, ub])
             engine.setup(sp.triu(P, format="csc"), q, C, lower, upper, verbose=False, **options)
         else:
             import piqp
@@ -118,28 +113,25 @@ class Session:
             for name, value in options.items():
                 setattr(engine.settings, name, value)
             engine.setup(P, q, A, b, G, None, h, lb, ub)
-        self._engine = engine
+        self.engine = engine
 
-    @staticmethod
-    def _stack(A: Any, b: Any, G: Any, h: Any, lb: Any, ub: Any) -> tuple[Any, Any, Any]:
-        n = A.shape[1]
-        C = sp.vstack([A, G, sp.eye(n, format="csc")], format="csc")
-        lower = np.concatenate([b, np.full(G.shape[0], -np.inf), lb])
-        upper = np.concatenate([b, h, ub])
-        return C, lower, upper
-
-    def _update(self, q: Any, b: Any, h: Any, lb: Any, ub: Any) -> None:
+    def update(self, qp: Any) -> None:
+        _, q, _, b, _, h, lb, ub = self.pieces
         if self.solver == "osqp":
             lower = np.concatenate([b, np.full(h.size, -np.inf), lb])
             upper = np.concatenate([b, h, ub])
-            self._engine.update(q=q, l=lower, u=upper)
+            self.engine.update(q=q, l=lower, u=upper)
         else:
-            self._engine.update(c=q, b=b, h_u=h, x_l=lb, x_u=ub)
+            self.engine.update(c=q, b=b, h_u=h, x_l=lb, x_u=ub)
 
-    def _solve(self) -> BackendResult:
-        m_eq, m_g = self._sizes
+    def run(self, qp: Any, initial: np.ndarray | None) -> tuple[BackendResult, bool]:
+        m_eq, m_g = self.sizes
+        warm = False
         if self.solver == "osqp":
-            res = self._engine.solve(raise_error=False)
+            if initial is not None:
+                self.engine.warm_start(x=np.asarray(initial, dtype=float))
+                warm = True
+            res = self.engine.solve(raise_error=False)
             native = str(getattr(res.info, "status", ""))
             found = native == "solved"
             x, y_all, iters = res.x, res.y, res.info.iter
@@ -149,26 +141,164 @@ class Session:
         else:
             import piqp
 
-            status = self._engine.solve()
+            status = self.engine.solve()
             native = str(status).split(".")[-1]
             found = status == piqp.PIQP_SOLVED
-            r = self._engine.result
+            r = self.engine.result
             x, iters = r.x, r.info.iter
             y = r.y if m_eq else None
             z = r.z_u if m_g else None
             z_box = r.z_bu - r.z_bl
-        status_ = _map_status(native, found)
         finite = x is not None and np.all(np.isfinite(x))
-        return BackendResult(
-            x=np.array(x, dtype=float) if finite else None,
-            status=status_,
-            native_status=native,
-            iterations=int(iters) if iters is not None else None,
-            y=None if y is None else np.array(y, dtype=float),
-            z=None if z is None else np.array(z, dtype=float),
-            z_box=np.array(z_box, dtype=float),
-            extras={"found": bool(found)},
+        return (
+            BackendResult(
+                x=np.array(x, dtype=float) if finite else None,
+                status=_map_status(native, found),
+                native_status=native,
+                iterations=int(iters) if iters is not None else None,
+                y=None if y is None else np.array(y, dtype=float),
+                z=None if z is None else np.array(z, dtype=float),
+                z_box=np.array(z_box, dtype=float),
+                extras={"found": bool(found)},
+            ),
+            warm,
         )
+
+
+class _HpipmEngine:
+    """HPIPM's structs allocated once per stage dimensions; each window's data loaded into them."""
+
+    def __init__(self, profile: AccuracyProfile) -> None:
+        self.profile = profile
+        self.engine: Any = None
+        self.ocp: Any = None
+
+    def key(self, qp: Any) -> tuple[Any, ...]:
+        self.ocp = ocp_form(qp)
+        return self.ocp.key()
+
+    def setup(self, qp: Any) -> None:
+        from .solvers.hpipm_ import HpipmSolver
+
+        self.engine = HpipmSolver(self.ocp, self.profile)
+        self.engine.load(self.ocp)
+
+    def update(self, qp: Any) -> None:
+        self.engine.load(self.ocp)
+
+    def run(self, qp: Any, initial: np.ndarray | None) -> tuple[BackendResult, bool]:
+        guess = self.ocp.stage_guess(initial) if initial is not None else None
+        status, iterations = self.engine.solve(guess)
+        return self.engine.result(self.ocp, status, iterations), guess is not None
+
+
+class _CasadiEngine:
+    """One constructed CasADi solver per window structure (qpOASES, FATROP, DAQP)."""
+
+    def __init__(self, solver: str, profile: AccuracyProfile) -> None:
+        from .solvers import casadi_
+
+        self.module = casadi_
+        self.plugin = {"qpoases": "qpoases", "fatrop": "fatrop", "casadi-daqp": "daqp"}[solver]
+        self.profile = profile
+        self.engine: Any = None
+        self.data: dict[str, Any] = {}
+        self.ocp: Any = None
+        self.layout: dict[str, Any] = {}
+
+    def key(self, qp: Any) -> tuple[Any, ...]:
+        if self.plugin == "fatrop":
+            self.ocp = ocp_form(qp)
+            self.layout = self.module.casadi_ocp(self.ocp)
+            self.data = {k: self.layout[k] for k in ("g", "lba", "uba", "lbx", "ubx")}
+            return ("fatrop", *self.ocp.key())
+        self.data = self.module.condensed_data(qp)
+        return (self.plugin, self.data["h"].shape, self.data["a"].shape)
+
+    def setup(self, qp: Any) -> None:
+        options = self.module.conic_options(self.plugin, self.profile)
+        if self.plugin == "fatrop":
+            self.engine = self.module.FatropNlp(self.layout, options)
+        else:
+            self.engine = self.module.Conic(self.plugin, self.data["h"], self.data["a"], options)
+
+    def update(self, qp: Any) -> None:
+        """Nothing to do: the data go in with the call."""
+
+    def run(self, qp: Any, initial: np.ndarray | None) -> tuple[BackendResult, bool]:
+        data = {k: v for k, v in self.data.items() if k != "m_g"}
+        warm = self.engine.calls > 0 and self.plugin == "qpoases"  # qpOASES hot-starts by itself
+        if self.plugin == "fatrop" and initial is not None:
+            data["x0"] = self.module.layout_point(self.ocp, self.layout, initial)
+            warm = True
+        t0 = time.perf_counter()
+        answer, stats = self.engine(**data)
+        status, native, iterations = self.module.conic_result(
+            self.plugin, stats, time.perf_counter() - t0, self.profile
+        )
+        if not np.all(np.isfinite(answer["x"])):
+            return BackendResult(x=None, status=status, native_status=native, iterations=iterations), warm
+        if self.plugin == "fatrop":
+            mapped = self.module.ocp_answer(self.ocp, self.layout, answer)
+        else:
+            mapped = self.module.condensed_answer(self.data, answer)
+        return (
+            BackendResult(
+                x=mapped["x"],
+                status=status,
+                native_status=native,
+                iterations=iterations,
+                y=mapped["y"],
+                z=mapped["z"],
+                z_box=mapped["z_box"],
+            ),
+            warm,
+        )
+
+
+class Session:
+    """One backend across the windows; :meth:`solve` sets up or updates as the structure allows."""
+
+    def __init__(self, solver: str, profile: AccuracyProfile) -> None:
+        if solver not in NATIVE_SESSIONS:
+            raise ValueError(f"no session for {solver!r}; sessions exist for {', '.join(NATIVE_SESSIONS)}")
+        self.solver = solver
+        self.profile = profile
+        self._engine: Any
+        if solver in ("osqp", "piqp"):
+            self._engine = _QpsolversEngine(solver, profile)
+        elif solver == "hpipm":
+            self._engine = _HpipmEngine(profile)
+        else:
+            self._engine = _CasadiEngine(solver, profile)
+        self._key: tuple[Any, ...] | None = None
+        self.setups = 0
+        self.updates = 0
+
+    @property
+    def takes_initial(self) -> bool:
+        """Whether :meth:`solve` uses an initial point (the shifted previous plan)."""
+        return self.solver in WARM_SESSIONS
+
+    def solve(self, qp: Any, initial: np.ndarray | None = None) -> tuple[BackendResult, bool]:
+        """Solve the window ``qp``; return the result and whether a warm start was used."""
+        key = self._engine.key(qp)  # the form's data in the backend's terms (not timed, as before)
+        t0 = time.perf_counter()
+        fresh = key != self._key
+        if fresh:
+            self._engine.setup(qp)
+            self._key = key
+            self.setups += 1
+        setup_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        if not fresh:
+            self._engine.update(qp)
+            self.updates += 1
+        result, warm = self._engine.run(qp, initial)
+        result.setup_time_s = setup_s
+        result.solve_time_s = time.perf_counter() - t1
+        result.extras["updated"] = not fresh
+        return result, warm
 
 
 def make_session(solver: str, profile: AccuracyProfile) -> Session | None:

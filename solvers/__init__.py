@@ -41,7 +41,7 @@ __all__ = [
     "resolve_form",
 ]
 
-_ADAPTERS = ("qpsolvers_", "cvxpy_", "fftcg_", "papercg_", "hpipm_")
+_ADAPTERS = ("qpsolvers_", "cvxpy_", "fftcg_", "papercg_", "hpipm_", "casadi_")
 
 
 @cache

@@ -16,7 +16,8 @@ Options, per profile (``eps`` = the profile's ``eps_abs``): mode ``balance``
 residuals are absolute max-norms, as qpbenchmark's tolerances; ``tol_comp``
 bounds the largest ``lam_i t_i``) and ``tol_dual_gap = eps`` (the duality gap,
 summed over the rows, qpbenchmark's third criterion; the mode's default is
-1e15, off), ``iter_max =``
+1e15, off; an older libhpipm without it, casadi < 3.7, gets none and says so in
+the options), ``iter_max =``
 :data:`ITER_MAX` (the mode's default is 30, too few for N = 1e5 at high);
 every other setting is the mode's default. HPIPM has no time limit: the
 watchdog (:mod:`qpwash.watchdog`, the runner's sandbox) enforces it.
@@ -53,7 +54,13 @@ from .base import AccuracyProfile, Backend, BackendResult, Status, package_versi
 __all__ = ["ITER_MAX", "MODE", "HpipmSolver", "backends", "library_path"]
 
 MODE = "balance"
-"""HPIPM's preset (``speed_abs``, ``speed``, ``balance``, ``robust``) for every profile."""
+"""HPIPM's preset (``speed_abs``, ``speed``, ``balance``, ``robust``) for every profile: ``balance``.
+
+``speed`` (no iterative refinement, Riccati without the LQ factorisation) is
+faster per iteration but ended ``MIN_STEP`` with the dual diverging on
+receding-horizon windows next to the displacement limit (3 of 121 windows of
+``tests/test_casadi.py``'s session ride, warm-started; 1 cold), where
+``balance`` and ``robust`` solve every window in 8-10 iterations."""
 ITER_MAX = 200
 """Iteration limit for every profile."""
 
@@ -183,6 +190,9 @@ class HpipmSolver:
         self.options: dict[str, Any] = {"mode": mode, "iter_max": ITER_MAX}
         self._set_int("iter_max", ITER_MAX)
         for name in ("tol_stat", "tol_eq", "tol_ineq", "tol_comp", "tol_dual_gap"):
+            if not hasattr(lib, f"d_ocp_qp_ipm_arg_set_{name}"):  # tol_dual_gap: HPIPM since 2024-10
+                self.options[name] = None
+                continue
             self._set_double(name, profile.eps_abs)
             self.options[name] = profile.eps_abs
         self.ws = _buffer(lib.d_ocp_qp_ipm_ws_strsize())

@@ -63,6 +63,13 @@ EXPECTED_NON_OPTIMAL: dict[tuple[str, str], tuple[tuple[str, ...], set[str], str
     ("cvxpy-daqp", "condensed-sparse"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
     ("cvxpy-daqp", "lifted"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
     ("daqp", "condensed-dense"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
+    ("casadi-daqp", "condensed-dense"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
+    ("fatrop", "lifted"): (
+        ANY,
+        {"inaccurate"},
+        "FATROP relaxes its bounds by about 1e-8 (as Ipopt) and its tol is a scaled KKT error: "
+        "the limit excess or the summed gap misses the profile",
+    ),
     ("paper-cg", "operator"): (
         ANY,
         {"inaccurate"},
