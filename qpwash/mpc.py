@@ -23,8 +23,7 @@ instead and the step is counted as a fallback.
 
 Warm start
 ----------
-OSQP, PIQP, HPIPM, qpOASES, FATROP and DAQP through CasADi are kept alive
-across the windows (:mod:`qpwash.mpc_sessions`): set up once per window
+OSQP, PIQP, HPIPM, qpOASES and FATROP are kept alive across the windows (:mod:`qpwash.mpc_sessions`): set up once per window
 length, then updated; OSQP, HPIPM and FATROP are also warm-started from the
 previous plan shifted by ``K``, extended by zero inputs, and qpOASES hot
 starts from the previous window's active set. Other backends get
@@ -34,6 +33,14 @@ start cold each window. The result counts the warm starts and the updates.
 The in-house ``fftcg`` and ``fftcg_stored`` solve each window on the operator
 form (which takes the window's start and terminal rows), stateless: each
 window from its own strictly feasible start (:data:`OPERATOR_WINDOWS`).
+
+Offline reference
+-----------------
+``J_offline`` is the same backend's solve of the whole ride at once, except
+for a backend on the dense condensed form beyond :data:`DENSE_OFFLINE_MAX_N`
+samples: that form is O(N^2) memory (N = 6000: several GiB, beyond the
+runner's memory limit, where DAQP died of SIGSEGV, issue 22), so the
+reference is :data:`OFFLINE_REFERENCE`'s and ``offline_status`` names it.
 
 Latency is wall time in this process, measured after one warm-up window: the
 backend's own solve call, and the whole step (building the window's problem
@@ -71,6 +78,8 @@ from .solvers import AccuracyProfile, Status, get_backend, get_profile, resolve_
 from .trajectory import Trajectory, evaluate
 
 __all__ = [
+    "DENSE_OFFLINE_MAX_N",
+    "OFFLINE_REFERENCE",
     "OPERATOR_WINDOWS",
     "PREVIEWS",
     "WARM_START",
@@ -89,6 +98,11 @@ PREVIEWS = ("perfect", "hold")
 
 WARM_START = frozenset({"osqp", "proxqp", "qpalm", "scs"})
 """Backends whose qpsolvers interface uses an initial point (``initvals``)."""
+
+DENSE_OFFLINE_MAX_N = 2000
+"""Longest ride whose offline reference a dense condensed backend solves itself (module docstring)."""
+OFFLINE_REFERENCE = ("piqp", "lifted")
+"""Backend and form of the offline reference beyond :data:`DENSE_OFFLINE_MAX_N` for dense backends."""
 
 OPERATOR_WINDOWS = frozenset({"fftcg", "fftcg_stored"})
 """Backends that solve a window (start ``p0``, terminal rows) on the operator form.
@@ -377,12 +391,21 @@ def run_mpc(
         },
     )
     if offline:
-        from .pipeline import solve
-
-        full = solve(problem, solver, kind, profile)
-        out.offline_status = str(full.status)
-        out.J_offline = full.trajectory.cost if full.trajectory is not None else math.nan
+        out.J_offline, out.offline_status = _offline(problem, solver, kind, profile)
     return out
+
+
+def _offline(problem: Any, solver: str, kind: str, profile: AccuracyProfile | str) -> tuple[float, str]:
+    """``(J_offline, offline_status)``: the whole ride at once (module docstring, offline reference)."""
+    from .pipeline import solve
+
+    by = ""
+    if kind == "condensed-dense" and problem.N > DENSE_OFFLINE_MAX_N:
+        solver, kind = OFFLINE_REFERENCE
+        by = f" (by {solver}:{kind}: the dense condensed form of N = {problem.N} is not built)"
+    full = solve(problem, solver, kind, profile)
+    cost = full.trajectory.cost if full.trajectory is not None else math.nan
+    return cost, str(full.status) + by
 
 
 def run_mpc6(
@@ -464,9 +487,5 @@ def run_mpc6(
         },
     )
     if offline:
-        from .pipeline import solve
-
-        full = solve(problem, solver, first.form, accuracy)
-        out.offline_status = str(full.status)
-        out.J_offline = full.trajectory.cost if full.trajectory is not None else math.nan
+        out.J_offline, out.offline_status = _offline(problem, solver, first.form, accuracy)
     return out

@@ -19,9 +19,9 @@ on, calls its update interface instead of a new set-up:
   constructed solver; from the second call on CasADi calls qpOASES's
   ``hotstart`` from the previous window's active set and factorisation
   (CasADi passes ``H`` and ``A`` again, so qpOASES refactorises them);
-* **FATROP** and **DAQP through CasADi**: one constructed solver per window
-  length (CasADi's construction is the expensive part), FATROP started from
-  the shifted plan (``x0``), DAQP cold (it has no warm start there).
+* **FATROP** (through CasADi, :class:`qpwash.solvers.casadi_.FatropNlp`): one
+  constructed solver per window length (CasADi's construction is the
+  expensive part), started from the shifted plan (``x0``).
 
 The profile's options are those of the stateless adapters
 (:func:`qpwash.solvers.qpsolvers_.profile_options`,
@@ -46,7 +46,7 @@ from .solvers.qpsolvers_ import _map_status, profile_options
 
 __all__ = ["NATIVE_SESSIONS", "WARM_SESSIONS", "Session", "make_session"]
 
-NATIVE_SESSIONS = ("osqp", "piqp", "hpipm", "qpoases", "fatrop", "casadi-daqp")
+NATIVE_SESSIONS = ("osqp", "piqp", "hpipm", "qpoases", "fatrop")
 """Backends with a session (an update interface used across windows)."""
 WARM_SESSIONS = frozenset({"osqp", "hpipm", "fatrop"})
 """Sessions that take the shifted previous plan as a primal start (qpOASES warm-starts by itself)."""
@@ -193,13 +193,13 @@ class _HpipmEngine:
 
 
 class _CasadiEngine:
-    """One constructed CasADi solver per window structure (qpOASES, FATROP, DAQP)."""
+    """One constructed CasADi solver per window structure (qpOASES, FATROP)."""
 
     def __init__(self, solver: str, profile: AccuracyProfile) -> None:
         from .solvers import casadi_
 
         self.module = casadi_
-        self.plugin = {"qpoases": "qpoases", "fatrop": "fatrop", "casadi-daqp": "daqp"}[solver]
+        self.plugin = solver
         self.profile = profile
         self.engine: Any = None
         self.data: dict[str, Any] = {}

@@ -1,4 +1,4 @@
-"""Backends reached through CasADi's QP interface (``casadi.conic``): qpOASES, FATROP and DAQP.
+"""Backends reached through CasADi (``casadi.conic``, ``casadi.nlpsol``): qpOASES and FATROP.
 
 CasADi takes ``min 1/2 x'Hx + g'x  s.t.  lba <= Ax <= uba, lbx <= x <= ubx``
 with the sparsity of ``H`` and ``A`` fixed when the solver is constructed;
@@ -26,9 +26,14 @@ as setup with writing the data, the call as solve.
   (``experiments/casadi/fatrop_conic.py``). Options: ``fatrop = {tol: eps,
   print_level: 0}`` (FATROP's ``tol`` is its scaled overall KKT error, as
   Ipopt's); FATROP has no time limit (the watchdog).
-* ``casadi-daqp``: DAQP through CasADi on the dense condensed form (options
-  ``daqp = {primal_tol, dual_tol}`` = the profile's ``eps_abs``, as the
-  direct ``daqp`` adapter's).
+
+DAQP through CasADi (``casadi.conic("daqp")``) is not a backend here: on the
+washout windows it gives the direct ``daqp``'s answers and statuses window for
+window (the same J_mpc, the same inaccurate window on a 10 s ride), 5-10x
+slower per window (CasADi's copies), and it is no more robust when memory
+runs out (``std::bad_alloc`` or SIGABRT where the direct one gets SIGSEGV,
+``experiments/daqp/oom_segfault.py``); its bundled DAQP also stopped at
+``EXIT_ITERLIMIT`` on that script's random QP, which DAQP 0.11 solves.
 
 CasADi constructs the structured plugins in O(N^2) time even when it is told
 the structure (it assembles the block sparsity one block at a time;
@@ -78,7 +83,6 @@ FloatArray = NDArray[np.float64]
 _PLUGINS = {
     "qpoases": ("qpoases", "condensed-dense", "online active set (qpOASES), dense condensed, hot-started"),
     "fatrop": ("fatrop", "lifted", "structure-exploiting OCP interior point (FATROP), stage-wise lifted"),
-    "casadi-daqp": ("daqp", "condensed-dense", "dual active set (DAQP) through CasADi, dense condensed"),
 }
 
 
@@ -87,8 +91,6 @@ def conic_options(plugin: str, profile: AccuracyProfile) -> dict[str, Any]:
     common: dict[str, Any] = {"error_on_fail": False}
     if plugin == "qpoases":
         return {**common, "printLevel": "none", "CPUtime": float(profile.time_limit_s)}
-    if plugin == "daqp":
-        return {**common, "daqp": {"primal_tol": profile.eps_abs, "dual_tol": profile.eps_abs}}
     if plugin == "fatrop":
         return {"fatrop": {"tol": profile.eps_abs, "print_level": 0}, "print_time": False}
     raise ValueError(f"no CasADi plugin {plugin!r} here")
@@ -317,17 +319,6 @@ def ocp_answer(ocp: OcpQP, layout: dict[str, Any], answer: dict[str, FloatArray]
 _CODES: dict[str, dict[int, tuple[str, Status]]] = {
     # FATROP's return code (0 solved; 1 the iteration limit, as a max_iter=3 run shows)
     "fatrop": {0: ("solved", Status.OPTIMAL), 1: ("max_iter", Status.MAX_ITER)},
-    # DAQP's exit flags (daqp/include/constants.h)
-    "daqp": {
-        1: ("EXIT_OPTIMAL", Status.OPTIMAL),
-        2: ("EXIT_SOFT_OPTIMAL", Status.OPTIMAL),
-        -1: ("EXIT_INFEASIBLE", Status.INFEASIBLE),
-        -2: ("EXIT_CYCLE", Status.ERROR),
-        -3: ("EXIT_UNBOUNDED", Status.ERROR),
-        -4: ("EXIT_ITERLIMIT", Status.MAX_ITER),
-        -5: ("EXIT_NONCONVEX", Status.ERROR),
-        -6: ("EXIT_OVERDETERMINED_INITIAL", Status.ERROR),
-    },
 }
 
 
@@ -336,7 +327,7 @@ def conic_result(
 ) -> tuple[Status, str, int | None]:
     """``(status, native, iterations)`` from CasADi's ``stats()`` of one call.
 
-    FATROP and DAQP report an integer code (:data:`_CODES`); qpOASES a
+    FATROP reports an integer code (:data:`_CODES`); qpOASES a
     message, mapped by its words (``successful``, ``infeasib``, ``CPU time``,
     ``working set recalculations``) and CasADi's ``unified_return_status``.
     """
@@ -440,7 +431,7 @@ def _casadi_installed() -> bool:
 
 
 def backends() -> list[Backend]:
-    """qpOASES, FATROP and DAQP through CasADi (installed with the casadi wheel)."""
+    """qpOASES and FATROP through CasADi (installed with the casadi wheel)."""
     installed = _casadi_installed()
     version = package_version("casadi")
     out = []

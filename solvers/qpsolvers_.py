@@ -9,6 +9,7 @@ native status kept. Building the problem is timed as setup, the call as solve.
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from typing import Any
@@ -18,7 +19,7 @@ import scipy.sparse as sp
 
 from .base import AccuracyProfile, Backend, BackendResult, Status, package_version
 
-__all__ = ["backends", "profile_options"]
+__all__ = ["backends", "daqp_memory_shortfall", "profile_options"]
 
 # name -> (import name of the package, pip name, one-line description)
 _KNOWN: dict[str, tuple[str, str, str]] = {
@@ -135,6 +136,48 @@ def _problem(solver: str, form: Any, dense: bool) -> Any:
     raise ValueError(f"qpsolvers backends do not take the {form.form!r} form")
 
 
+def _address_space_left() -> float:
+    """Bytes this process may still map under its soft ``RLIMIT_AS`` (``inf`` without a limit)."""
+    import resource
+
+    soft, _hard = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return math.inf
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmSize:"):
+                    return float(soft - int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    return math.inf
+
+
+def daqp_memory_shortfall(n: int, m: int) -> str:
+    """Why DAQP must not be called on ``n`` variables and ``m`` rows here (``""``: it may).
+
+    DAQP does not check its ``malloc`` results (``allocate_daqp_ldp`` in
+    darnstrom/daqp ``src/api.c`` writes into ``work->scaling`` right after
+    allocating it): an allocation refused under an address-space limit
+    (``RLIMIT_AS``, which the experiment runner sets) is a SIGSEGV, not a
+    ``MemoryError`` (``experiments/daqp/oom_segfault.py``). What is allocated
+    after this check: qpsolvers' stacked copy of the rows and DAQP's ``M``
+    (each ``n (m - n)`` doubles), ``R^{-1}`` and the working set's LDL (about
+    ``n^2`` doubles together) and a few vectors of length ``m`` (``m``
+    counts the box rows); with a margin of a quarter, a shortfall is
+    reported rather than the call made.
+    """
+    need = 8.0 * (2 * n * m + 16 * (m + n)) * 1.25
+    left = _address_space_left()
+    if need <= left:
+        return ""
+    return (
+        f"not called: DAQP would allocate about {need / 2**20:.0f} MiB for n = {n}, m = {m}, "
+        f"{left / 2**20:.0f} MiB are left under the address-space limit, and DAQP crashes (SIGSEGV) "
+        "when an allocation fails"
+    )
+
+
 def _make_solve(solver: str, extra: dict[str, Any] | None = None) -> Any:
     def solve(form: Any, profile: AccuracyProfile, initvals: Any = None) -> BackendResult:
         import qpsolvers
@@ -147,6 +190,13 @@ def _make_solve(solver: str, extra: dict[str, Any] | None = None) -> Any:
         if solver in ("piqp", "proxqp"):
             options["backend"] = "dense" if dense else "sparse"
         setup = time.perf_counter() - t0
+        if solver == "daqp":
+            rows = sum(0 if M is None else M.shape[0] for M in (problem.G, problem.A)) + form.n_var
+            shortfall = daqp_memory_shortfall(form.n_var, rows)
+            if shortfall:
+                return BackendResult(
+                    x=None, status=Status.ERROR, native_status="memory", setup_time_s=setup, message=shortfall
+                )
         t1 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

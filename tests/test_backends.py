@@ -63,7 +63,6 @@ EXPECTED_NON_OPTIMAL: dict[tuple[str, str], tuple[tuple[str, ...], set[str], str
     ("cvxpy-daqp", "condensed-sparse"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
     ("cvxpy-daqp", "lifted"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
     ("daqp", "condensed-dense"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
-    ("casadi-daqp", "condensed-dense"): (("low",), {"inaccurate"}, "dual active set at 1e-3"),
     ("fatrop", "lifted"): (
         ANY,
         {"inaccurate"},

@@ -1,4 +1,4 @@
-"""HPIPM, qpOASES, FATROP and DAQP from the casadi wheel: the stage form, the adapters, the sessions.
+"""HPIPM, qpOASES and FATROP from the casadi wheel: the stage form, the adapters, the sessions.
 
 Every answer is judged by qpwash's certificate and compared with the best
 certified answer of other backends (PIQP and Clarabel on the lifted form,
@@ -25,7 +25,7 @@ from .conftest import make_scenario
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("casadi") is None,
-    reason="casadi is not installed (pip install -e '.[casadi]'): hpipm, qpoases, fatrop, casadi-daqp",
+    reason="casadi is not installed (pip install -e '.[casadi]'): hpipm, qpoases, fatrop",
 )
 
 BUILTINS = ("doublet-pitch", "surge-ramp", "pitch-surge", "random", "random-attitude")
@@ -138,15 +138,6 @@ def test_six_dof_scenario(solver: str) -> None:
     assert len(out.extras["pairs"]) == 3
 
 
-def test_casadi_daqp_agrees_with_daqp() -> None:
-    scenario = make_scenario(dt=DT, trajectory={"builtin": "pitch-surge"})
-    a = solve(scenario, "casadi-daqp", "condensed", "mid")
-    b = solve(scenario, "daqp", "condensed", "mid")
-    assert a.status is b.status is Status.OPTIMAL
-    assert a.trajectory.cost == pytest.approx(b.trajectory.cost, rel=1e-9)
-    assert a.native_status == "EXIT_OPTIMAL"
-
-
 def test_missing_casadi_is_said_with_the_install_command(monkeypatch: pytest.MonkeyPatch) -> None:
     from qpwash.solvers import casadi_, hpipm_
 
@@ -155,7 +146,7 @@ def test_missing_casadi_is_said_with_the_install_command(monkeypatch: pytest.Mon
         for backend in module.backends():
             assert not backend.installed and backend.solve is None
             assert "qpwash[casadi]" in backend.install
-    assert {"hpipm", "qpoases", "fatrop", "casadi-daqp"} <= set(all_backends())
+    assert {"hpipm", "qpoases", "fatrop"} <= set(all_backends())
 
 
 # ----------------------------------------------------------------------------- windows and sessions

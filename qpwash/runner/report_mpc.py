@@ -184,7 +184,8 @@ def write_mpc_report(directory: Path, frame: pd.DataFrame) -> Path:
         "",
         "![J_mpc / J_offline against the horizon](price.png)",
         "",
-        "J_offline is the same backend's solve of the whole ride at once; with a horizon at least as long",
+        "J_offline is the same backend's solve of the whole ride at once (a dense condensed backend beyond",
+        "N = 2000: PIQP's on the lifted form, named in offline_status); with a horizon at least as long",
         "as the ride and perfect preview the closed loop is the offline optimum (principle of optimality).",
         "",
     ]
