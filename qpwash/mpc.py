@@ -23,13 +23,14 @@ instead and the step is counted as a fallback.
 
 Warm start
 ----------
-OSQP, PIQP, HPIPM, qpOASES and FATROP are kept alive across the windows (:mod:`qpwash.mpc_sessions`): set up once per window
-length, then updated; OSQP, HPIPM and FATROP are also warm-started from the
-previous plan shifted by ``K``, extended by zero inputs, and qpOASES hot
-starts from the previous window's active set. Other backends get
-that shifted plan as the initial point in the form's variables where their
-qpsolvers interface uses one (``WARM_START``: ProxQP, QPALM, SCS); the rest
-start cold each window. The result counts the warm starts and the updates.
+OSQP, PIQP, HPIPM, qpOASES and FATROP are kept alive across the windows
+(:mod:`qpwash.mpc_sessions`): set up once per window length, then updated;
+OSQP, HPIPM and FATROP are also warm-started from the previous plan shifted
+by ``K``, extended by zero inputs, and qpOASES hot starts from the previous
+window's active set. Other backends get that shifted plan as the initial
+point in the form's variables where their qpsolvers interface uses one
+(``WARM_START``: ProxQP, QPALM, SCS); the rest start cold each window. The
+result counts the warm starts and the updates.
 The in-house ``fftcg`` and ``fftcg_stored`` solve each window on the operator
 form (which takes the window's start and terminal rows), stateless: each
 window from its own strictly feasible start (:data:`OPERATOR_WINDOWS`).

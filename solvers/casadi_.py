@@ -144,7 +144,9 @@ class Conic:
         """Solve with ``h, g, a, lba, uba, lbx, ubx`` (and optionally ``x0``, ``lam_x0``, ``lam_a0``)."""
         import casadi
 
-        args = {k: (_dm(v) if k in ("h", "a") else casadi.DM(np.asarray(v, dtype=float))) for k, v in data.items()}
+        args = {
+            k: (_dm(v) if k in ("h", "a") else casadi.DM(np.asarray(v, dtype=float))) for k, v in data.items()
+        }
         with _quiet():
             out = self.function(**args)
         self.calls += 1
@@ -184,7 +186,7 @@ class FatropNlp:
         self.calls = 0
 
     def __call__(self, **data: Any) -> tuple[dict[str, FloatArray], dict[str, Any]]:
-        """Solve with ``g, lba, uba, lbx, ubx`` (``h``, ``a`` ignored: fixed at construction), optionally ``x0``."""
+        """Solve with ``g, lba, uba, lbx, ubx`` (``H`` and ``A`` are the constructed ones), or ``x0``."""
         args: dict[str, Any] = {
             "p": data["g"],
             "lbg": -np.asarray(data["uba"], dtype=float),
@@ -210,7 +212,9 @@ def _dm(M: Any) -> Any:
 
     if sp.issparse(M):
         M = sp.csc_matrix(M)
-        return casadi.DM(casadi.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data)
+        return casadi.DM(
+            casadi.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data
+        )
     return casadi.DM(np.asarray(M, dtype=float))
 
 
@@ -356,6 +360,10 @@ def conic_result(
 
 
 def condensed_data(form: Any) -> dict[str, Any]:
+    """The dense condensed form for CasADi: ``A = [G; A_eq]``, ``lba = [-inf; b_eq]``, ``uba = [h; b_eq]``.
+
+    ``m_g`` is the number of rows of ``G`` (where ``lam_a`` splits into ``z`` and ``y``).
+    """
     n = form.n_var
     G = form.G.toarray() if sp.issparse(form.G) else np.asarray(form.G)
     rows, lba, uba = [G], [np.full(G.shape[0], -np.inf)], [np.asarray(form.h, dtype=float)]
@@ -366,8 +374,16 @@ def condensed_data(form: Any) -> dict[str, Any]:
         uba.append(np.asarray(form.b_eq, dtype=float))
     A = np.vstack(rows) if rows else np.zeros((0, n))
     H = form.H.toarray() if sp.issparse(form.H) else np.asarray(form.H)
-    return {"h": H, "g": form.c, "a": A, "lba": np.concatenate(lba), "uba": np.concatenate(uba),
-            "lbx": form.lb, "ubx": form.ub, "m_g": G.shape[0]}
+    return {
+        "h": H,
+        "g": form.c,
+        "a": A,
+        "lba": np.concatenate(lba),
+        "uba": np.concatenate(uba),
+        "lbx": form.lb,
+        "ubx": form.ub,
+        "m_g": G.shape[0],
+    }
 
 
 def condensed_answer(data: dict[str, Any], answer: dict[str, FloatArray]) -> dict[str, Any]:
@@ -389,7 +405,9 @@ def _make_solve(name: str) -> Any:
         if getattr(form, "parts", None) is not None:  # six DOF: independent pairs
             if form.problem.coupling is not None and kind == "lifted":
                 return BackendResult(
-                    x=None, status=Status.ERROR, native_status="unsupported",
+                    x=None,
+                    status=Status.ERROR,
+                    native_status="unsupported",
                     message=f"{name}: coupled workspace rows are not stage-wise boxes",
                 )
             return solve_parts(solve, form, profile)
@@ -416,11 +434,16 @@ def _make_solve(name: str) -> Any:
         elif status is Status.OPTIMAL:
             status = Status.ERROR
         return BackendResult(
-            x=mapped["x"], status=status, native_status=native, iterations=iterations,
-            setup_time_s=setup, solve_time_s=elapsed,
-            y=mapped["y"], z=mapped["z"], z_box=mapped["z_box"],
-            extras={"options": options,
-                    "casadi_t_wall_solver": float(stats.get("t_wall_solver", math.nan))},
+            x=mapped["x"],
+            status=status,
+            native_status=native,
+            iterations=iterations,
+            setup_time_s=setup,
+            solve_time_s=elapsed,
+            y=mapped["y"],
+            z=mapped["z"],
+            z_box=mapped["z_box"],
+            extras={"options": options, "casadi_t_wall_solver": float(stats.get("t_wall_solver", math.nan))},
         )
 
     return solve
@@ -431,7 +454,7 @@ def _casadi_installed() -> bool:
 
 
 def backends() -> list[Backend]:
-    """qpOASES and FATROP through CasADi (installed with the casadi wheel)."""
+    """QpOASES and FATROP through CasADi (installed with the casadi wheel)."""
     installed = _casadi_installed()
     version = package_version("casadi")
     out = []

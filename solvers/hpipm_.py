@@ -174,7 +174,9 @@ class HpipmSolver:
         lib.d_ocp_qp_dim_create(N, _addr(self.dim), _addr(self._dim_mem))
         nx, nu, nbx, nbu = self._dims
         z = self._zeros
-        lib.d_ocp_qp_dim_set_all(_addr(nx), _addr(nu), _addr(nbx), _addr(nbu), _addr(z), _addr(z), _addr(self.dim))
+        lib.d_ocp_qp_dim_set_all(
+            _addr(nx), _addr(nu), _addr(nbx), _addr(nbu), _addr(z), _addr(z), _addr(self.dim)
+        )
         for i in np.flatnonzero(ocp.nbxe):
             lib.d_ocp_qp_dim_set_nbxe(int(i), int(ocp.nbxe[i]), _addr(self.dim))
         self.qp = _buffer(lib.d_ocp_qp_strsize())
@@ -228,7 +230,7 @@ class HpipmSolver:
         if ocp.key() != self.key:
             raise ValueError("this HPIPM memory was made for other dimensions")
         N = self._N
-        arrays = {
+        arrays: dict[str, NDArray[Any]] = {
             "b": np.ascontiguousarray(ocp.b),
             "q": np.ascontiguousarray(ocp.q),
             "r": np.ascontiguousarray(ocp.r),
@@ -284,7 +286,10 @@ class HpipmSolver:
             self.lam_ub[:] = 0.0
             u, x, pi, lam_lb, lam_ub = self._sol_ptrs
             null = self._null
-            lib.d_ocp_qp_sol_set_all(*(_addr(a) for a in (u, x, null, null, pi, lam_lb, lam_ub, null, null, null, null)), _addr(self.sol))
+            lib.d_ocp_qp_sol_set_all(
+                *(_addr(a) for a in (u, x, null, null, pi, lam_lb, lam_ub, null, null, null, null)),
+                _addr(self.sol),
+            )
         self._set_int("warm_start", 0 if guess is None else 1)
         lib.d_ocp_qp_ipm_solve(_addr(self.qp), _addr(self.sol), _addr(self.arg), _addr(self.ws))
         status, iters = ctypes.c_int(0), ctypes.c_int(0)
@@ -293,7 +298,8 @@ class HpipmSolver:
         u, x, pi, lam_lb, lam_ub = self._sol_ptrs
         null = self._null
         lib.d_ocp_qp_sol_get_all(
-            _addr(self.sol), *(_addr(a) for a in (u, x, null, null, pi, lam_lb, lam_ub, null, null, null, null))
+            _addr(self.sol),
+            *(_addr(a) for a in (u, x, null, null, pi, lam_lb, lam_ub, null, null, null, null)),
         )
         return int(status.value), int(iters.value)
 

@@ -11,6 +11,7 @@ import importlib.util
 
 import numpy as np
 import pytest
+from qpwash.solvers import Status, all_backends, get_backend, get_profile
 
 from qpwash.certificate import certify
 from qpwash.forms import build_form
@@ -19,7 +20,6 @@ from qpwash.mpc import MPCSettings, run_mpc
 from qpwash.pipeline import solve
 from qpwash.problem import WashoutProblem, build_problem
 from qpwash.scenario import scenario_from_dict
-from qpwash.solvers import Status, all_backends, get_backend, get_profile
 
 from .conftest import make_scenario
 
@@ -45,7 +45,9 @@ def _reference(scenario: object) -> float:
 
 def _window(seed: int = 0, n: int = 41) -> WashoutProblem:
     """A window that starts away from rest, with the terminal condition (the receding horizon's case)."""
-    problem = build_problem(make_scenario(dt=DT, trajectory={"builtin": "random", "duration": 6.0, "seed": seed}))
+    problem = build_problem(
+        make_scenario(dt=DT, trajectory={"builtin": "random", "duration": 6.0, "seed": seed})
+    )
     rng = np.random.default_rng(seed)
     x0 = 0.05 * rng.standard_normal(8)
     lim = problem.limit_vector()

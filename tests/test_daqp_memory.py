@@ -15,11 +15,11 @@ import resource
 
 import numpy as np
 import pytest
+from qpwash.solvers import Status, get_backend, get_profile
+from qpwash.solvers.qpsolvers_ import daqp_memory_shortfall
 
 from qpwash.forms import build_form
 from qpwash.problem import build_problem
-from qpwash.solvers import Status, get_backend, get_profile
-from qpwash.solvers.qpsolvers_ import daqp_memory_shortfall
 
 from .conftest import make_scenario
 
@@ -33,7 +33,9 @@ def _vm_size() -> int:
 
 
 def _child(conn: object, headroom_mib: float) -> None:
-    qp = build_form(build_problem(make_scenario(dt=0.01, trajectory={"duration": 12.0})), "condensed", dense=True)
+    qp = build_form(
+        build_problem(make_scenario(dt=0.01, trajectory={"duration": 12.0})), "condensed", dense=True
+    )
     solve = get_backend("daqp").solve
     resource.setrlimit(resource.RLIMIT_AS, (_vm_size() + int(headroom_mib * 2**20), resource.RLIM_INFINITY))
     result = solve(qp, get_profile("mid"))
@@ -70,7 +72,9 @@ def test_daqp_still_solves_under_a_generous_limit() -> None:
 def test_mpc_offline_reference_of_a_dense_backend_beyond_the_cap_is_piqp_lifted() -> None:
     from qpwash.mpc import DENSE_OFFLINE_MAX_N, _offline
 
-    long = build_problem(make_scenario(dt=0.01, trajectory={"builtin": "random", "duration": 21.0, "seed": 1}))
+    long = build_problem(
+        make_scenario(dt=0.01, trajectory={"builtin": "random", "duration": 21.0, "seed": 1})
+    )
     assert long.N > DENSE_OFFLINE_MAX_N
     cost, status = _offline(long, "daqp", "condensed-dense", "mid")
     assert status == f"optimal (by piqp:lifted: the dense condensed form of N = {long.N} is not built)"

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..problem import WashoutProblem
 from .lifted import N_STATES, STAGE_SIZE, LiftedQP, stage_matrices
 
 __all__ = ["PLATFORM", "OcpQP", "Pool", "ocp_form"]
@@ -148,7 +149,9 @@ class OcpQP:
 
     def key(self) -> tuple[bytes, ...]:
         """What fixes a backend's memory: the per-stage dimensions and box indices."""
-        return tuple(a.tobytes() for a in (self.nx, self.nu, self.nbx, self.nbu, self.nbxe, self.idxbx, self.idxbu))
+        return tuple(
+            a.tobytes() for a in (self.nx, self.nu, self.nbx, self.nbu, self.nbxe, self.idxbx, self.idxbu)
+        )
 
     def stage_guess(self, x_lifted: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(u, x)`` padded (N+1, 2) and (N+1, 11) from a point of the lifted form (a warm start)."""
@@ -165,7 +168,7 @@ class OcpQP:
         return u, x
 
     @property
-    def _problem(self):  # type: ignore[no-untyped-def]
+    def _problem(self) -> WashoutProblem:
         if self.lifted.problem is None:
             raise ValueError("this lifted form does not know its problem")
         return self.lifted.problem
