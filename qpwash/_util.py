@@ -7,7 +7,7 @@ import resource
 import sys
 from collections.abc import Iterable
 
-__all__ = ["did_you_mean", "peak_rss_mb"]
+__all__ = ["did_you_mean", "mapped_bytes", "peak_rss_mb"]
 
 
 def did_you_mean(name: str, choices: Iterable[str]) -> str:
@@ -24,3 +24,18 @@ def peak_rss_mb() -> float:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     # Linux reports KiB, macOS bytes.
     return peak / 1024.0 if sys.platform != "darwin" else peak / 2**20
+
+
+def mapped_bytes() -> float:
+    """Virtual memory this process maps now (``VmSize``) [bytes]; NaN where ``/proc`` is not there.
+
+    What counts against an address-space limit (``RLIMIT_AS``).
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmSize:"):
+                    return float(line.split()[1]) * 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return float("nan")

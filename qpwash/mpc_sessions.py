@@ -231,29 +231,15 @@ class _CasadiEngine:
         if self.plugin == "fatrop" and initial is not None:
             data["x0"] = self.module.layout_point(self.ocp, self.layout, initial)
             warm = True
-        t0 = time.perf_counter()
-        answer, stats = self.engine(**data)
-        status, native, iterations = self.module.conic_result(
-            self.plugin, stats, time.perf_counter() - t0, self.profile
-        )
-        if not np.all(np.isfinite(answer["x"])):
-            return BackendResult(x=None, status=status, native_status=native, iterations=iterations), warm
         if self.plugin == "fatrop":
-            mapped = self.module.ocp_answer(self.ocp, self.layout, answer)
+            result = self.module.call(
+                self.engine, data, self.profile, lambda a: self.module.ocp_answer(self.ocp, self.layout, a)
+            )
         else:
-            mapped = self.module.condensed_answer(self.data, answer)
-        return (
-            BackendResult(
-                x=mapped["x"],
-                status=status,
-                native_status=native,
-                iterations=iterations,
-                y=mapped["y"],
-                z=mapped["z"],
-                z_box=mapped["z_box"],
-            ),
-            warm,
-        )
+            result = self.module.call(
+                self.engine, data, self.profile, lambda a: self.module.condensed_answer(self.data, a)
+            )
+        return result, warm
 
 
 class Session:

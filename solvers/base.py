@@ -28,6 +28,7 @@ __all__ = [
     "Backend",
     "BackendResult",
     "Status",
+    "answered",
     "get_profile",
     "package_version",
 ]
@@ -132,6 +133,33 @@ class BackendResult:
     z_box: NDArray[np.float64] | None = None
     message: str = ""
     extras: dict[str, Any] = field(default_factory=dict)
+
+
+def answered(
+    answer: dict[str, Any] | None, status: Status, native_status: str, iterations: int | None, **fields: Any
+) -> BackendResult:
+    """A :class:`BackendResult` from a mapped answer ``{x, y, z, z_box}`` (``None``: none came back).
+
+    Without an answer, or with a non-finite ``x``, there is no solution to
+    judge: ``x`` is ``None`` and an ``optimal`` claim becomes ``error``.
+    ``fields`` are the result's other fields (times, message, extras).
+    """
+    if answer is None or answer.get("x") is None or not np.all(np.isfinite(answer["x"])):
+        if status is Status.OPTIMAL:
+            status = Status.ERROR
+        return BackendResult(
+            x=None, status=status, native_status=native_status, iterations=iterations, **fields
+        )
+    return BackendResult(
+        x=answer["x"],
+        status=status,
+        native_status=native_status,
+        iterations=iterations,
+        y=answer.get("y"),
+        z=answer.get("z"),
+        z_box=answer.get("z_box"),
+        **fields,
+    )
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -63,12 +63,13 @@ from numpy.typing import NDArray
 
 from qpwash.forms.ocp import OcpQP, ocp_form
 
-from .base import AccuracyProfile, Backend, BackendResult, Status, package_version, solve_parts
+from .base import AccuracyProfile, Backend, BackendResult, Status, answered, package_version, solve_parts
 
 __all__ = [
     "Conic",
     "FatropNlp",
     "backends",
+    "call",
     "casadi_ocp",
     "condensed_answer",
     "condensed_data",
@@ -173,8 +174,8 @@ class FatropNlp:
         p = casadi.SX.sym("p", n)
         f = 0.5 * casadi.bilin(_dm(layout["H"]), w, w) + casadi.dot(p, w)
         g = casadi.mtimes(_dm(-layout["A"]), w)  # FATROP wants +I on x_{k+1}
-        self.options = {
-            **options,
+        self.options = options
+        structure = {
             "structure_detection": "manual",
             "N": layout["N"],
             "nx": layout["nx"],
@@ -182,7 +183,9 @@ class FatropNlp:
             "ng": layout["ng"],
         }
         with _quiet():
-            self.function = casadi.nlpsol("qpwash", "fatrop", {"x": w, "p": p, "f": f, "g": g}, self.options)
+            self.function = casadi.nlpsol(
+                "qpwash", "fatrop", {"x": w, "p": p, "f": f, "g": g}, {**options, **structure}
+            )
         self.calls = 0
 
     def __call__(self, **data: Any) -> tuple[dict[str, FloatArray], dict[str, Any]]:
@@ -398,6 +401,25 @@ def condensed_answer(data: dict[str, Any], answer: dict[str, FloatArray]) -> dic
     }
 
 
+def call(
+    engine: Conic | FatropNlp,
+    data: dict[str, Any],
+    profile: AccuracyProfile,
+    mapper: Callable[[dict[str, FloatArray]], dict[str, Any]],
+) -> BackendResult:
+    """One call of a constructed solver, its answer mapped by ``mapper`` onto the form's variables.
+
+    ``solve_time_s`` is the call; the status is :func:`conic_result`'s.
+    """
+    t0 = time.perf_counter()
+    answer, stats = engine(**data)
+    elapsed = time.perf_counter() - t0
+    status, native, iterations = conic_result(engine.plugin, stats, elapsed, profile)
+    mapped = mapper(answer) if np.all(np.isfinite(answer["x"])) else None
+    extras = {"options": engine.options, "casadi_t_wall_solver": float(stats.get("t_wall_solver", math.nan))}
+    return answered(mapped, status, native, iterations, solve_time_s=elapsed, extras=extras)
+
+
 def _make_solve(name: str) -> Any:
     plugin, kind, _ = _PLUGINS[name]
 
@@ -423,28 +445,12 @@ def _make_solve(name: str) -> Any:
             conic = Conic(plugin, cdata["h"], cdata["a"], options)
             data = {k: cdata[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")}
         setup = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        answer, stats = conic(**data)
-        elapsed = time.perf_counter() - t1
-        status, native, iterations = conic_result(plugin, stats, elapsed, profile)
-        finite = np.all(np.isfinite(answer["x"]))
-        mapped: dict[str, Any] = {"x": None, "y": None, "z": None, "z_box": None}
-        if finite:
-            mapped = ocp_answer(ocp, layout, answer) if kind == "lifted" else condensed_answer(cdata, answer)
-        elif status is Status.OPTIMAL:
-            status = Status.ERROR
-        return BackendResult(
-            x=mapped["x"],
-            status=status,
-            native_status=native,
-            iterations=iterations,
-            setup_time_s=setup,
-            solve_time_s=elapsed,
-            y=mapped["y"],
-            z=mapped["z"],
-            z_box=mapped["z_box"],
-            extras={"options": options, "casadi_t_wall_solver": float(stats.get("t_wall_solver", math.nan))},
-        )
+        if kind == "lifted":
+            result = call(conic, data, profile, lambda answer: ocp_answer(ocp, layout, answer))
+        else:
+            result = call(conic, data, profile, lambda answer: condensed_answer(cdata, answer))
+        result.setup_time_s = setup
+        return result
 
     return solve
 

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from qpwash.forms.ocp import OcpQP, Pool, ocp_form
 
-from .base import AccuracyProfile, Backend, BackendResult, Status, package_version, solve_parts
+from .base import AccuracyProfile, Backend, BackendResult, Status, answered, package_version, solve_parts
 
 __all__ = ["ITER_MAX", "MODE", "HpipmSolver", "backends", "library_path"]
 
@@ -315,21 +315,11 @@ class HpipmSolver:
     def result(self, ocp: OcpQP, status: int, iterations: int) -> BackendResult:
         """The answer as a :class:`BackendResult` on the lifted form of ``ocp``."""
         native, mapped = _STATUS.get(status, (f"status {status}", Status.ERROR))
-        answer: dict[str, Any] = {"x": None, "y": None, "z": None, "z_box": None}
+        answer = None
         if np.all(np.isfinite(self.u)) and np.all(np.isfinite(self.x)):
             answer = ocp.lifted_solution(self.u, self.x, self.pi, self.lam_lb, self.lam_ub)
-        elif mapped is Status.OPTIMAL:
-            mapped = Status.ERROR
-        return BackendResult(
-            x=answer["x"],
-            status=mapped,
-            native_status=native,
-            iterations=iterations,
-            y=answer["y"],
-            z=answer["z"],
-            z_box=answer["z_box"],
-            extras={"options": dict(self.options), "hpipm_residuals": self.residuals()},
-        )
+        extras = {"options": dict(self.options), "hpipm_residuals": self.residuals()}
+        return answered(answer, mapped, native, iterations, extras=extras)
 
 
 def _solve(form: Any, profile: AccuracyProfile) -> BackendResult:

@@ -140,17 +140,13 @@ def _address_space_left() -> float:
     """Bytes this process may still map under its soft ``RLIMIT_AS`` (``inf`` without a limit)."""
     import resource
 
+    from qpwash._util import mapped_bytes
+
     soft, _hard = resource.getrlimit(resource.RLIMIT_AS)
-    if soft == resource.RLIM_INFINITY:
+    mapped = mapped_bytes()
+    if soft == resource.RLIM_INFINITY or not math.isfinite(mapped):
         return math.inf
-    try:
-        with open("/proc/self/status", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("VmSize:"):
-                    return float(soft - int(line.split()[1]) * 1024)
-    except (OSError, ValueError, IndexError):
-        pass
-    return math.inf
+    return float(soft) - mapped
 
 
 def daqp_memory_shortfall(n: int, m: int) -> str:

@@ -18,18 +18,11 @@ import pytest
 from qpwash.solvers import Status, get_backend, get_profile
 from qpwash.solvers.qpsolvers_ import daqp_memory_shortfall
 
+from qpwash._util import mapped_bytes
 from qpwash.forms import build_form
 from qpwash.problem import build_problem
 
 from .conftest import make_scenario
-
-
-def _vm_size() -> int:
-    with open(f"/proc/{os.getpid()}/status", encoding="ascii") as fh:
-        for line in fh:
-            if line.startswith("VmSize:"):
-                return int(line.split()[1]) * 1024
-    raise RuntimeError("no VmSize")
 
 
 def _child(conn: object, headroom_mib: float) -> None:
@@ -37,7 +30,9 @@ def _child(conn: object, headroom_mib: float) -> None:
         build_problem(make_scenario(dt=0.01, trajectory={"duration": 12.0})), "condensed", dense=True
     )
     solve = get_backend("daqp").solve
-    resource.setrlimit(resource.RLIMIT_AS, (_vm_size() + int(headroom_mib * 2**20), resource.RLIM_INFINITY))
+    resource.setrlimit(
+        resource.RLIMIT_AS, (int(mapped_bytes()) + int(headroom_mib * 2**20), resource.RLIM_INFINITY)
+    )
     result = solve(qp, get_profile("mid"))
     conn.send((str(result.status), result.native_status, result.message))  # type: ignore[attr-defined]
 

@@ -26,22 +26,15 @@ alone is 10 MiB) does not fit:
 from __future__ import annotations
 
 import multiprocessing
-import os
 import resource
 import signal
 from collections.abc import Callable
 
 import numpy as np
 
+from qpwash._util import mapped_bytes
+
 N_VAR, N_ROW = 800, 1600
-
-
-def _vm_size() -> int:
-    with open(f"/proc/{os.getpid()}/status", encoding="ascii") as fh:
-        for line in fh:
-            if line.startswith("VmSize:"):
-                return int(line.split()[1]) * 1024
-    raise RuntimeError("no VmSize")
 
 
 def _qp() -> tuple[np.ndarray, ...]:
@@ -102,7 +95,7 @@ def casadi_daqp(headroom_mib: float) -> str:
 
 
 def _limit(headroom_mib: float) -> None:
-    limit = _vm_size() + int(headroom_mib * 2**20)
+    limit = int(mapped_bytes()) + int(headroom_mib * 2**20)
     resource.setrlimit(resource.RLIMIT_AS, (limit, resource.RLIM_INFINITY))
 
 
