@@ -9,10 +9,12 @@ as setup with writing the data, the call as solve.
 
 * ``qpoases`` (online active set, Ferreau et al. 2014) on the dense condensed
   form: ``[G; A_eq]`` as ``A`` with ``lba = [-inf; b_eq]``, ``uba = [h; b_eq]``.
-  Options: ``printLevel = "none"`` and ``CPUtime`` = the profile's time limit
-  (qpOASES's own limit on the whole solve); qpOASES has no absolute
-  tolerance, so the profiles differ only in the time limit (its termination
-  tolerance and ``nWSR`` stay CasADi's defaults); the certificate judges.
+  Options: ``printLevel = "none"`` only. qpOASES has no absolute tolerance,
+  so the profiles do not change the solve (its termination tolerance and
+  ``nWSR`` stay CasADi's defaults); the certificate judges. Its ``CPUtime``
+  option is not passed: through casadi 3.8.2 it does not stop the solve (a
+  5 s ``CPUtime``, a 116 s solve at N = 500), so the time limit is the
+  watchdog's.
 * ``fatrop`` (structure-exploiting OCP interior point, Vanroye et al. 2023) on
   the lifted form written stage by stage (:func:`qpwash.forms.ocp.ocp_form`),
   in CasADi's OCP layout ``[x_0 u_0 x_1 u_1 ... x_N]``, through CasADi's NLP
@@ -91,7 +93,7 @@ def conic_options(plugin: str, profile: AccuracyProfile) -> dict[str, Any]:
     """The profile's options under the plugin's names (module docstring)."""
     common: dict[str, Any] = {"error_on_fail": False}
     if plugin == "qpoases":
-        return {**common, "printLevel": "none", "CPUtime": float(profile.time_limit_s)}
+        return {**common, "printLevel": "none"}
     if plugin == "fatrop":
         return {"fatrop": {"tol": profile.eps_abs, "print_level": 0}, "print_time": False}
     raise ValueError(f"no CasADi plugin {plugin!r} here")
