@@ -18,13 +18,13 @@ variables, written stage by stage by qpwash.forms.ocp and qpwash.solvers.casadi_
 from __future__ import annotations
 
 import casadi
+from qpwash.solvers.casadi_ import FatropNlp, _dm, casadi_ocp, ocp_answer
 
 from qpwash.forms import build_form
 from qpwash.forms.ocp import ocp_form
 from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 from qpwash.scenario import scenario_from_dict
-from qpwash.solvers.casadi_ import FatropNlp, _dm, casadi_ocp, ocp_answer
 
 
 def main() -> None:
