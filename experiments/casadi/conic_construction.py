@@ -9,10 +9,11 @@ written stage by stage (qpwash.forms.ocp.ocp_form) in CasADi's OCP layout
 * qpwash's own HPIPM set-up through ctypes (qpwash.solvers.hpipm_.HpipmSolver: the stage form, HPIPM's
   structs and workspace, the data copied in),
 
-and the wall time of each construction is printed and written to a CSV (one row per N and route).
-A route whose previous N took longer than --budget seconds is not run at larger N (it is O(N^2)).
+and the wall time of each construction is printed and written to a CSV (one row per N and route, as
+it is measured). A route whose previous N took longer than --budget seconds is not run at larger N
+(it is O(N^2)).
 
-    python experiments/casadi/conic_construction.py --out results/casadi/construction.csv
+    python experiments/casadi/conic_construction.py --out results/casadi/construction.csv | tee results/casadi/construction.log
 """
 
 from __future__ import annotations
@@ -57,24 +58,36 @@ def fatrop_nlp(layout: dict, profile) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, nargs="+", default=[250, 500, 1000, 2000, 4000, 10000, 100000])
-    parser.add_argument(
-        "--budget", type=float, default=120.0, help="stop a route after a build this long [s]"
-    )
+    parser.add_argument("--budget", type=float, default=120.0, help="stop a route after a build this long [s]")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     ref = read_scenario("scenarios/random-ride.toml", HERE, "construction", {})
     profile = get_profile("mid")
     routes = {"casadi.conic(hpipm)": hpipm_conic, "casadi.nlpsol(fatrop)": fatrop_nlp}
     stopped: set[str] = set()
-    rows = []
+    writer = None
+    if args.out is not None:  # one row at a time: a stopped run keeps what it measured
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        handle = args.out.open("w", newline="", encoding="utf-8")
+        writer = csv.DictWriter(handle, fieldnames=["N", "route", "construct_s", "cpu", "load_avg_1m"])
+        writer.writeheader()
+
+    def record(N: int, route: str, seconds: float) -> None:
+        row = {"N": N, "route": route, "construct_s": seconds}
+        print(row, flush=True)
+        if writer is not None:
+            writer.writerow({**row, "cpu": cpu_model(), "load_avg_1m": os.getloadavg()[0]})
+            handle.flush()
+
     for N in args.N:
         lifted = build_form(build_problem(scenario_at(ref, N)), "lifted")
         t0 = time.perf_counter()
         ocp = ocp_form(lifted)
         solver = HpipmSolver(ocp, profile)
         solver.load(ocp)
-        rows.append({"N": N, "route": "qpwash hpipm (ctypes)", "construct_s": time.perf_counter() - t0})
-        print(rows[-1], flush=True)
+        record(N, "qpwash hpipm (ctypes)", time.perf_counter() - t0)
+        if set(routes) <= stopped:
+            continue
         layout = casadi_ocp(ocp)
         for name, build in routes.items():
             if name in stopped:
@@ -82,18 +95,9 @@ def main() -> None:
             t0 = time.perf_counter()
             build(layout, profile)
             elapsed = time.perf_counter() - t0
-            rows.append({"N": N, "route": name, "construct_s": elapsed})
-            print(rows[-1], flush=True)
+            record(N, name, elapsed)
             if elapsed > args.budget:
                 stopped.add(name)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        load = os.getloadavg()[0]
-        with args.out.open("w", newline="", encoding="utf-8") as fh:
-            writer = csv.DictWriter(fh, fieldnames=["N", "route", "construct_s", "cpu", "load_avg_1m"])
-            writer.writeheader()
-            for row in rows:
-                writer.writerow({**row, "cpu": cpu_model(), "load_avg_1m": load})
 
 
 if __name__ == "__main__":
