@@ -13,7 +13,8 @@ and the wall time of each construction is printed and written to a CSV (one row 
 it is measured). A route whose previous N took longer than --budget seconds is not run at larger N
 (it is O(N^2)).
 
-    python experiments/casadi/conic_construction.py --out results/casadi/construction.csv | tee results/casadi/construction.log
+    python experiments/casadi/conic_construction.py --out results/casadi/construction.csv \
+        | tee results/casadi/construction.log
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def fatrop_nlp(layout: dict, profile) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, nargs="+", default=[250, 500, 1000, 2000, 4000, 10000, 100000])
-    parser.add_argument("--budget", type=float, default=120.0, help="stop a route after a build this long [s]")
+    parser.add_argument("--budget", type=float, default=120.0, help="stop a route after this [s]")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     ref = read_scenario("scenarios/random-ride.toml", HERE, "construction", {})
