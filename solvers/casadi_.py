@@ -13,7 +13,8 @@ as setup with writing the data, the call as solve.
   so the profiles do not change the solve (its termination tolerance and
   ``nWSR`` stay CasADi's defaults); the certificate judges. Its ``CPUtime``
   option is not passed: through casadi 3.8.2 it does not stop the solve (a
-  5 s ``CPUtime``, a 116 s solve at N = 500), so the time limit is the
+  1 s ``CPUtime``, a 10.3 s solve at N = 250: ``python
+  experiments/casadi/checks.py qpoases-cputime``), so the time limit is the
   watchdog's.
 * ``fatrop`` (structure-exploiting OCP interior point, Vanroye et al. 2023) on
   the lifted form written stage by stage (:func:`qpwash.forms.ocp.ocp_form`),
@@ -29,13 +30,14 @@ as setup with writing the data, the call as solve.
   print_level: 0}`` (FATROP's ``tol`` is its scaled overall KKT error, as
   Ipopt's); FATROP has no time limit (the watchdog).
 
-DAQP through CasADi (``casadi.conic("daqp")``) is not a backend here: on the
-washout windows it gives the direct ``daqp``'s answers and statuses window for
-window (the same J_mpc, the same inaccurate window on a 10 s ride), 5-10x
-slower per window (CasADi's copies), and it is no more robust when memory
-runs out (``std::bad_alloc`` or SIGABRT where the direct one gets SIGSEGV,
-``experiments/daqp/oom_segfault.py``); its bundled DAQP also stopped at
-``EXIT_ITERLIMIT`` on that script's random QP, which DAQP 0.11 solves.
+DAQP through CasADi (``casadi.conic("daqp")``) is not a backend here: it gives
+the direct ``daqp``'s statuses and plans on every window of a 10 s ride (plans
+within 1.2e-13; median 1.72 ms per window against 0.27 ms direct, CasADi's
+copies: ``python experiments/casadi/checks.py casadi-daqp``), it is no more
+robust when memory runs out (SIGABRT, an uncaught ``std::bad_alloc``, where
+the direct one gets SIGSEGV: ``experiments/daqp/oom_segfault.py``), and its
+bundled DAQP stops at ``EXIT_ITERLIMIT`` on that script's random QP, which
+DAQP 0.11 solves.
 
 CasADi constructs the structured plugins in O(N^2) time even when it is told
 the structure (it assembles the block sparsity one block at a time;

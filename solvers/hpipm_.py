@@ -57,10 +57,10 @@ MODE = "balance"
 """HPIPM's preset (``speed_abs``, ``speed``, ``balance``, ``robust``) for every profile: ``balance``.
 
 ``speed`` (no iterative refinement, Riccati without the LQ factorisation) is
-faster per iteration but ended ``MIN_STEP`` with the dual diverging on
-receding-horizon windows next to the displacement limit (3 of 121 windows of
-``tests/test_casadi.py``'s session ride, warm-started; 1 cold), where
-``balance`` and ``robust`` solve every window in 8-10 iterations."""
+faster per iteration but ended ``MIN_STEP`` (the dual diverging) on a
+receding-horizon window next to the displacement limit, where ``balance``
+and ``robust`` solve every window (``python experiments/casadi/checks.py
+hpipm-modes``: 1 of 121 cold windows for ``speed``, none for the others)."""
 ITER_MAX = 200
 """Iteration limit for every profile."""
 
