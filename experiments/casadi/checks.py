@@ -5,8 +5,8 @@
     python experiments/casadi/checks.py casadi-daqp      # DAQP through CasADi vs the direct daqp, per window
 
 hpipm-modes: the session ride of tests/test_casadi.py (builtin random, 6 s, seed 4, dt = 0.05, H = 1 s,
-K = 1, mid), the windows of qpwash's own closed loop (default mode), each window's lifted form solved by HPIPM in
-each mode, cold or warm-started from that mode's previous plan shifted (as the session does); prints
+K = 1, mid), the windows of qpwash's own closed loop (default mode), each window's lifted form solved
+by HPIPM in each mode, cold or warm-started from that mode's previous plan shifted (as the session does); prints
 the windows that do not end SUCCESS (status, iterations) per mode and start.
 
 qpoases-cputime: the random ride at N = 250, dense condensed, qpOASES with CPUtime = 1 s; prints the
@@ -24,6 +24,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from qpwash.solvers import get_backend, get_profile
+from qpwash.solvers.casadi_ import Conic, condensed_data, conic_options
+from qpwash.solvers.hpipm_ import HpipmSolver
 
 from qpwash.forms import build_form
 from qpwash.forms.ocp import ocp_form
@@ -31,9 +34,6 @@ from qpwash.mpc import MPCSettings, _window_problem, run_mpc
 from qpwash.problem import build_problem
 from qpwash.runner.gridscenario import read_scenario, scenario_at
 from qpwash.scenario import scenario_from_dict
-from qpwash.solvers import get_backend, get_profile
-from qpwash.solvers.casadi_ import Conic, condensed_data, conic_options
-from qpwash.solvers.hpipm_ import HpipmSolver
 
 BASE = {
     "vestibular": {"preset": "telban-cardullo"},
@@ -112,7 +112,8 @@ def casadi_daqp() -> None:
         qp = build_form(wp, "condensed", dense=True)
         a = direct(qp, profile)
         data = condensed_data(qp)
-        options = {"error_on_fail": False, "daqp": {"primal_tol": profile.eps_abs, "dual_tol": profile.eps_abs}}
+        tol = {"primal_tol": profile.eps_abs, "dual_tol": profile.eps_abs}
+        options = {"error_on_fail": False, "daqp": tol}
         conic = Conic("daqp", data["h"], data["a"], options)
         t0 = time.perf_counter()
         answer, stats = conic(**{key: data[key] for key in ("h", "g", "a", "lba", "uba", "lbx", "ubx")})
@@ -128,4 +129,5 @@ def casadi_daqp() -> None:
 
 
 if __name__ == "__main__":
-    {"hpipm-modes": hpipm_modes, "qpoases-cputime": qpoases_cputime, "casadi-daqp": casadi_daqp}[sys.argv[1]]()
+    checks = {"hpipm-modes": hpipm_modes, "qpoases-cputime": qpoases_cputime, "casadi-daqp": casadi_daqp}
+    checks[sys.argv[1]]()
