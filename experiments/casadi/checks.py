@@ -6,8 +6,8 @@
 
 hpipm-modes: the session ride of tests/test_casadi.py (builtin random, 6 s, seed 4, dt = 0.05, H = 1 s,
 K = 1, mid), the windows of qpwash's own closed loop (default mode), each window's lifted form solved
-by HPIPM in each mode, cold or warm-started from that mode's previous plan shifted (as the session does); prints
-the windows that do not end SUCCESS (status, iterations) per mode and start.
+by HPIPM in each mode, cold or warm-started from that mode's previous plan shifted (as the session
+does); prints the windows that do not end SUCCESS (status, iterations) per mode and start.
 
 qpoases-cputime: the random ride at N = 250, dense condensed, qpOASES with CPUtime = 1 s; prints the
 wall time of the solve and qpOASES's status.
