@@ -98,8 +98,10 @@ def qpoases_cputime() -> None:
     conic = Conic("qpoases", data["h"], data["a"], options)
     t0 = time.perf_counter()
     _answer, stats = conic(**{k: data[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")})
-    print(f"qpOASES, CPUtime = 1 s, N = 250: {time.perf_counter() - t0:.2f} s, {stats['return_status']}, "
-          f"{stats['iter_count']} iterations")
+    print(
+        f"qpOASES, CPUtime = 1 s, N = 250: {time.perf_counter() - t0:.2f} s, {stats['return_status']}, "
+        f"{stats['iter_count']} iterations"
+    )
 
 
 def casadi_daqp() -> None:
@@ -123,9 +125,11 @@ def casadi_daqp() -> None:
             differ.append((k, a.native_status, stats["return_status"]))
         if a.x is not None and stats["success"]:
             worst = max(worst, float(np.max(np.abs(a.x - answer["x"]))))
-    print(f"{len(windows)} windows: statuses differ on {len(differ)} {differ}; largest plan difference "
-          f"{worst:.2e}; median solve direct {np.median(t_direct) * 1e3:.2f} ms, "
-          f"through CasADi {np.median(t_casadi) * 1e3:.2f} ms")
+    print(
+        f"{len(windows)} windows: statuses differ on {len(differ)} {differ}; largest plan difference "
+        f"{worst:.2e}; median solve direct {np.median(t_direct) * 1e3:.2f} ms, "
+        f"through CasADi {np.median(t_casadi) * 1e3:.2f} ms"
+    )
 
 
 if __name__ == "__main__":
