@@ -476,7 +476,7 @@ def backends() -> list[Backend]:
                 forms=(kind,),
                 installed=installed,
                 version=f"casadi {version} ({plugin} plugin)" if installed else "",
-                install='pip install "qpwash[casadi]"  (or: pip install casadi)',
+                install='pip install -e ".[casadi]" (or: pip install casadi)',
                 solve=_make_solve(name) if installed else None,
                 description=description,
             )

@@ -362,7 +362,7 @@ def backends() -> list[Backend]:
             forms=("lifted",),
             installed=installed,
             version=f"casadi {package_version('casadi')} (bundled libhpipm)" if installed else "",
-            install='pip install "qpwash[casadi]"  (or: pip install casadi)',
+            install='pip install -e ".[casadi]" (or: pip install casadi)',
             solve=_solve if installed else None,
             description="Riccati interior point on the stage-wise lifted form (HPIPM, ctypes)",
         )

@@ -147,7 +147,7 @@ def test_missing_casadi_is_said_with_the_install_command(monkeypatch: pytest.Mon
     for module in (hpipm_, casadi_):
         for backend in module.backends():
             assert not backend.installed and backend.solve is None
-            assert "qpwash[casadi]" in backend.install
+            assert ".[casadi]" in backend.install
     assert {"hpipm", "qpoases", "fatrop"} <= set(all_backends())
 
 
