@@ -23,15 +23,25 @@ instead and the step is counted as a fallback.
 
 Warm start
 ----------
-OSQP and PIQP are kept alive across the windows (:mod:`qpwash.mpc_sessions`):
-set up once per window length, then updated (OSQP also warm-started from the
-previous plan shifted by ``K``, extended by zero inputs). Other backends get
-that shifted plan as the initial point in the form's variables where their
-qpsolvers interface uses one (``WARM_START``: ProxQP, QPALM, SCS); the rest
-start cold each window. The result counts the warm starts and the updates.
+OSQP, PIQP, HPIPM, qpOASES and FATROP are kept alive across the windows
+(:mod:`qpwash.mpc_sessions`): set up once per window length, then updated;
+OSQP, HPIPM and FATROP are also warm-started from the previous plan shifted
+by ``K``, extended by zero inputs, and qpOASES hot starts from the previous
+window's active set. Other backends get that shifted plan as the initial
+point in the form's variables where their qpsolvers interface uses one
+(``WARM_START``: ProxQP, QPALM, SCS); the rest start cold each window. The
+result counts the warm starts and the updates.
 The in-house ``fftcg`` and ``fftcg_stored`` solve each window on the operator
 form (which takes the window's start and terminal rows), stateless: each
 window from its own strictly feasible start (:data:`OPERATOR_WINDOWS`).
+
+Offline reference
+-----------------
+``J_offline`` is the same backend's solve of the whole ride at once, except
+for a backend on the dense condensed form beyond :data:`DENSE_OFFLINE_MAX_N`
+samples: that form is O(N^2) memory (N = 6000: several GiB, beyond the
+runner's memory limit, where DAQP died of SIGSEGV, issue 22), so the
+reference is :data:`OFFLINE_REFERENCE`'s and ``offline_status`` names it.
 
 Latency is wall time in this process, measured after one warm-up window: the
 backend's own solve call, and the whole step (building the window's problem
@@ -71,6 +81,8 @@ from .solvers.cpu import instruction_set, piqp_build
 from .trajectory import Trajectory, evaluate
 
 __all__ = [
+    "DENSE_OFFLINE_MAX_N",
+    "OFFLINE_REFERENCE",
     "OPERATOR_WINDOWS",
     "PREVIEWS",
     "WARM_START",
@@ -89,6 +101,11 @@ PREVIEWS = ("perfect", "hold")
 
 WARM_START = frozenset({"osqp", "proxqp", "qpalm", "scs"})
 """Backends whose qpsolvers interface uses an initial point (``initvals``)."""
+
+DENSE_OFFLINE_MAX_N = 2000
+"""Longest ride whose offline reference a dense condensed backend solves itself (module docstring)."""
+OFFLINE_REFERENCE = ("piqp", "lifted")
+"""Backend and form of the offline reference beyond :data:`DENSE_OFFLINE_MAX_N` for dense backends."""
 
 OPERATOR_WINDOWS = frozenset({"fftcg", "fftcg_stored"})
 """Backends that solve a window (start ``p0``, terminal rows) on the operator form.
@@ -379,7 +396,7 @@ def run_mpc(
     out, plants = _receding_horizon([problem], solver, form, accuracy, settings, native=native)
     out.trajectory = evaluate(problem, plants[0].u_closed)
     if offline:
-        _offline(out, problem)
+        out.J_offline, out.offline_status = _offline(problem, out.solver, out.form, out.accuracy)
     return out
 
 
@@ -424,17 +441,21 @@ def run_mpc6(
         for i, (pair, plant) in enumerate(zip(problem.pairs, plants, strict=True))
     }
     if offline:
-        _offline(out, problem)
+        out.J_offline, out.offline_status = _offline(problem, out.solver, out.form, out.accuracy)
     return out
 
 
-def _offline(out: MPCResult, problem: Any) -> None:
-    """``J_offline``: the whole ride solved at once with the same backend and form."""
+def _offline(problem: Any, solver: str, kind: str, accuracy: str | AccuracyProfile) -> tuple[float, str]:
+    """``(J_offline, offline_status)``: the whole ride at once (module docstring, offline reference)."""
     from .pipeline import solve
 
-    full = solve(problem, out.solver, out.form, out.accuracy)
-    out.offline_status = str(full.status)
-    out.J_offline = full.trajectory.cost if full.trajectory is not None else math.nan
+    by = ""
+    if kind == "condensed-dense" and problem.N > DENSE_OFFLINE_MAX_N:
+        solver, kind = OFFLINE_REFERENCE
+        by = f" (by {solver}:{kind}: the dense condensed form of N = {problem.N} is not built)"
+    full = solve(problem, solver, kind, accuracy)
+    cost = full.trajectory.cost if full.trajectory is not None else math.nan
+    return cost, str(full.status) + by
 
 
 def _receding_horizon(
@@ -480,7 +501,7 @@ def _receding_horizon(
         qp = build_form(wp, base, dense=dense)
         session = sessions[i]
         if session is not None:
-            result, used = session.solve(qp, _initial_point(qp, plan) if solver == "osqp" else None)
+            result, used = session.solve(qp, _initial_point(qp, plan) if session.takes_initial else None)
             return qp, result, used
         start = _initial_point(qp, plan) if solver in WARM_START else None
         with warnings.catch_warnings():
