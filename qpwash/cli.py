@@ -279,10 +279,17 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     if legs:  # a hexapod: the exact legs and the sequential QP
         held = summary.get("trust_active")
         region = "the trust region held the last step" if held else "no trust row active"
+        kkt = summary.get("kkt_exact")
+        residual = (
+            f"exact-leg KKT residual: stationarity {kkt['stationarity_rel']:.1e} relative, "
+            f"complementarity {kkt['complementarity_rel']:.1e} relative"
+            if kkt
+            else "exact-leg KKT residual: no multipliers"
+        )
         print(
             f"exact legs: worst excess {legs['worst']:.2e} m ({legs['worst_rel']:.1e} of the stroke) after "
             f"{summary['sqp_iterations']} re-solve(s), {summary['sqp_rejected']} rejected; {region}; "
-            f"{summary['sqp_stop']}"
+            f"stop: {summary['sqp_stop']} ({summary['sqp_stop_detail']}); {residual}"
         )
     print(f"wrote {out_csv} and {out_json}{note}")
     if outcome.status is not Status.OPTIMAL:

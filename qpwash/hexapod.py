@@ -278,6 +278,61 @@ class HexapodGeometry:
             J[:, :, 3 + col] = np.einsum("nia,nab,ib->ni", unit, dR, p)
         return J[0] if single else J
 
+    def leg_hessian(self, pose: ArrayLike, weights: ArrayLike) -> NDArray[np.float64]:
+        r"""The weighted sum of the legs' Hessians ``sum_i w_i d^2 l_i / d pose^2`` at ``pose``.
+
+        With ``v_i = t + R p_i - b_i``, ``l_i = |v_i|``, ``n_i = v_i / l_i`` and
+        ``V_i = d v_i / d pose`` (3 x 6: the identity on ``t``, ``(dR/da) p_i``
+        on each angle ``a``),
+
+        .. math::
+            \nabla^2 l_i = \frac{1}{l_i} \big(V_i^T V_i - \nabla l_i \nabla l_i^T\big)
+            + \Big[ n_i \cdot \frac{\partial^2 R}{\partial a\, \partial b}\, p_i \Big]_{a, b\ \text{angles}},
+
+        the first term positive semidefinite (a length is convex in the
+        translation), the second on the angles only and indefinite.
+
+        Parameters
+        ----------
+        pose
+            Shape (6,) or (n, 6), columns :data:`POSE_NAMES`.
+        weights
+            Per leg, shape (6,) or (n, 6) (the legs' multipliers of a sequential QP).
+
+        Returns
+        -------
+        H
+            Shape (6, 6) or (n, 6, 6) [1/m for translation pairs, 1 for mixed, m for angle pairs].
+        """
+        poses, single = _poses(pose)
+        w = np.broadcast_to(np.asarray(weights, dtype=float), poses.shape)
+        legs, _ = self._legs(poses)
+        lengths = np.linalg.norm(legs, axis=2)
+        if not np.all(lengths > 0):
+            raise InputError("leg_hessian: a leg has zero length at this pose (joints coincide)")
+        unit = legs / lengths[..., None]
+        p = self.platform_joints()
+        first = _rotation_derivatives(poses[:, 3], poses[:, 4], poses[:, 5])
+        second = _rotation_second_derivatives(poses[:, 3], poses[:, 4], poses[:, 5])
+        out = np.zeros((poses.shape[0], 6, 6))
+        V = np.zeros((poses.shape[0], 3, 6))
+        V[:, :, :3] = np.eye(3)
+        for i in range(6):
+            if not np.any(w[:, i]):
+                continue
+            for col, dR in enumerate(first):
+                V[:, :, 3 + col] = dR @ p[i]
+            grad = np.einsum("na,naj->nj", unit[:, i], V)
+            H = np.einsum("nai,naj->nij", V, V) - grad[:, :, None] * grad[:, None, :]
+            H /= lengths[:, i, None, None]
+            for (a, b), d2R in second.items():
+                term = np.einsum("na,na->n", unit[:, i], d2R @ p[i])
+                H[:, 3 + a, 3 + b] += term
+                if a != b:
+                    H[:, 3 + b, 3 + a] += term
+            out += w[:, i, None, None] * H
+        return out[0] if single else out
+
     def linear_rows(self, pose0: ArrayLike) -> LinearRows:
         """``(J, l0)`` with ``l(pose) ~= l0 + J (pose - pose0)``, exact to first order.
 
@@ -343,13 +398,15 @@ def _rotation(
     return R
 
 
-def _axis(angle: NDArray[np.float64], axis: int, derivative: bool) -> NDArray[np.float64]:
-    """Elementary rotation about ``axis`` (0 x, 1 y, 2 z) or its derivative, (n, 3, 3)."""
+def _axis(angle: NDArray[np.float64], axis: int, order: int) -> NDArray[np.float64]:
+    """Elementary rotation about ``axis`` (0 x, 1 y, 2 z) or its ``order``-th derivative (0..2), (n, 3, 3)."""
     c, s = np.cos(angle), np.sin(angle)
     i, j = [(1, 2), (2, 0), (0, 1)][axis]
     M = np.zeros((angle.shape[0], 3, 3))
-    if derivative:
+    if order == 1:
         c, s = -s, c  # d/da of (cos, sin)
+    elif order == 2:
+        c, s = -c, -s  # d2/da2 of (cos, sin)
     else:
         M[:, axis, axis] = 1.0
     M[:, i, i] = c
@@ -363,9 +420,25 @@ def _rotation_derivatives(
     phi: NDArray[np.float64], theta: NDArray[np.float64], psi: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """``dR/dphi, dR/dtheta, dR/dpsi`` of ``R = Rz Ry Rx``, each (n, 3, 3)."""
-    Rx, Ry, Rz = _axis(phi, 0, False), _axis(theta, 1, False), _axis(psi, 2, False)
-    dRx, dRy, dRz = _axis(phi, 0, True), _axis(theta, 1, True), _axis(psi, 2, True)
+    Rx, Ry, Rz = _axis(phi, 0, 0), _axis(theta, 1, 0), _axis(psi, 2, 0)
+    dRx, dRy, dRz = _axis(phi, 0, 1), _axis(theta, 1, 1), _axis(psi, 2, 1)
     return Rz @ Ry @ dRx, Rz @ dRy @ Rx, dRz @ Ry @ Rx
+
+
+def _rotation_second_derivatives(
+    phi: NDArray[np.float64], theta: NDArray[np.float64], psi: NDArray[np.float64]
+) -> dict[tuple[int, int], NDArray[np.float64]]:
+    """``d2R / da_i da_j`` of ``R = Rz Ry Rx`` for the angles ``(phi, theta, psi)`` = 0, 1, 2, ``i <= j``."""
+    angles = (phi, theta, psi)
+    factors = [[_axis(a, axis, order) for order in range(3)] for axis, a in enumerate(angles)]
+    out = {}
+    for i in range(3):
+        for j in range(i, 3):
+            orders = [0, 0, 0]
+            orders[i] += 1
+            orders[j] += 1
+            out[(i, j)] = factors[2][orders[2]] @ factors[1][orders[1]] @ factors[0][orders[0]]
+    return out
 
 
 def pose_from_states6(states: ArrayLike) -> NDArray[np.float64]:

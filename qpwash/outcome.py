@@ -15,7 +15,14 @@ __all__ = ["SolveOutcome"]
 
 @dataclass
 class SolveOutcome:
-    """Everything one solve produced, judged by recomputation."""
+    """Everything one solve produced, judged by recomputation.
+
+    ``limit_lam`` and ``coupling_lam`` keep the answer's signed multipliers
+    (per pair (N+1, 5), and the coupled rows' (N+1, m)) for a problem with a
+    hexapod only: the sequential QP builds the legs' curvature and the exact
+    KKT residual from them (:mod:`qpwash.sqp`). Other solves drop them (memory
+    at large N).
+    """
 
     solver: str
     form: str
@@ -39,6 +46,8 @@ class SolveOutcome:
     extras: dict[str, Any] = field(default_factory=dict)
     certificate: Certificate | None = None
     found: bool = False
+    limit_lam: list[Any] | None = None
+    coupling_lam: Any = None
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (the ``OUT.json`` of ``qpwash solve``)."""
@@ -54,9 +63,14 @@ class SolveOutcome:
                 ("sqp_rejected", 0),
                 ("sqp_last_step_m", None),
                 ("trust_active", False),
+                ("sqp_stop", ""),
+                ("sqp_stop_detail", ""),
+                ("curvature", "off"),
+                ("qp_minimised", "J"),
+                ("pose_weight_term", None),
+                ("kkt_exact", None),
             ):
                 six[key] = self.extras.get(key, default)
-            six["sqp_stop"] = self.extras.get("sqp_stop", "")
         return {
             **six,
             "N": self.N,

@@ -196,6 +196,7 @@ def _solve_once(
     trajectory: Any = None
     quality = None
     certificate = None
+    kept: tuple[Any, Any] = (None, None)  # a hexapod's multipliers, for the sequential QP
     status = result.status
     message = result.message
     found = bool(result.extras.get("found", result.status is Status.OPTIMAL))
@@ -210,6 +211,8 @@ def _solve_once(
         # The certificate before the trajectory: it needs no array of the trajectory (memory at large N).
         if isinstance(problem, SixDofProblem):
             certificate = certify6(problem, u, lam, coupling_lam)
+            if problem.hexapod is not None:
+                kept = (lam, coupling_lam)
             del lam
             trajectory = evaluate6(problem, u)
         else:
@@ -248,4 +251,6 @@ def _solve_once(
         extras=result.extras,
         certificate=certificate,
         found=found,
+        limit_lam=kept[0],
+        coupling_lam=kept[1],
     )

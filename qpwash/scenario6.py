@@ -28,7 +28,8 @@ file is read exactly as before by :mod:`qpwash.scenario`.
     # hexapod = "generic"       # coupled leg limits (qpwash.hexapod presets), or a table:
     [simulator.hexapod]         # preset and any HexapodGeometry field; relinearise = K re-solves
     preset = "generic"          # up to K times about the solution while the exact legs exceed
-    relinearise = 3             # their strokes (sequential QP)
+    relinearise = 3             # their strokes (sequential QP); curvature = "psd" (default),
+                                # "exact" or "off": the legs' curvature in the re-solves
     [simulator.cylinder]        # the Eclipse-II's x-y cylinder as an inscribed polygon
     radius = 0.0372
     sides = 16
@@ -60,7 +61,10 @@ from .scenario_values import BASELINE_SECTIONS, baseline_tables, freeze_weights,
 from .simulator6 import LIMITS6_PRESETS, Limits6
 from .vestibular6 import VESTIBULAR6_PRESETS, CanalParams, OtolithParams, Vestibular6
 
-__all__ = ["Scenario6", "Workspace6", "is_six_dof", "scenario6_from_dict"]
+__all__ = ["CURVATURES", "Scenario6", "Workspace6", "is_six_dof", "scenario6_from_dict"]
+
+CURVATURES = ("psd", "exact", "off")
+"""How a hexapod's sequential QP carries the legs' curvature (:attr:`Workspace6.curvature`)."""
 
 _LIMIT6_KEYS = tuple(f.name for f in dataclasses.fields(Limits6))
 _HEXAPOD_KEYS = tuple(f.name for f in dataclasses.fields(HexapodGeometry))
@@ -92,12 +96,22 @@ class Workspace6:
         Sides of its inscribed polygon (even).
     relinearise
         Sequential-QP re-linearisations of the legs at most (0: the neutral linearisation only).
+    curvature
+        The legs' curvature in the sequential QP's re-solves, as a pose weight
+        (:mod:`qpwash.pose_weight`; where the form takes it): ``psd`` its
+        positive semidefinite part (convex QPs), ``exact`` all of it (the QP may
+        be nonconvex), ``off`` none (:data:`CURVATURES`).
     """
 
     hexapod: HexapodGeometry | None = None
     cylinder_radius: float | None = None
     cylinder_sides: int = 16
     relinearise: int = 0
+    curvature: str = "psd"
+
+    def __post_init__(self) -> None:
+        if self.curvature not in CURVATURES:
+            raise InputError(f"Workspace6 curvature must be one of {CURVATURES}, got {self.curvature!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -340,6 +354,7 @@ def _limits6(table: Mapping[str, Any], where: str) -> Limits6:
 def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
     hexapod: HexapodGeometry | None = None
     relinearise = 0
+    curvature = "psd"
     if "hexapod" in table:
         value = table["hexapod"]
         spec: Mapping[str, Any] = {"preset": value} if isinstance(value, str) else value
@@ -347,7 +362,9 @@ def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
             raise ScenarioError(
                 f"{where}: [simulator] hexapod: expected a preset name or a table, got {value!r}"
             )
-        _check_keys(spec, ("preset", "relinearise", *_HEXAPOD_KEYS), "[simulator.hexapod] ", where)
+        _check_keys(
+            spec, ("preset", "relinearise", "curvature", *_HEXAPOD_KEYS), "[simulator.hexapod] ", where
+        )
         preset = spec.get("preset", "generic")
         if not isinstance(preset, str) or preset not in HEXAPOD_PRESETS:
             raise ScenarioError(
@@ -357,7 +374,7 @@ def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
         values = {
             k: number(v, f"{where}: [simulator.hexapod] {k}")
             for k, v in spec.items()
-            if k not in ("preset", "relinearise")
+            if k not in ("preset", "relinearise", "curvature")
         }
         try:
             hexapod = dataclasses.replace(HEXAPOD_PRESETS[preset], **values)
@@ -368,6 +385,12 @@ def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
             raise ScenarioError(
                 f"{where}: [simulator.hexapod] relinearise: expected an integer in 0..100, "
                 f"got {relinearise!r}"
+            )
+        curvature = spec.get("curvature", "psd")
+        if curvature not in CURVATURES:
+            raise ScenarioError(
+                f"{where}: [simulator.hexapod] curvature: expected one of {', '.join(CURVATURES)}, "
+                f"got {curvature!r}{did_you_mean(str(curvature), CURVATURES)}"
             )
     radius: float | None = None
     sides = 16
@@ -386,4 +409,10 @@ def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
             )
         if not radius > 0:
             raise ScenarioError(f"{where}: [simulator.cylinder] radius must be > 0, got {radius}")
-    return Workspace6(hexapod=hexapod, cylinder_radius=radius, cylinder_sides=sides, relinearise=relinearise)
+    return Workspace6(
+        hexapod=hexapod,
+        cylinder_radius=radius,
+        cylinder_sides=sides,
+        relinearise=relinearise,
+        curvature=curvature,
+    )

@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 from .certificate import Certificate, _Terms, certificate_terms, combine, limit_quantities
 from .discretize import discretize
 from .hexapod import HexapodGeometry
+from .pose_weight import PoseWeight, leg_curvature
 from .problem import WashoutProblem
 from .scenario6 import Scenario6, Workspace6
 from .simulator6 import Limits6
@@ -120,6 +121,12 @@ class SixDofProblem:
         platform at rest is not strictly inside the coupled rows (the
         sequential QP's trust region excludes it); a hint, not a constraint:
         backends that start elsewhere ignore it.
+    pose_weight
+        A term ``1/2 sum_k (q_k - c_k)^T W_k (q_k - c_k)`` on the pose added to
+        the QP's cost (:mod:`qpwash.pose_weight`: the legs' curvature of a
+        sequential QP), or ``None``. It is the QP's, not the judged cost's:
+        :func:`evaluate6` reports the washout ``J`` alone, :func:`certify6`
+        judges the QP with it.
     """
 
     pairs: tuple[str, ...]
@@ -129,6 +136,7 @@ class SixDofProblem:
     coupling: CouplingRows | None = None
     workspace: Workspace6 | None = None
     start: FloatArray | None = None
+    pose_weight: PoseWeight | None = None
 
     def __post_init__(self) -> None:
         if not self.pairs or len(self.pairs) != len(self.problems):
@@ -144,6 +152,8 @@ class SixDofProblem:
         if self.start is not None and np.shape(self.start) != self.u_a.shape:
             shape = np.shape(self.start)
             raise ValueError(f"a start must have the ride's shape {self.u_a.shape}, got {shape}")
+        if self.pose_weight is not None and self.pose_weight.n != self.u_a.shape[0]:
+            raise ValueError(f"a pose weight must have {self.u_a.shape[0]} samples, got {self.pose_weight.n}")
 
     @property
     def dt(self) -> float:
@@ -170,12 +180,18 @@ class SixDofProblem:
         """The hexapod whose exact legs are checked after a solve, or ``None``."""
         return None if self.workspace is None else self.workspace.hexapod
 
-    def relinearised(self, pose: FloatArray, trust: float | None = None) -> SixDofProblem:
+    def relinearised(
+        self, pose: FloatArray, trust: float | None = None, leg_lam: FloatArray | None = None
+    ) -> SixDofProblem:
         """The problem with its legs linearised about ``pose`` (N+1, 6), one step of a sequential QP.
 
         ``trust`` [m], if given, adds trust-region rows ``|q - pose| <= trust``
         on every pose coordinate the legs read (angles: ``trust`` over the
         platform joint radius; :func:`qpwash.workspace.trust_rows`).
+        ``leg_lam`` (N+1, 6), the legs' signed multipliers of the last solve,
+        if given, adds their curvature about ``pose`` as the QP's pose weight
+        (:func:`qpwash.pose_weight.leg_curvature`; convexified unless the
+        workspace's ``curvature`` is ``exact``); without it there is none.
         """
         ws = self.workspace
         if ws is None or ws.hexapod is None:
@@ -187,8 +203,14 @@ class SixDofProblem:
         if trust is not None:
             rows = trust_rows(pose, trust, ws.hexapod.platform_radius, coupling.read)
             coupling = stack_rows(coupling, rows, self.n)
+        weight = None
+        if leg_lam is not None:
+            weight = leg_curvature(ws.hexapod, pose, leg_lam, convexify=ws.curvature != "exact")
         return dataclasses.replace(
-            self, coupling=coupling, workspace=dataclasses.replace(ws, relinearise=ws.relinearise - 1)
+            self,
+            coupling=coupling,
+            workspace=dataclasses.replace(ws, relinearise=ws.relinearise - 1),
+            pose_weight=weight,
         )
 
     def pose(self, u: FloatArray) -> FloatArray:
@@ -283,21 +305,30 @@ def certify6(
     share ``F^T lambda_c`` on the pose is added to the pairs' angle and
     displacement multipliers in the stationarity residual, their
     complementarity to the total, and their largest excess (relative to the
-    half width of each row) to the excess.
+    half width of each row) to the excess. A pose weight
+    (:attr:`SixDofProblem.pose_weight`) is part of the judged QP: its value
+    is added to the cost and its gradient ``W_k (q_k - c_k)`` to the pose's
+    share, so the certificate is that of the QP the backend solved (its
+    ``cost`` is then ``J`` plus the term, not ``J``). A weight that is not
+    convex (``PoseWeight.convex`` false) leaves no certified lower bound
+    (weak duality needs a convex QP): the gap measure is then qpsolvers' gap.
     """
     parts = problem.split(u)
     coupling = problem.coupling
+    weight = problem.pose_weight
     has = lams is not None and (coupling is None or coupling_lam is not None)
     pair_lams: list[FloatArray | None] = list(lams) if has and lams is not None else [None] * len(parts)
     extras: list[FloatArray | None] = [None] * len(parts)
     terms = []
-    if coupling is not None:
+    if coupling is not None or weight is not None:
         pose = problem.pose(u)
-        compl = math.inf
-        if has and coupling_lam is not None:
+        compl = 0.0 if coupling is None else math.inf
+        share = np.zeros((problem.n, 6)) if weight is None else weight.gradient(pose)
+        if has and coupling is not None and coupling_lam is not None:
             lam_c = np.asarray(coupling_lam, dtype=float)
             compl = coupling.complementarity(pose, lam_c)
-            share = coupling.pose_adjoint(lam_c)
+            share += coupling.pose_adjoint(lam_c)
+        if has:
             for j, (pair, column, sign) in enumerate(POSE_SOURCE):
                 if pair in problem.pairs:
                     i = problem.pairs.index(pair)
@@ -307,14 +338,14 @@ def certify6(
                     extras[i] = extra
         terms.append(
             _Terms(
-                cost=0.0,
-                excess_rel=coupling.excess_rel(pose),
+                cost=0.0 if weight is None else weight.value(pose),
+                excess_rel=0.0 if coupling is None else coupling.excess_rel(pose),
                 has_multipliers=has,
                 finite=bool(has and math.isfinite(compl)),
                 stationarity=0.0,
                 complementarity=compl,
                 r_dot_u=0.0,
-                slack=0.0,
+                slack=0.0 if weight is None or weight.convex else math.inf,  # weak duality needs convexity
             )
         )
     for p, up, lam, share_p in zip(problem.problems, parts, pair_lams, extras, strict=True):

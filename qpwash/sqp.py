@@ -1,51 +1,72 @@
-"""The sequential QP of a hexapod: exact legs after the solve, with a trust region on the pose.
+"""The sequential QP of a hexapod: exact legs, their curvature, a trust region and a step test.
 
 The QP sees the six legs linearised about a pose. After a solve the exact
-(nonlinear) leg lengths of the answer are recomputed; while they exceed a
-stroke by more than :data:`LEG_TOLERANCE_M`, the legs are linearised about the
-answer's pose and the QP solved again. Plain re-linearisation converges fast
-where the answer is pinned by curvature of the cost, but in directions the
-cost hardly sees (the platform's x-y position during a long sustained tilt)
-the QP's answer sits at a vertex of the linearised legs, and the next
-linearisation can send it back: on the whole JSBSim c1722 ride it cycles with
-period 2, 3.2 mm over a stroke (``results/sixdof/hexapod-c1722-sqp-trace.txt``).
-The QP ignores the legs' curvature, so nothing damps the step.
+(nonlinear) leg lengths of the answer are recomputed, the legs linearised
+about the answer's pose and the QP solved again, until a re-linearisation at
+the answer leaves it in place.
 
-Hence a trust region, as in sequential linear programming: a trial answer is
-accepted when it reduces the worst exact excess (to at most ``ACCEPT`` of the
-current one, or within the tolerance); once the legs hold, a trial is accepted
-only if they still hold (the current pose is feasible for the next QP, so its
-cost cannot rise by more than the QP's tolerance). A rejected trial shrinks
-the region to ``SHRINK`` times its step and is solved again about the same
-pose, now with rows ``|q(k) - q_c(k)| <= delta`` on the pose at every sample
-(angles: ``delta`` over the platform joint radius), which bound the
-linearisation error by ``O(delta^2)``. An accepted trial keeps the region (a
-larger one was just rejected); a trial that fails (a region too small to undo
-the current excess makes the QP infeasible) doubles it. Rest lies outside the
-region, so the trial carries the current answer as a start for interior
-points that need one (:attr:`qpwash.sixdof.SixDofProblem.start`). A re-solve that
-ends without ``optimal`` but with an answer is judged like any other (its
-answer is a linearisation point; it is returned only if no optimal one follows).
-The loop stops when the legs hold, the last step was not held back by the
-region and the answer is ``optimal``
-(the answer is then optimal for the legs linearised at the previous answer,
-no trust row active, and the exact legs hold; it is *not* checked that a
-linearisation at the answer itself would leave it in place, so it is a KKT
-point of the exact problem only up to the last step, reported as
-``sqp_last_step_m``), when the legs hold but a step held by the region
-lowers J by less than ``STALL`` (relative), when the legs hold but a re-solve
-is refused only because it is not ``optimal`` and costs more (the backend,
-not the linearisation, is then the limit), when the region shrinks below
-``MIN_TRUST_M``, or after the scenario's ``relinearise`` re-solves.
+**Second order.** Each re-solve carries the legs' curvature as a stage-wise
+weight on the pose (:mod:`qpwash.pose_weight`): the Lagrangian Hessian
+``sum_i lambda_i Hess l_i(q_k)`` of the legs, with the multipliers of the
+previous solve, convexified (its positive semidefinite part), added to the
+QP's cost as ``1/2 sum_k (q_k - qbar_k)^T W_k (q_k - qbar_k)`` about the
+linearisation pose ``qbar``. Without it the QP ignores the legs' curvature
+and nothing damps a step in a direction the cost hardly sees (the platform's
+x-y position during a long sustained tilt: the whole JSBSim c1722 ride then
+cycles with period 2, 3.2 mm over a stroke,
+``results/sixdof/hexapod-c1722-sqp-trace.txt``). The weight is the QP's,
+never the reported ``J`` (the washout cost); ``qp_minimised`` in ``extras``
+says what the last QP minimised. It is used where the form takes it
+(:data:`qpwash.forms.stacked.POSE_WEIGHT_FORMS`) and the scenario does not
+turn it off (``curvature = "off"``; ``"exact"`` keeps the negative curvature
+too, and the QP may be nonconvex); ``curvature`` in ``extras`` says which was
+used.
 
-The outcome returned is the last accepted one, with in ``extras``:
-``legs`` (its exact legs), ``sqp_iterations`` (re-solves, rejected ones
-included), ``sqp_rejected``, ``sqp_last_step_m`` (the largest pose change of the last
-accepted re-solve from its linearisation point [m], angles times the joint
-radius; ``None`` without one), ``trust_region_m`` (the last region, ``None``
-when never used), ``trust_active`` (the returned answer's step reached the
-region: its cost is then that of a restricted QP, not certified as the exact
-problem's optimum) and ``sqp_stop`` (why the loop ended).
+**Trust region** (globalisation, as in sequential linear programming): a
+trial is accepted while the legs are over if it reduces the worst exact excess
+(to at most ``ACCEPT`` of the current one, or within the tolerance); once the
+legs hold, only if they still hold (and, for a trial that is not
+``optimal``, if it costs no more). A rejected trial shrinks the region to
+``SHRINK`` times its step and is solved again about the same pose, now with
+rows ``|q(k) - q_c(k)| <= delta`` on the pose at every sample (angles:
+``delta`` over the platform joint radius), which bound the linearisation
+error by ``O(delta^2)``. An accepted trial keeps the region (a larger one was
+just rejected); a trial that fails (a region too small to
+undo the current excess makes the QP infeasible) doubles it. Rest lies
+outside the region, so the trial carries the current answer as a start for
+interior points that need one (:attr:`qpwash.sixdof.SixDofProblem.start`).
+A re-solve that ends without ``optimal`` but with an answer is judged like
+any other (its answer is a linearisation point; it is returned only if no
+optimal one follows).
+
+**Stops** (``sqp_stop``, one of :data:`STOPS`):
+
+* ``step test``: converged. The last accepted re-solve, linearised at the
+  previous answer, moved the pose by at most ``STEP_TOLERANCE_M`` (angles
+  times the joint radius), its legs hold within ``LEG_TOLERANCE_M``, it is
+  ``optimal`` and no trust row held its step. The first solve (about the
+  neutral pose) is never a step test: a converged loop has re-solved once at
+  least.
+* ``no progress``: the legs hold, the region holds the step, and J fell by
+  less than ``STALL`` (relative);
+* ``not optimal``: the legs hold, and a re-solve was refused only because it
+  is not ``optimal`` and costs more (the backend, not the linearisation, is
+  then the limit);
+* ``region floor``: the region shrank below ``MIN_TRUST_M``;
+* ``no move``: a trial that does not move leaves the legs over;
+* ``budget``: the scenario's ``relinearise`` re-solves are spent (0: off);
+* ``failed``: the first solve, or a re-solve without a region, gave no answer.
+
+The outcome returned is the last accepted one, with in ``extras``: ``legs``
+(its exact legs), ``sqp_iterations`` (re-solves, rejected ones included),
+``sqp_rejected``, ``sqp_last_step_m`` (the largest pose change of the last
+accepted re-solve from its linearisation point [m]; ``None`` without one),
+``trust_region_m`` (``None`` when never used), ``trust_active`` (the answer's
+step reached the region: then the answer of a restricted QP),
+``sqp_stop``, ``sqp_stop_detail`` (the stop in words, with its numbers),
+``curvature``, ``qp_minimised`` and ``pose_weight_term`` (the weight's
+value at the answer), and ``kkt_exact`` (:func:`exact_kkt`: the KKT residual
+of the exact-leg problem at the answer).
 """
 
 from __future__ import annotations
@@ -53,18 +74,34 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
+from .forms.stacked import POSE_WEIGHT_FORMS
 from .outcome import SolveOutcome
-from .sixdof import SixDofProblem
+from .pose_weight import PoseWeight
+from .sixdof import SixDofProblem, certify6
 from .solvers import Status
 from .workspace import exact_legs
 
-__all__ = ["ACCEPT", "LEG_TOLERANCE_M", "MIN_TRUST_M", "SHRINK", "STALL", "sequential_qp"]
+__all__ = [
+    "ACCEPT",
+    "LEG_TOLERANCE_M",
+    "MIN_TRUST_M",
+    "SHRINK",
+    "STALL",
+    "STEP_TOLERANCE_M",
+    "STOPS",
+    "exact_kkt",
+    "sequential_qp",
+]
 
 LEG_TOLERANCE_M = 1e-6
-"""Exact leg excess [m] up to which a hexapod solve's legs hold (the sequential QP stops there)."""
+"""Exact leg excess [m] up to which a hexapod solve's legs hold."""
+
+STEP_TOLERANCE_M = 1e-6
+"""The step test: a re-linearisation at the answer moves no platform joint by more than this [m]."""
 
 ACCEPT = 0.9
 """A trial is accepted while the legs are over if it brings the worst excess to at most this fraction."""
@@ -78,48 +115,73 @@ MIN_TRUST_M = 1e-9
 STALL = 1e-9
 """Once the legs hold, a step held by the region that lowers J by less than this (relative) ends the loop."""
 
+STOPS = ("step test", "no progress", "not optimal", "region floor", "no move", "budget", "failed")
+"""Why a sequential QP ended (``extras["sqp_stop"]``); only ``step test`` is convergence."""
+
 
 def sequential_qp(
     problem: SixDofProblem, outcome: SolveOutcome, solve_once: Callable[[SixDofProblem], SolveOutcome]
 ) -> SolveOutcome:
-    """Re-linearise and re-solve a hexapod problem until its exact legs hold (module docstring).
+    """Re-linearise and re-solve a hexapod problem until the step test holds (module docstring).
 
     Parameters
     ----------
     problem
         The six-DOF problem with a hexapod, as first solved (legs linearised about the neutral pose).
     outcome
-        Its first solve.
+        Its first solve (its ``form`` decides whether the QP takes the legs' curvature).
     solve_once
         One judged solve of a (re-linearised) problem.
     """
-    assert problem.workspace is not None and problem.hexapod is not None
+    assert problem.workspace is not None and problem.hexapod is not None and problem.coupling is not None
     budget = problem.workspace.relinearise
     radius = problem.hexapod.platform_radius
+    curvature = problem.workspace.curvature
+    if outcome.form.split("-")[0] not in POSE_WEIGHT_FORMS:
+        curvature = "off"  # the form takes no pose weight (yet)
+    legs_at = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("leg ")]
     spent = _times(outcome)
-    best = outcome
+    best, best_problem = outcome, problem
     solves = rejected = 0
     delta = math.inf
     trust_active = False
     last_step: float | None = None
-    stop = "the first solve failed"
+    stop, detail = "failed", "the first solve gave no answer"
     if outcome.trajectory is not None:
         pose = problem.pose(outcome.trajectory.u_s)
         legs = exact_legs(problem.hexapod, pose)
         outcome.extras["legs"] = legs.as_dict()
-        stop = "legs hold"
-        while not (legs.worst <= LEG_TOLERANCE_M and not trust_active and best.status is Status.OPTIMAL):
+        while True:
+            holds = legs.worst <= LEG_TOLERANCE_M
+            if (
+                holds
+                and best.status is Status.OPTIMAL
+                and not trust_active
+                and last_step is not None
+                and last_step <= STEP_TOLERANCE_M
+            ):
+                stop = "step test"
+                detail = (
+                    f"converged: a re-linearisation at the answer moved it by {last_step:.2g} m "
+                    f"<= {STEP_TOLERANCE_M:g} m, the exact legs hold ({legs.worst:.2g} m), optimal, "
+                    "no trust row active"
+                )
+                break
             if solves >= budget:
-                stop = f"{budget} re-solves spent" if budget else "re-linearisation is off (relinearise = 0)"
+                stop = "budget"
+                detail = f"{budget} re-solves spent" if budget else "re-linearisation off (relinearise = 0)"
                 break
             trust = None if math.isinf(delta) else delta
             start = None if trust is None else best.trajectory.u_s  # rest is outside the trust region
-            trial = solve_once(dataclasses.replace(problem.relinearised(pose, trust), start=start))
+            leg_lam = None if curvature == "off" else _leg_multipliers(best, legs_at)
+            trial_problem = problem.relinearised(pose, trust, leg_lam)
+            trial = solve_once(dataclasses.replace(trial_problem, start=start))
             solves += 1
             spent = [a + b for a, b in zip(spent, _times(trial), strict=True)]
             if trial.trajectory is None:
                 if math.isinf(delta):
-                    stop = f"a re-solve ended {trial.status} without an answer: {trial.message}"
+                    stop = "failed"
+                    detail = f"a re-solve ended {trial.status} without an answer: {trial.message}"
                     break
                 rejected += 1
                 delta *= 2.0
@@ -127,8 +189,7 @@ def sequential_qp(
             t_pose = problem.pose(trial.trajectory.u_s)
             t_legs = exact_legs(problem.hexapod, t_pose)
             step = _step(t_pose - pose, radius)
-            feasible = legs.worst <= LEG_TOLERANCE_M
-            if feasible:  # stay feasible; a trial that is not optimal must not cost more
+            if holds:  # stay feasible; a trial that is not optimal must not cost more
                 accept = t_legs.worst <= LEG_TOLERANCE_M and (
                     trial.status is Status.OPTIMAL or trial.trajectory.cost <= best.trajectory.cost
                 )
@@ -137,32 +198,116 @@ def sequential_qp(
             if accept:
                 gain = best.trajectory.cost - trial.trajectory.cost
                 trust_active = not math.isinf(delta) and step >= 0.99 * delta
-                pose, legs, best, last_step = t_pose, t_legs, trial, step
+                pose, legs, best, best_problem, last_step = t_pose, t_legs, trial, trial_problem, step
                 best.extras["legs"] = legs.as_dict()
-                if feasible and trust_active and gain <= STALL * abs(trial.trajectory.cost):
-                    stop = "legs hold; the trust region holds the step but J no longer falls"
+                if holds and trust_active and gain <= STALL * abs(trial.trajectory.cost):
+                    stop = "no progress"
+                    detail = "legs hold; the trust region holds the step but J no longer falls"
                     break
             else:
                 rejected += 1
-                if feasible and t_legs.worst <= LEG_TOLERANCE_M:  # refused for its status: no region helps
-                    stop = f"legs hold, but the re-solves end {trial.status}, not optimal"
+                if holds and t_legs.worst <= LEG_TOLERANCE_M:  # refused for its status: no region helps
+                    stop = "not optimal"
+                    detail = f"legs hold, but the re-solves end {trial.status}, not optimal"
                     break
                 if step <= 1e-12:
-                    stop = "stalled: a trial that does not move leaves the legs over"
+                    stop, detail = "no move", "stalled: a trial that does not move leaves the legs over"
                     break
                 delta = SHRINK * min(delta, step)
                 if delta < MIN_TRUST_M:
-                    stop = f"stalled: the trust region shrank below {MIN_TRUST_M:g} m"
+                    stop, detail = "region floor", f"stalled: the trust region shrank below {MIN_TRUST_M:g} m"
                     break
-    best.extras["sqp_iterations"] = solves
-    best.extras["sqp_rejected"] = rejected
-    best.extras["sqp_last_step_m"] = last_step
-    best.extras["trust_region_m"] = None if math.isinf(delta) else delta
-    best.extras["trust_active"] = trust_active
-    best.extras["sqp_stop"] = stop
+    weight = best_problem.pose_weight
+    extras: dict[str, Any] = {
+        "sqp_iterations": solves,
+        "sqp_rejected": rejected,
+        "sqp_last_step_m": last_step,
+        "trust_region_m": None if math.isinf(delta) else delta,
+        "trust_active": trust_active,
+        "sqp_stop": stop,
+        "sqp_stop_detail": detail,
+        "curvature": curvature,
+        "qp_minimised": _minimised(weight),
+        "pose_weight_term": None,
+        "kkt_exact": None,
+    }
+    if best.trajectory is not None:
+        if weight is not None:
+            extras["pose_weight_term"] = weight.value(problem.pose(best.trajectory.u_s))
+        extras["kkt_exact"] = exact_kkt(problem, best)
+    best.extras.update(extras)
     if solves:
         best.build_time_s, best.setup_time_s, best.solve_time_s = spent
     return best
+
+
+def exact_kkt(problem: SixDofProblem, outcome: SolveOutcome) -> dict[str, float] | None:
+    """The KKT residual of the exact-leg problem at an answer, with the answer's multipliers.
+
+    The legs are linearised about the answer's own pose (their rows are then
+    the exact legs' values and Jacobian there), without a trust region and
+    without a pose weight, and the answer is judged with the multipliers of the
+    QP that produced it (the pairs' limit rows, the legs and the cylinder; a
+    trust row's multiplier is dropped, so a region that held the step shows as
+    a residual):
+
+    * ``stationarity``, ``stationarity_rel``: ``||grad J + C^T lambda||_inf``
+      with the exact legs' Jacobian, absolute and relative as the
+      certificate's (:mod:`qpwash.certificate`);
+    * ``leg_complementarity``: ``sum lambda^+ (l_max - l(q)) + lambda^- (l(q) - l_min)``
+      over the legs and samples, exact lengths; ``complementarity``: that of
+      every row (the pairs' limits, the legs, the cylinder), and
+      ``complementarity_rel``: it over ``max(1, |J|)``;
+    * ``excess_rel``: the largest excess of any row, relative (the legs'
+      relative to half the stroke).
+
+    ``None`` without an answer or multipliers.
+    """
+    if outcome.trajectory is None or outcome.limit_lam is None or outcome.coupling_lam is None:
+        return None
+    assert problem.hexapod is not None
+    u = outcome.trajectory.u_s
+    pose = problem.pose(u)
+    exact = dataclasses.replace(problem.relinearised(pose), start=None)
+    assert exact.coupling is not None
+    lam_c = np.asarray(outcome.coupling_lam, dtype=float)[:, : exact.coupling.m]
+    cert = certify6(exact, u, outcome.limit_lam, lam_c)
+    legs_at = [i for i, label in enumerate(exact.coupling.labels) if label.startswith("leg ")]
+    lengths = problem.hexapod.leg_lengths(pose)
+    lam = lam_c[:, legs_at]
+    leg_compl = float(
+        np.sum(
+            np.maximum(lam, 0.0) * (problem.hexapod.l_max - lengths)
+            + np.maximum(-lam, 0.0) * (lengths - problem.hexapod.l_min)
+        )
+    )
+    cost = outcome.trajectory.cost
+    return {
+        "stationarity": cert.stationarity,
+        "stationarity_rel": cert.stationarity_rel,
+        "leg_complementarity": leg_compl,
+        "complementarity": cert.complementarity,
+        "complementarity_rel": cert.complementarity / max(1.0, abs(cost)),
+        "excess_rel": cert.excess_rel,
+    }
+
+
+def _minimised(weight: PoseWeight | None) -> str:
+    """What the last QP minimised, in words (``extras["qp_minimised"]``)."""
+    if weight is None:
+        return "J (the washout cost)"
+    part = "its positive semidefinite part" if weight.convex else "exact, not convexified"
+    return (
+        "J + 1/2 sum_k (q_k - qbar_k)' W_k (q_k - qbar_k): the washout cost and the legs' curvature "
+        f"sum_i lambda_i Hess l_i about the linearisation pose qbar ({part})"
+    )
+
+
+def _leg_multipliers(outcome: SolveOutcome, legs_at: list[int]) -> np.ndarray | None:
+    """The legs' signed multipliers (N+1, 6) of a solve, or ``None`` without them."""
+    if outcome.coupling_lam is None:
+        return None
+    return np.ascontiguousarray(np.asarray(outcome.coupling_lam, dtype=float)[:, legs_at])
 
 
 def _times(outcome: SolveOutcome) -> list[float]:

@@ -267,9 +267,12 @@ def test_solve_reports_the_exact_legs_of_a_hexapod(tmp_path, capsys) -> None:
     assert code == 0
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["legs"]["worst"] <= 1e-6 and summary["sqp_iterations"] >= 1
-    assert summary["sqp_stop"] == "legs hold" and summary["trust_active"] is False
+    assert summary["sqp_stop"] == "step test" and summary["trust_active"] is False
+    kkt = summary["kkt_exact"]
+    assert kkt["stationarity_rel"] <= 1e-5 and summary["qp_minimised"] and "curvature" in summary
     line = [text for text in capsys.readouterr().out.splitlines() if text.startswith("exact legs:")]
     assert len(line) == 1 and f"after {summary['sqp_iterations']} re-solve(s)" in line[0], line
+    assert "stop: step test" in line[0] and f"stationarity {kkt['stationarity_rel']:.1e} relative" in line[0]
 
 
 def test_solvers_lists_backends(capsys) -> None:

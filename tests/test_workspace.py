@@ -99,7 +99,8 @@ def test_sequential_qp_brings_the_exact_legs_within_their_stroke() -> None:
     once = solve(scenario(hexapod=hexapod), "piqp", "lifted", "mid")
     assert once.extras["sqp_iterations"] == 0
     assert once.extras["legs"]["worst"] > 1e-6  # the neutral linearisation is off
-    assert once.extras["sqp_stop"] == "re-linearisation is off (relinearise = 0)"
+    assert once.extras["sqp_stop"] == "budget"
+    assert once.extras["sqp_stop_detail"] == "re-linearisation off (relinearise = 0)"
     sqp = solve(scenario(hexapod={**hexapod, "relinearise": 6}), "piqp", "lifted", "mid")
     assert 1 <= sqp.extras["sqp_iterations"] <= 6
     assert sqp.extras["legs"]["worst"] <= 1e-6
@@ -126,11 +127,11 @@ def c1722_head(tmp_path: Path, seconds: float = 30.0, every: int = 10) -> Any:
     return scenario_from_dict(data)
 
 
-def test_the_trust_region_converges_where_plain_relinearisation_does_not(tmp_path: Path) -> None:
+def test_plain_relinearisation_drifts_on_the_c1722_head(tmp_path: Path) -> None:
     # Regression (the whole c1722 ride cycled 3.2 mm over a stroke): on its first 30 s at 10 Hz
-    # re-linearising about each answer drifts away (the excess grows to 8e-4 m in 20 re-solves),
-    # while the trust region (qpwash/sqp.py) reaches a point where the linearised legs are exact,
-    # its rows inactive, and two backends agree on J.
+    # re-linearising about each answer, with neither a trust region nor the legs' curvature, drifts
+    # away (the excess grows to 8e-4 m in 20 re-solves). The sequential QP with the curvature converges
+    # there by its step test (tests/test_sqp.py).
     sc = c1722_head(tmp_path)
     first = reduce(sc)
     assert isinstance(first, SixDofProblem) and first.hexapod is not None
@@ -141,15 +142,6 @@ def test_the_trust_region_converges_where_plain_relinearisation_does_not(tmp_pat
         worst.append(exact_legs(first.hexapod, pose).worst)
         problem = first.relinearised(pose)
     assert min(worst[4:]) > 1e-4, worst  # no convergence without the trust region
-    costs = []
-    for solver, form in (("fftcg", "operator"), ("piqp", "lifted")):
-        outcome = solve(sc, solver, form, "mid")
-        assert outcome.status == "optimal", outcome.message
-        assert outcome.extras["legs"]["worst"] <= LEG_TOLERANCE_M
-        assert outcome.extras["sqp_rejected"] >= 1 and outcome.extras["trust_region_m"] is not None
-        assert not outcome.extras["trust_active"] and outcome.extras["sqp_stop"] == "legs hold"
-        costs.append(outcome.trajectory.cost)
-    assert abs(costs[0] - costs[1]) <= 1e-6 * costs[1], costs
 
 
 def spoiled_sqp(relinearise: int, spoil: Callable[[int, Any], None]) -> tuple[Any, list[str]]:
@@ -179,7 +171,7 @@ def test_a_re_solve_that_is_not_optimal_does_not_end_the_sequential_qp() -> None
     out, calls = spoiled_sqp(6, spoil)
     assert calls[1] == "optimal" and len(calls) >= 3
     assert out.status == "optimal" and out.extras["legs"]["worst"] <= LEG_TOLERANCE_M
-    assert out.extras["sqp_stop"] == "legs hold"
+    assert out.extras["sqp_stop"] == "step test"
 
 
 def test_re_solves_that_never_end_optimal_stop_the_loop_cleanly() -> None:
@@ -196,7 +188,8 @@ def test_re_solves_that_never_end_optimal_stop_the_loop_cleanly() -> None:
                 )
 
     out, calls = spoiled_sqp(20, spoil)
-    assert out.extras["sqp_stop"] == "legs hold, but the re-solves end max_iter, not optimal"
+    assert out.extras["sqp_stop"] == "not optimal"
+    assert out.extras["sqp_stop_detail"] == "legs hold, but the re-solves end max_iter, not optimal"
     assert out.extras["legs"]["worst"] <= LEG_TOLERANCE_M and out.status == "max_iter"
     assert len(calls) < 20
 
@@ -245,6 +238,7 @@ def test_operator_form_takes_coupled_rows() -> None:
         ({"hexapod": "generc"}, "did you mean 'generic'"),
         ({"hexapod": {"preset": "generic", "l_max": 0.2}}, "[simulator.hexapod]"),
         ({"hexapod": {"preset": "generic", "relinearise": -1}}, "relinearise"),
+        ({"hexapod": {"preset": "generic", "curvature": "exakt"}}, "did you mean 'exact'"),
         ({"cylinder": {"radius": 0.03, "sides": 7}}, "even integer"),
         ({"cylinder": {"sides": 8}}, "missing key 'radius'"),
     ],

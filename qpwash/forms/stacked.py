@@ -38,10 +38,22 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from ..errors import FormError
+from ..pose_weight import PoseWeight
 from ..sixdof import SixDofProblem
 from ..workspace import POSE_SOURCE
 
-__all__ = ["StackedQP", "stacked_form"]
+__all__ = [
+    "POSE_WEIGHT_FORMS",
+    "StackedQP",
+    "coupling_matrix",
+    "pose_matrix",
+    "pose_weight_terms",
+    "stacked_form",
+]
+
+POSE_WEIGHT_FORMS = frozenset({"condensed", "lifted"})
+"""The six-DOF forms that take a pose weight (:attr:`qpwash.sixdof.SixDofProblem.pose_weight`)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -197,10 +209,26 @@ def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> S
         from .coupled_rows import CouplingOperator
 
         arrays["coupling_operator"] = CouplingOperator(problem.coupling, problem.pairs, problem.n, problem.dt)
+    if problem.pose_weight is not None and form not in POSE_WEIGHT_FORMS:
+        raise FormError(
+            f"the {form} form does not take a pose weight (the legs' curvature of a sequential QP); "
+            f"forms that do: {', '.join(sorted(POSE_WEIGHT_FORMS))}"
+        )
     if form in ("condensed", "lifted"):
         arrays["constant"] = float(sum(p.constant for p in parts))
+        S = None
+        if problem.pose_weight is not None:
+            S = pose_matrix(problem, parts)
+            hess, linear, constant = pose_weight_terms(problem.pose_weight, S)
+            quad, lin = ("H", "c") if form == "condensed" else ("P", "q")
+            arrays[lin] = arrays[lin] + linear
+            arrays["constant"] += constant
+            arrays[quad] = arrays[quad] + (hess.toarray() if dense else hess)
+            if not dense:
+                arrays[quad] = sp.csc_matrix(arrays[quad])
+                arrays[quad].sort_indices()
         if problem.coupling is not None:
-            C, lo, hi = coupling_matrix(problem, parts)
+            C, lo, hi = coupling_matrix(problem, parts, S)
             rows = sp.vstack([C, -C], format="csc")
             G, h = arrays["G"], arrays["h"]
             if G is None:
@@ -229,30 +257,60 @@ def _quantity_rows(part: Any, column: int, n: int, dt: float) -> sp.csr_matrix:
     return sp.kron(kinematic_L(n, dt), sp.csr_matrix([[0.0, 1.0]]), format="csr")
 
 
-def coupling_matrix(
-    problem: SixDofProblem, parts: tuple[Any, ...]
-) -> tuple[sp.csr_matrix, FloatArray, FloatArray]:
-    """``C`` (m n, n_var) with ``(C x)[i n + k] = (F_k q(k))_i``, and the bounds ``lo``, ``hi`` (m n,)."""
-    coupling = problem.coupling
-    assert coupling is not None
+def pose_matrix(problem: SixDofProblem, parts: tuple[Any, ...]) -> sp.csr_matrix:
+    """``S`` (6 n, n_var) with ``(S x)[j n + k] = q_j(k)``: the pose of the variables (inactive pairs: 0)."""
     n = problem.n
-    F, lo, hi = coupling.at(n)
     offsets = np.concatenate([[0], np.cumsum([p.n_var for p in parts])])
     total = int(offsets[-1])
     blocks = []
-    for i in range(coupling.m):
-        row = sp.csr_matrix((n, total))
-        for j, (pair, column, sign) in enumerate(POSE_SOURCE):
-            weights = F[:, i, j]
-            if pair not in problem.pairs or not np.any(weights):
-                continue
-            p = problem.pairs.index(pair)
-            Q = _quantity_rows(parts[p], column, n, problem.dt)
-            placed = sp.hstack(
+    for pair, column, sign in POSE_SOURCE:
+        if pair not in problem.pairs:
+            blocks.append(sp.csr_matrix((n, total)))
+            continue
+        p = problem.pairs.index(pair)
+        Q = sign * _quantity_rows(parts[p], column, n, problem.dt)
+        blocks.append(
+            sp.hstack(
                 [sp.csr_matrix((n, int(offsets[p]))), Q, sp.csr_matrix((n, total - int(offsets[p + 1])))],
                 format="csr",
             )
-            row = row + sp.diags(sign * weights) @ placed
-        blocks.append(row)
-    C = sp.vstack(blocks, format="csr")
+        )
+    return sp.vstack(blocks, format="csr")
+
+
+def _per_sample(blocks: FloatArray) -> sp.csr_matrix:
+    """The (a n, b n) matrix with entry ``(i n + k, j n + k) = blocks[k, i, j]`` of blocks (n, a, b)."""
+    n, a, b = blocks.shape
+    k, i, j = np.nonzero(blocks)
+    return sp.csr_matrix((blocks[k, i, j], (i * n + k, j * n + k)), shape=(a * n, b * n))
+
+
+def coupling_matrix(
+    problem: SixDofProblem, parts: tuple[Any, ...], pose: sp.csr_matrix | None = None
+) -> tuple[sp.csr_matrix, FloatArray, FloatArray]:
+    """``C`` (m n, n_var) with ``(C x)[i n + k] = (F_k q(k))_i``, and the bounds ``lo``, ``hi`` (m n,).
+
+    ``C = F S`` with ``S`` the :func:`pose_matrix` (given as ``pose``, or built here).
+    """
+    coupling = problem.coupling
+    assert coupling is not None
+    F, lo, hi = coupling.at(problem.n)
+    S = pose_matrix(problem, parts) if pose is None else pose
+    C = (_per_sample(np.asarray(F)) @ S).tocsr()
+    C.sort_indices()  # a product's indices need not be sorted; backends read CSC/CSR as canonical
     return C, np.ascontiguousarray(lo.T).reshape(-1), np.ascontiguousarray(hi.T).reshape(-1)
+
+
+def pose_weight_terms(weight: PoseWeight, S: sp.csr_matrix) -> tuple[sp.csr_matrix, FloatArray, float]:
+    """``(S^T W S, -S^T W c, 1/2 c^T W c)``: the pose weight as the QP's Hessian, linear term and constant.
+
+    ``W`` is the weight's per-sample blocks laid out as the pose's rows ``j n + k``
+    and ``c`` its centre, so that ``1/2 x^T (S^T W S) x - (S^T W c)^T x + 1/2 c^T W c
+    = 1/2 sum_k (q_k - c_k)^T W_k (q_k - c_k)`` with ``q = S x``.
+    """
+    W = _per_sample(weight.W)
+    centre = np.ascontiguousarray(weight.centre.T).reshape(-1)
+    Wc = W @ centre
+    hess = (S.T @ W @ S).tocsc()
+    hess.sort_indices()  # a product's indices need not be sorted (PIQP reads them as sorted)
+    return hess, -np.asarray(S.T @ Wc), 0.5 * float(centre @ Wc)

@@ -92,6 +92,12 @@ def solve_row(job: SolveJob) -> dict[str, Any]:
     row["sqp_iterations"] = summary.get("sqp_iterations", math.nan)
     # 1 or 0 (a sequential QP's last answer held by its trust region or not); nan without a hexapod
     row["trust_active"] = float(summary["trust_active"]) if "trust_active" in summary else math.nan
+    step = summary.get("sqp_last_step_m")
+    row["sqp_last_step_m"] = math.nan if step is None else step
+    row["sqp_stop"] = summary.get("sqp_stop", "")
+    kkt = summary.get("kkt_exact") or {}
+    row["kkt_stationarity_rel"] = kkt.get("stationarity_rel", math.nan)
+    row["kkt_complementarity_rel"] = kkt.get("complementarity_rel", math.nan)
     for key, value in (summary["certificate"] or {}).items():
         if key not in ("cost", "excess_rel"):
             row[key] = value

@@ -1,0 +1,257 @@
+"""The hexapod's sequential QP (issue 24): the legs' curvature, the step test, the exact-leg KKT residual."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from qpwash.errors import FormError
+from qpwash.forms import build_form
+from qpwash.hexapod import hexapod_preset
+from qpwash.pipeline import _solve_once, reduce, solve
+from qpwash.pose_weight import PoseWeight, leg_curvature
+from qpwash.scenario import load_scenario, scenario_from_dict
+from qpwash.sixdof import SixDofProblem, certify6, evaluate6
+from qpwash.sqp import LEG_TOLERANCE_M, STEP_TOLERANCE_M, STOPS, exact_kkt, sequential_qp
+
+from .test_workspace import c1722_head
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "experiments" / "scenarios"
+
+SMALL: dict[str, Any] = {
+    "dof": 6,
+    "dt": 0.02,
+    "trajectory": {"builtin": "random6", "duration": 2.0, "seed": 2, "rate_rms": 0.4, "acc_rms": 1.0},
+    "vestibular": {"preset": "reid-nahon"},
+    "simulator": {
+        "preset": "eclipse-ii",
+        "phi_max": 0.1,
+        "theta_max": 0.1,
+        "psi_max": 0.1,
+        "hexapod": {"preset": "generic", "l_min": 0.285, "l_max": 0.31, "relinearise": 12},
+    },
+}
+
+
+def small(duration: float = 2.0, **hexapod: Any) -> SixDofProblem:
+    data = copy.deepcopy(SMALL)
+    data["trajectory"]["duration"] = duration
+    data["simulator"]["hexapod"].update(hexapod)
+    problem = reduce(scenario_from_dict(data))
+    assert isinstance(problem, SixDofProblem)
+    return problem
+
+
+def random_poses(n: int, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return rng.normal(scale=[0.01, 0.01, 0.01, 0.05, 0.05, 0.05], size=(n, 6))
+
+
+@pytest.mark.parametrize("name", ["generic", "simona"])
+def test_leg_hessians_are_the_jacobians_derivatives(name: str) -> None:
+    geometry = hexapod_preset(name)
+    poses = random_poses(4)
+    h = 1e-6
+    for leg in range(6):
+        w = np.zeros(6)
+        w[leg] = 1.0
+        H = geometry.leg_hessian(poses, w)
+        fd = np.empty_like(H)
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = h
+            fd[:, :, j] = (geometry.jacobian(poses + e)[:, leg] - geometry.jacobian(poses - e)[:, leg]) / (
+                2 * h
+            )
+        np.testing.assert_allclose(H, fd, rtol=0, atol=1e-7 * np.max(np.abs(H)))
+        np.testing.assert_array_equal(H, np.transpose(H, (0, 2, 1)))
+    lam = np.random.default_rng(3).normal(size=(4, 6))  # the weighted sum is linear in the weights
+    parts = sum(lam[:, i, None, None] * geometry.leg_hessian(poses, np.eye(6)[i]) for i in range(6))
+    np.testing.assert_allclose(geometry.leg_hessian(poses, lam), parts, rtol=1e-12, atol=1e-12)
+    # the length is convex in the translation: the translation block of one leg's Hessian is PSD
+    for leg in range(6):
+        block = geometry.leg_hessian(poses, np.eye(6)[leg])[:, :3, :3]
+        assert np.min(np.linalg.eigvalsh(block)) > -1e-12
+
+
+def test_leg_curvature_keeps_the_psd_part() -> None:
+    geometry = hexapod_preset("generic")
+    poses = random_poses(50)
+    lam = np.random.default_rng(4).normal(scale=100.0, size=(50, 6))  # upper and lower legs active
+    exact = geometry.leg_hessian(poses, lam)
+    weight = leg_curvature(geometry, poses, lam)
+    assert weight.convex and 0.0 < weight.clipped <= 1.0  # a lower leg is concave: something is removed
+    scale = np.array([1.0] * 3 + [1.0 / geometry.platform_radius] * 3)  # joint-radius units
+    exact_s = exact * scale[:, None] * scale[None, :]
+    kept_s = weight.W * scale[:, None] * scale[None, :]
+    values, vectors = np.linalg.eigh(exact_s)
+    np.testing.assert_allclose(
+        kept_s, np.einsum("nij,nj,nkj->nik", vectors, np.maximum(values, 0.0), vectors), atol=1e-9
+    )
+    assert np.min(np.linalg.eigvalsh(weight.W)) >= -1e-9 * np.max(np.abs(weight.W))
+    assert np.min(np.linalg.eigvalsh(kept_s - exact_s)) >= -1e-9  # only negative curvature removed
+    np.testing.assert_array_equal(weight.centre, poses)
+    raw = leg_curvature(geometry, poses, lam, convexify=False)
+    assert not raw.convex
+    np.testing.assert_allclose(raw.W, exact, rtol=1e-10, atol=1e-10 * np.max(np.abs(exact)))
+
+
+@pytest.mark.parametrize(
+    ("W", "centre", "message"),
+    [
+        (np.zeros((2, 6, 6)), np.zeros((3, 6)), "centre"),
+        (np.triu(np.ones((6, 6)))[None], np.zeros((1, 6)), "symmetric"),
+        (-np.eye(6)[None], np.zeros((1, 6)), "positive semidefinite"),
+        (np.full((1, 6, 6), np.nan), np.zeros((1, 6)), "finite"),
+    ],
+)
+def test_bad_pose_weights(W: np.ndarray, centre: np.ndarray, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        PoseWeight(W=W, centre=centre)
+
+
+def weighted(problem: SixDofProblem, convexify: bool = True) -> tuple[SixDofProblem, np.ndarray]:
+    """The problem re-linearised about a Clarabel answer, with the legs' curvature of its multipliers."""
+    outcome = _solve_once(problem, "clarabel", "lifted", "high")
+    assert outcome.coupling_lam is not None and np.max(np.abs(outcome.coupling_lam[:, :6])) > 0
+    pose = problem.pose(outcome.trajectory.u_s)
+    if convexify:
+        return problem.relinearised(pose, leg_lam=outcome.coupling_lam[:, :6]), outcome.trajectory.u_s
+    ws = dataclasses.replace(problem.workspace, curvature="exact")
+    moved = dataclasses.replace(problem, workspace=ws).relinearised(pose, leg_lam=outcome.coupling_lam[:, :6])
+    return moved, outcome.trajectory.u_s
+
+
+def test_every_form_that_takes_the_pose_weight_minimises_j_plus_the_weight() -> None:
+    problem, u = weighted(small(1.0))
+    assert problem.pose_weight is not None
+    rng = np.random.default_rng(5)
+    for trial in (u, u + 0.05 * rng.normal(size=u.shape)):
+        expected = evaluate6(problem, trial).cost + problem.pose_weight.value(problem.pose(trial))
+        for form, dense in (("condensed", False), ("condensed", True), ("lifted", False)):
+            qp = build_form(problem, form, dense=dense)
+            x = qp.from_inputs(trial)
+            P, c = (qp.H, qp.c) if form == "condensed" else (qp.P, qp.q)
+            value = 0.5 * x @ (P @ x) + c @ x + qp.constant
+            assert value == pytest.approx(expected, rel=1e-9), (form, dense)
+    with pytest.raises(FormError, match="does not take a pose weight"):
+        build_form(problem, "operator")
+
+
+@pytest.mark.parametrize("convexify", [True, False])
+def test_the_certificate_judges_the_qp_with_its_pose_weight(convexify: bool) -> None:
+    problem, _ = weighted(small(1.0), convexify)
+    assert problem.pose_weight is not None and problem.pose_weight.convex is convexify
+    outcome = _solve_once(problem, "clarabel", "lifted", "high")
+    assert outcome.status == "optimal", outcome.message
+    cert = outcome.certificate
+    assert cert is not None and cert.passes(1e-7)
+    weight = problem.pose_weight.value(problem.pose(outcome.trajectory.u_s))
+    assert weight != 0.0 and cert.cost == pytest.approx(outcome.trajectory.cost + weight, rel=1e-12)
+    assert (weight > 0.0) or not convexify  # the exact curvature may be negative
+    assert (cert.lower_bound > -np.inf) is convexify  # weak duality only for a convex QP
+    # the same answer judged without the weight's gradient fails its stationarity
+    bare = certify6(
+        dataclasses.replace(problem, pose_weight=None),
+        outcome.trajectory.u_s,
+        outcome.limit_lam,
+        outcome.coupling_lam,
+    )
+    assert bare.stationarity_rel > 1e3 * cert.stationarity_rel
+
+
+def trace(problem: SixDofProblem, solver: str, form: str) -> tuple[Any, list[Any]]:
+    """The sequential QP of ``problem`` with every solve's outcome kept."""
+    outcomes: list[Any] = []
+
+    def once(p: SixDofProblem) -> Any:
+        outcomes.append(_solve_once(p, solver, form, "mid"))
+        return outcomes[-1]
+
+    return sequential_qp(problem, once(problem), once), outcomes
+
+
+def test_the_step_test_does_not_stop_where_the_legs_first_hold() -> None:
+    # Regression (results/hexapod/sweep/seed1.txt, draw 6): the old stop ("legs hold", the region
+    # inactive) took fftcg's first re-solve, 3.5e-7 in J above PIQP's answer. The step test re-solves
+    # until a linearisation at the answer leaves it in place; fftcg (no pose weight on the operator form
+    # yet) and Clarabel (lifted, the legs' curvature) then agree on J within 1e-8 and both answers are
+    # KKT points of the exact-leg problem.
+    problem = reduce(load_scenario(SCENARIOS / "hexapod-sweep-seed1-draw6.toml"))
+    assert isinstance(problem, SixDofProblem)
+    costs = []
+    for solver, form, curvature in (("fftcg", "operator", "off"), ("clarabel", "lifted", "psd")):
+        out, outcomes = trace(problem, solver, form)
+        assert out.status == "optimal" and out.extras["sqp_stop"] == "step test", out.extras[
+            "sqp_stop_detail"
+        ]
+        assert out.extras["curvature"] == curvature and out.extras["sqp_last_step_m"] <= STEP_TOLERANCE_M
+        assert out.extras["legs"]["worst"] <= LEG_TOLERANCE_M and not out.extras["trust_active"]
+        assert out.extras["kkt_exact"]["stationarity_rel"] <= 1e-5
+        assert abs(out.extras["kkt_exact"]["complementarity_rel"]) <= 1e-8
+        assert out.extras["sqp_iterations"] == len(outcomes) - 1 <= 8
+        first_hold = next(o for o in outcomes[1:] if o.extras["legs"]["worst"] <= LEG_TOLERANCE_M)
+        assert first_hold is not outcomes[-1]
+        early = first_hold.trajectory.cost - out.trajectory.cost
+        assert early > 1e-7 * out.trajectory.cost  # where the old stop would have ended
+        costs.append(out.trajectory.cost)
+    assert abs(costs[0] - costs[1]) <= 1e-8 * costs[1], costs
+
+
+def test_the_exact_kkt_residual_is_small_at_an_answer_and_large_off_it() -> None:
+    problem = small()
+    out, _ = trace(problem, "clarabel", "lifted")
+    assert out.extras["sqp_stop"] == "step test"
+    kkt = exact_kkt(problem, out)
+    assert kkt is not None and kkt == out.extras["kkt_exact"]
+    assert kkt["stationarity_rel"] <= 1e-5 and abs(kkt["complementarity_rel"]) <= 1e-8
+    assert kkt["excess_rel"] <= 1e-6
+    u = out.trajectory.u_s
+    moved = dataclasses.replace(out, trajectory=evaluate6(problem, u * 1.01))
+    off = exact_kkt(problem, moved)
+    assert off is not None and off["stationarity_rel"] > 100 * kkt["stationarity_rel"]
+    scaled = dataclasses.replace(out, coupling_lam=1.2 * out.coupling_lam)
+    assert exact_kkt(problem, scaled)["stationarity_rel"] > 100 * kkt["stationarity_rel"]
+    assert exact_kkt(problem, dataclasses.replace(out, coupling_lam=None)) is None
+
+
+def test_the_legs_curvature_converges_where_the_plain_sequential_qp_does_not(tmp_path: Path) -> None:
+    # The first 30 s of the c1722 ride at 10 Hz (tests/test_workspace.py): without the legs' curvature
+    # the answer drifts along directions the cost hardly sees and the trust region holds every step
+    # (fftcg: no pose weight on the operator form yet); with it (PIQP, lifted) the step test holds.
+    # (Clarabel reports "Solved" on these weighted re-solves at a relative row excess of 3e-5 at mid,
+    # 1.5e-6 at high: the judge downgrades it, so it is not the backend of this test.)
+    problem = reduce(c1722_head(tmp_path))
+    assert isinstance(problem, SixDofProblem)
+    plain, _ = trace(problem, "fftcg", "operator")
+    assert plain.extras["curvature"] == "off" and plain.extras["sqp_stop"] == "no progress"
+    assert plain.extras["trust_active"] and plain.extras["kkt_exact"]["stationarity_rel"] > 1e-6
+    second, outcomes = trace(problem, "piqp", "lifted")
+    assert second.extras["curvature"] == "psd" and second.extras["sqp_stop"] == "step test"
+    assert second.extras["sqp_iterations"] <= 6 and second.extras["sqp_rejected"] == 0
+    assert second.extras["kkt_exact"]["stationarity_rel"] <= 1e-6
+    assert all(o.status == "optimal" for o in outcomes)
+    assert "legs' curvature" in second.extras["qp_minimised"]
+    assert second.extras["pose_weight_term"] >= 0.0
+    assert second.trajectory.cost <= plain.trajectory.cost * (1 + 1e-7)
+
+
+def test_every_stop_is_named() -> None:
+    problem = small(relinearise=0)
+    out = solve(problem, "clarabel", "lifted", "mid")
+    assert out.extras["sqp_stop"] == "budget" and "relinearise = 0" in out.extras["sqp_stop_detail"]
+    assert out.extras["kkt_exact"] is not None  # reported whatever the stop
+    spent = solve(small(relinearise=1), "clarabel", "lifted", "mid")
+    assert spent.extras["sqp_stop"] == "budget" and spent.extras["sqp_iterations"] == 1
+    off = small(curvature="off")
+    assert off.workspace is not None and off.workspace.curvature == "off"
+    converged = solve(off, "clarabel", "lifted", "mid")
+    assert converged.extras["sqp_stop"] == "step test" and converged.extras["curvature"] == "off"
+    assert converged.extras["qp_minimised"].startswith("J (") and converged.extras["pose_weight_term"] is None
+    for extras in (out.extras, spent.extras, converged.extras):
+        assert extras["sqp_stop"] in STOPS
