@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from pathlib import Path
 from typing import Any
@@ -15,34 +14,20 @@ from qpwash.forms import build_form
 from qpwash.hexapod import hexapod_preset
 from qpwash.pipeline import _solve_once, reduce, solve
 from qpwash.pose_weight import PoseWeight, leg_curvature
-from qpwash.scenario import load_scenario, scenario_from_dict
+from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem, certify6, evaluate6
 from qpwash.sqp import LEG_TOLERANCE_M, STEP_TOLERANCE_M, STOPS, exact_kkt, sequential_qp
 
-from .test_workspace import c1722_head
+from .test_workspace import c1722_head, scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "experiments" / "scenarios"
 
-SMALL: dict[str, Any] = {
-    "dof": 6,
-    "dt": 0.02,
-    "trajectory": {"builtin": "random6", "duration": 2.0, "seed": 2, "rate_rms": 0.4, "acc_rms": 1.0},
-    "vestibular": {"preset": "reid-nahon"},
-    "simulator": {
-        "preset": "eclipse-ii",
-        "phi_max": 0.1,
-        "theta_max": 0.1,
-        "psi_max": 0.1,
-        "hexapod": {"preset": "generic", "l_min": 0.285, "l_max": 0.31, "relinearise": 12},
-    },
-}
+SMALL_HEXAPOD: dict[str, Any] = {"preset": "generic", "l_min": 0.285, "l_max": 0.31, "relinearise": 12}
 
 
 def small(duration: float = 2.0, **hexapod: Any) -> SixDofProblem:
-    data = copy.deepcopy(SMALL)
-    data["trajectory"]["duration"] = duration
-    data["simulator"]["hexapod"].update(hexapod)
-    problem = reduce(scenario_from_dict(data))
+    """The random ride of tests/test_workspace.py on a short-stroke generic hexapod (N = 100 at 2 s)."""
+    problem = reduce(scenario(duration, hexapod={**SMALL_HEXAPOD, **hexapod}))
     assert isinstance(problem, SixDofProblem)
     return problem
 
