@@ -74,7 +74,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -93,6 +93,7 @@ __all__ = [
     "STALL",
     "STEP_TOLERANCE_M",
     "STOPS",
+    "Trial",
     "exact_kkt",
     "sequential_qp",
 ]
@@ -119,8 +120,40 @@ STOPS = ("step test", "no progress", "not optimal", "region floor", "no move", "
 """Why a sequential QP ended (``extras["sqp_stop"]``); only ``step test`` is convergence."""
 
 
+class Trial(NamedTuple):
+    """One re-solve of :func:`sequential_qp`, as its ``callback`` sees it.
+
+    Attributes
+    ----------
+    number
+        1 for the first re-solve.
+    problem
+        The re-linearised problem (its pose weight and trust rows included).
+    outcome
+        The judged solve.
+    step_m
+        Its largest pose change from the linearisation point [m] (angles
+        times the joint radius); ``nan`` without an answer.
+    legs_m
+        Its exact legs' worst excess [m]; ``nan`` without an answer.
+    accepted
+        Whether the loop took it as the next linearisation point.
+    """
+
+    number: int
+    problem: SixDofProblem
+    outcome: SolveOutcome
+    step_m: float
+    legs_m: float
+    accepted: bool
+
+
 def sequential_qp(
-    problem: SixDofProblem, outcome: SolveOutcome, solve_once: Callable[[SixDofProblem], SolveOutcome]
+    problem: SixDofProblem,
+    outcome: SolveOutcome,
+    solve_once: Callable[[SixDofProblem], SolveOutcome],
+    *,
+    callback: Callable[[Trial], None] | None = None,
 ) -> SolveOutcome:
     """Re-linearise and re-solve a hexapod problem until the step test holds (module docstring).
 
@@ -132,6 +165,8 @@ def sequential_qp(
         Its first solve (its ``form`` decides whether the QP takes the legs' curvature).
     solve_once
         One judged solve of a (re-linearised) problem.
+    callback
+        Called with every re-solve's :class:`Trial` (a trace), after the loop judged it.
     """
     assert problem.workspace is not None and problem.hexapod is not None and problem.coupling is not None
     budget = problem.workspace.relinearise
@@ -179,6 +214,8 @@ def sequential_qp(
             solves += 1
             spent = [a + b for a, b in zip(spent, _times(trial), strict=True)]
             if trial.trajectory is None:
+                if callback is not None:
+                    callback(Trial(solves, trial_problem, trial, math.nan, math.nan, False))
                 if math.isinf(delta):
                     stop = "failed"
                     detail = f"a re-solve ended {trial.status} without an answer: {trial.message}"
@@ -195,6 +232,8 @@ def sequential_qp(
                 )
             else:
                 accept = t_legs.worst <= max(LEG_TOLERANCE_M, ACCEPT * legs.worst)
+            if callback is not None:
+                callback(Trial(solves, trial_problem, trial, step, t_legs.worst, accept))
             if accept:
                 gain = best.trajectory.cost - trial.trajectory.cost
                 trust_active = not math.isinf(delta) and step >= 0.99 * delta

@@ -1,7 +1,7 @@
 """Trace the sequential QP of a hexapod scenario: J, exact leg excess and pose change per re-linearisation.
 
     python experiments/hexapod/hexapod_sqp_trace.py SCENARIO.toml K [DAMPING] [SOLVER]
-    python experiments/hexapod/hexapod_sqp_trace.py SCENARIO.toml K trust [SOLVER]
+    python experiments/hexapod/hexapod_sqp_trace.py SCENARIO.toml K trust [SOLVER] [CURVATURE]
 
 Plain mode (a number ``DAMPING``, default 1): solves the scenario's QP (legs
 linearised about the neutral pose), then K times re-linearises the legs and
@@ -9,11 +9,14 @@ solves again, printing for each solve its status, J, the worst exact leg
 excess [m] and the largest change of the pose from the linearisation point.
 ``DAMPING`` moves the linearisation point that fraction of the way to the new
 solution (1: about the solution; the sequential QP before its trust region).
-``trust``: the sequential QP of :func:`qpwash.pipeline.solve` (with its trust
-region, :mod:`qpwash.sqp`) with at most K re-solves, each trial printed with its
-trust region, then the summary. ``SOLVER`` defaults to ``fftcg`` (operator
-form, mid). Stops early when the exact legs hold within
-:data:`qpwash.pipeline.LEG_TOLERANCE_M`.
+Stops early when the exact legs hold within :data:`qpwash.pipeline.LEG_TOLERANCE_M`.
+``trust``: the sequential QP of :func:`qpwash.pipeline.solve` (:mod:`qpwash.sqp`:
+the legs' curvature, the trust region, the step test) with at most K
+re-solves, each trial printed (status, J, exact legs, its step from the
+linearisation point, accepted or not, trust region, whether a pose weight was
+in the QP, the exact-leg KKT residual, time), then the summary. ``SOLVER``
+defaults to ``fftcg`` (operator form; others lifted), mid; ``CURVATURE``
+(``psd``, ``exact``, ``off``) overrides the scenario's.
 """
 
 from __future__ import annotations
@@ -24,22 +27,23 @@ import time
 
 import numpy as np
 
+from qpwash._util import peak_rss_mb
 from qpwash.pipeline import LEG_TOLERANCE_M, SolveOutcome, _solve_once, reduce
 from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem
-from qpwash.sqp import sequential_qp
+from qpwash.sqp import Trial, exact_kkt, sequential_qp
 from qpwash.workspace import exact_legs
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) not in (2, 3, 4):
+    if len(argv) not in (2, 3, 4, 5):
         print(__doc__, file=sys.stderr)
         return 2
     first = reduce(load_scenario(argv[0]))
     solver = argv[3] if len(argv) > 3 else "fftcg"
     form = "operator" if solver.startswith("fftcg") else "lifted"
     if len(argv) > 2 and argv[2] == "trust":
-        return trust(first, int(argv[1]), solver, form)
+        return trust(first, int(argv[1]), solver, form, argv[4] if len(argv) > 4 else None)
     k, damping = int(argv[1]), float(argv[2]) if len(argv) > 2 else 1.0
     problem, point = first, None
     for it in range(k + 1):
@@ -63,34 +67,48 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def trust(first: SixDofProblem, k: int, solver: str, form: str) -> int:
-    """The sequential QP with its trust region, each trial printed."""
+def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str | None = None) -> int:
+    """The sequential QP with its trust region and step test, each trial printed."""
     assert first.workspace is not None and first.hexapod is not None
-    first = dataclasses.replace(first, workspace=dataclasses.replace(first.workspace, relinearise=k))
-    count = [0]
+    ws = dataclasses.replace(first.workspace, relinearise=k)
+    if curvature is not None:
+        ws = dataclasses.replace(ws, curvature=curvature)
+    first = dataclasses.replace(first, workspace=ws)
+    clock = [time.perf_counter()]
 
     def once(problem: SixDofProblem) -> SolveOutcome:
-        t0 = time.perf_counter()
-        out = _solve_once(problem, solver, form, "mid")
-        assert problem.coupling is not None and problem.hexapod is not None
+        clock[0] = time.perf_counter()
+        return _solve_once(problem, solver, form, "mid")
+
+    def show(trial: Trial) -> None:
+        seconds = time.perf_counter() - clock[0]
+        problem, out = trial.problem, trial.outcome
+        assert problem.coupling is not None
         rows = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("trust")]
         delta = f"{problem.coupling.half_width(problem.n)[0, rows[0]]:.3g} m" if rows else "none"
         if out.trajectory is None:
-            print(f"{count[0]:3d} {out.status} trust {delta}", flush=True)
-        else:
-            worst = exact_legs(problem.hexapod, problem.pose(out.trajectory.u_s)).worst
-            print(
-                f"{count[0]:3d} {out.status} J = {out.trajectory.cost:.6f}  exact leg excess {worst:.3e} m  "
-                f"trust {delta}  {time.perf_counter() - t0:.1f} s",
-                flush=True,
-            )
-        count[0] += 1
-        return out
+            print(f"{trial.number:3d} {out.status} trust {delta}  {seconds:.1f} s", flush=True)
+            return
+        kkt = exact_kkt(first, out)
+        residual = "none" if kkt is None else f"{kkt['stationarity_rel']:.1e}"
+        print(
+            f"{trial.number:3d} {out.status} J = {out.trajectory.cost:.9f}  exact legs {trial.legs_m:.2e} m  "
+            f"step {trial.step_m:.2e} m  {'accepted' if trial.accepted else 'rejected'}  trust {delta}  "
+            f"weight {'yes' if problem.pose_weight is not None else 'no'}  KKT {residual}  {seconds:.1f} s",
+            flush=True,
+        )
 
-    out = sequential_qp(first, once(first), once)
-    keys = ("sqp_iterations", "sqp_rejected", "trust_region_m", "trust_active", "sqp_stop")
+    t0 = time.perf_counter()
+    start = once(first)
+    worst = exact_legs(first.hexapod, first.pose(start.trajectory.u_s)).worst if start.trajectory else None
+    print(f"  0 {start.status} J = {start.trajectory.cost if start.trajectory else None}  exact legs {worst}")
+    out = sequential_qp(first, start, once, callback=show)
+    keys = ("sqp_iterations", "sqp_rejected", "trust_region_m", "trust_active", "sqp_stop", "curvature")
     print({key: out.extras[key] for key in keys}, f"J = {out.trajectory.cost if out.trajectory else None}")
-    print(f"status {out.status}, legs {out.extras.get('legs', {}).get('worst')}")
+    print(out.extras["sqp_stop_detail"])
+    legs = out.extras.get("legs", {}).get("worst")
+    print(f"status {out.status}, legs {legs}, kkt {out.extras['kkt_exact']}")
+    print(f"total {time.perf_counter() - t0:.1f} s, peak RSS {peak_rss_mb():.0f} MB")
     return 0
 
 
