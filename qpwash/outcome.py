@@ -66,6 +66,8 @@ class SolveOutcome:
                 ("sqp_stop", ""),
                 ("sqp_stop_detail", ""),
                 ("curvature", "off"),
+                ("sqp_fallbacks", 0),
+                ("pose_weight", None),
                 ("qp_minimised", "J"),
                 ("pose_weight_term", None),
                 ("kkt_exact", None),

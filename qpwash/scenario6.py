@@ -28,8 +28,8 @@ file is read exactly as before by :mod:`qpwash.scenario`.
     # hexapod = "generic"       # coupled leg limits (qpwash.hexapod presets), or a table:
     [simulator.hexapod]         # preset and any HexapodGeometry field; relinearise = K re-solves
     preset = "generic"          # up to K times about the solution while the exact legs exceed
-    relinearise = 3             # their strokes (sequential QP); curvature = "psd" (default),
-                                # "exact" or "off": the legs' curvature in the re-solves
+    relinearise = 3             # their strokes (sequential QP); curvature = "auto" (default),
+                                # "exact", "psd" or "off": the legs' curvature in the re-solves
     [simulator.cylinder]        # the Eclipse-II's x-y cylinder as an inscribed polygon
     radius = 0.0372
     sides = 16
@@ -63,7 +63,7 @@ from .vestibular6 import VESTIBULAR6_PRESETS, CanalParams, OtolithParams, Vestib
 
 __all__ = ["CURVATURES", "Scenario6", "Workspace6", "is_six_dof", "scenario6_from_dict"]
 
-CURVATURES = ("psd", "exact", "off")
+CURVATURES = ("auto", "exact", "psd", "off")
 """How a hexapod's sequential QP carries the legs' curvature (:attr:`Workspace6.curvature`)."""
 
 _LIMIT6_KEYS = tuple(f.name for f in dataclasses.fields(Limits6))
@@ -98,16 +98,18 @@ class Workspace6:
         Sequential-QP re-linearisations of the legs at most (0: the neutral linearisation only).
     curvature
         The legs' curvature in the sequential QP's re-solves, as a pose weight
-        (:mod:`qpwash.pose_weight`; where the form takes it): ``psd`` its
-        positive semidefinite part (convex QPs), ``exact`` all of it (the QP may
-        be nonconvex), ``off`` none (:data:`CURVATURES`).
+        (:mod:`qpwash.pose_weight`, :mod:`qpwash.sqp`; where the form takes it):
+        ``auto`` all of it, and its positive semidefinite part for a re-solve
+        that does not end optimal; ``exact`` all of it (the QP may be
+        nonconvex); ``psd`` its positive semidefinite part (convex QPs);
+        ``off`` none (:data:`CURVATURES`).
     """
 
     hexapod: HexapodGeometry | None = None
     cylinder_radius: float | None = None
     cylinder_sides: int = 16
     relinearise: int = 0
-    curvature: str = "psd"
+    curvature: str = "auto"
 
     def __post_init__(self) -> None:
         if self.curvature not in CURVATURES:
@@ -354,7 +356,7 @@ def _limits6(table: Mapping[str, Any], where: str) -> Limits6:
 def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
     hexapod: HexapodGeometry | None = None
     relinearise = 0
-    curvature = "psd"
+    curvature = "auto"
     if "hexapod" in table:
         value = table["hexapod"]
         spec: Mapping[str, Any] = {"preset": value} if isinstance(value, str) else value
@@ -386,7 +388,7 @@ def _workspace6(table: Mapping[str, Any], where: str) -> Workspace6:
                 f"{where}: [simulator.hexapod] relinearise: expected an integer in 0..100, "
                 f"got {relinearise!r}"
             )
-        curvature = spec.get("curvature", "psd")
+        curvature = spec.get("curvature", "auto")
         if curvature not in CURVATURES:
             raise ScenarioError(
                 f"{where}: [simulator.hexapod] curvature: expected one of {', '.join(CURVATURES)}, "

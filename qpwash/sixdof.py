@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from .certificate import Certificate, _Terms, certificate_terms, combine, limit_quantities
 from .discretize import discretize
 from .hexapod import HexapodGeometry
-from .pose_weight import PoseWeight, leg_curvature
+from .pose_weight import PoseWeight
 from .problem import WashoutProblem
 from .scenario6 import Scenario6, Workspace6
 from .simulator6 import Limits6
@@ -181,17 +181,15 @@ class SixDofProblem:
         return None if self.workspace is None else self.workspace.hexapod
 
     def relinearised(
-        self, pose: FloatArray, trust: float | None = None, leg_lam: FloatArray | None = None
+        self, pose: FloatArray, trust: float | None = None, weight: PoseWeight | None = None
     ) -> SixDofProblem:
         """The problem with its legs linearised about ``pose`` (N+1, 6), one step of a sequential QP.
 
         ``trust`` [m], if given, adds trust-region rows ``|q - pose| <= trust``
         on every pose coordinate the legs read (angles: ``trust`` over the
         platform joint radius; :func:`qpwash.workspace.trust_rows`).
-        ``leg_lam`` (N+1, 6), the legs' signed multipliers of the last solve,
-        if given, adds their curvature about ``pose`` as the QP's pose weight
-        (:func:`qpwash.pose_weight.leg_curvature`; convexified unless the
-        workspace's ``curvature`` is ``exact``); without it there is none.
+        ``weight`` is the QP's pose weight (the legs' curvature about ``pose``,
+        :func:`qpwash.pose_weight.leg_curvature`); without it there is none.
         """
         ws = self.workspace
         if ws is None or ws.hexapod is None:
@@ -203,9 +201,6 @@ class SixDofProblem:
         if trust is not None:
             rows = trust_rows(pose, trust, ws.hexapod.platform_radius, coupling.read)
             coupling = stack_rows(coupling, rows, self.n)
-        weight = None
-        if leg_lam is not None:
-            weight = leg_curvature(ws.hexapod, pose, leg_lam, convexify=ws.curvature != "exact")
         return dataclasses.replace(
             self,
             coupling=coupling,

@@ -8,19 +8,28 @@ the answer leaves it in place.
 **Second order.** Each re-solve carries the legs' curvature as a stage-wise
 weight on the pose (:mod:`qpwash.pose_weight`): the Lagrangian Hessian
 ``sum_i lambda_i Hess l_i(q_k)`` of the legs, with the multipliers of the
-previous solve, convexified (its positive semidefinite part), added to the
-QP's cost as ``1/2 sum_k (q_k - qbar_k)^T W_k (q_k - qbar_k)`` about the
-linearisation pose ``qbar``. Without it the QP ignores the legs' curvature
-and nothing damps a step in a direction the cost hardly sees (the platform's
-x-y position during a long sustained tilt: the whole JSBSim c1722 ride then
-cycles with period 2, 3.2 mm over a stroke,
-``results/sixdof/hexapod-c1722-sqp-trace.txt``). The weight is the QP's,
-never the reported ``J`` (the washout cost); ``qp_minimised`` in ``extras``
-says what the last QP minimised. It is used where the form takes it
-(:data:`qpwash.forms.stacked.POSE_WEIGHT_FORMS`) and the scenario does not
-turn it off (``curvature = "off"``; ``"exact"`` keeps the negative curvature
-too, and the QP may be nonconvex); ``curvature`` in ``extras`` says which was
-used.
+previous solve, added to the QP's cost as
+``1/2 sum_k (q_k - qbar_k)^T W_k (q_k - qbar_k)`` about the linearisation pose
+``qbar``. Without it the QP ignores the legs' curvature and nothing damps a
+step in a direction the cost hardly sees (the platform's x-y position during
+a long sustained tilt: the whole JSBSim c1722 ride then cycles with period 2,
+3.2 mm over a stroke, ``results/sixdof/hexapod-c1722-sqp-trace.txt``). The
+weight is the QP's, never the reported ``J`` (the washout cost);
+``qp_minimised`` in ``extras`` says what the last QP minimised.
+
+The Hessian is indefinite: a lower stroke limit is a concave constraint, and
+its negative curvature along the leg's sphere is the room the tangent plane
+does not see. Its positive semidefinite part (``psd``) keeps every QP convex
+but gives linear convergence only (it overestimates the curvature where it
+removed some); all of it (``exact``) gives Newton's quadratic convergence,
+but a QP that may be nonconvex. The scenario's ``curvature`` chooses
+(:data:`qpwash.scenario6.CURVATURES`): ``auto`` (the default) tries the exact
+curvature and, when that re-solve does not end ``optimal``, solves the same
+linearisation again with the PSD part (counted in ``sqp_fallbacks``);
+``exact``, ``psd`` and ``off`` use one kind. A form that takes no pose weight
+(:data:`qpwash.forms.stacked.POSE_WEIGHT_FORMS`; the operator form until
+``fftcg`` reads it) has ``curvature = "off"``. The certificate of a QP with
+a nonconvex weight has no certified lower bound (:func:`qpwash.sixdof.certify6`).
 
 **Trust region** (globalisation, as in sequential linear programming): a
 trial is accepted while the legs are over if it reduces the worst exact excess
@@ -30,8 +39,8 @@ legs hold, only if they still hold (and, for a trial that is not
 ``SHRINK`` times its step and is solved again about the same pose, now with
 rows ``|q(k) - q_c(k)| <= delta`` on the pose at every sample (angles:
 ``delta`` over the platform joint radius), which bound the linearisation
-error by ``O(delta^2)``. An accepted trial keeps the region (a larger one was
-just rejected); a trial that fails (a region too small to
+error by ``O(delta^2)``. An accepted trial that the region held doubles it
+(one it did not hold keeps it); a trial that fails (a region too small to
 undo the current excess makes the QP infeasible) doubles it. Rest lies
 outside the region, so the trial carries the current answer as a start for
 interior points that need one (:attr:`qpwash.sixdof.SixDofProblem.start`).
@@ -64,7 +73,8 @@ accepted re-solve from its linearisation point [m]; ``None`` without one),
 ``trust_region_m`` (``None`` when never used), ``trust_active`` (the answer's
 step reached the region: then the answer of a restricted QP),
 ``sqp_stop``, ``sqp_stop_detail`` (the stop in words, with its numbers),
-``curvature``, ``qp_minimised`` and ``pose_weight_term`` (the weight's
+``curvature`` (the mode used), ``sqp_fallbacks``, ``pose_weight`` (the returned
+answer's QP: ``exact``, ``psd`` or ``None``), ``qp_minimised`` and ``pose_weight_term`` (the weight's
 value at the answer), and ``kkt_exact`` (:func:`exact_kkt`: the KKT residual
 of the exact-leg problem at the answer).
 """
@@ -80,7 +90,7 @@ import numpy as np
 
 from .forms.stacked import POSE_WEIGHT_FORMS
 from .outcome import SolveOutcome
-from .pose_weight import PoseWeight
+from .pose_weight import PoseWeight, leg_curvature
 from .sixdof import SixDofProblem, certify6
 from .solvers import Status
 from .workspace import exact_legs
@@ -115,6 +125,14 @@ MIN_TRUST_M = 1e-9
 
 STALL = 1e-9
 """Once the legs hold, a step held by the region that lowers J by less than this (relative) ends the loop."""
+
+_ATTEMPTS: dict[str, tuple[bool | None, ...]] = {
+    "auto": (False, True),
+    "exact": (False,),
+    "psd": (True,),
+    "off": (None,),
+}
+"""Per ``curvature``, the weights a re-solve tries in turn (``convexify`` False: exact, True: PSD)."""
 
 STOPS = ("step test", "no progress", "not optimal", "region floor", "no move", "budget", "failed")
 """Why a sequential QP ended (``extras["sqp_stop"]``); only ``step test`` is convergence."""
@@ -177,7 +195,7 @@ def sequential_qp(
     legs_at = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("leg ")]
     spent = _times(outcome)
     best, best_problem = outcome, problem
-    solves = rejected = 0
+    solves = rejected = fallbacks = 0
     delta = math.inf
     trust_active = False
     last_step: float | None = None
@@ -208,11 +226,21 @@ def sequential_qp(
                 break
             trust = None if math.isinf(delta) else delta
             start = None if trust is None else best.trajectory.u_s  # rest is outside the trust region
-            leg_lam = None if curvature == "off" else _leg_multipliers(best, legs_at)
-            trial_problem = problem.relinearised(pose, trust, leg_lam)
-            trial = solve_once(dataclasses.replace(trial_problem, start=start))
-            solves += 1
-            spent = [a + b for a, b in zip(spent, _times(trial), strict=True)]
+            lam = None if curvature == "off" else _leg_multipliers(best, legs_at)
+            for convexify in _ATTEMPTS[curvature] if lam is not None else (None,):
+                weight = None
+                if convexify is not None and lam is not None:
+                    weight = leg_curvature(problem.hexapod, pose, lam, convexify=convexify)
+                trial_problem = problem.relinearised(pose, trust, weight)
+                trial = solve_once(dataclasses.replace(trial_problem, start=start))
+                solves += 1
+                spent = [a + b for a, b in zip(spent, _times(trial), strict=True)]
+                if trial.status is Status.OPTIMAL or convexify is not False or solves >= budget:
+                    break
+                fallbacks += 1  # the exact curvature's QP did not end optimal: its PSD part, same pose
+                if callback is not None:
+                    moved = _moved(problem, trial, pose, radius)
+                    callback(Trial(solves, trial_problem, trial, *moved, False))
             if trial.trajectory is None:
                 if callback is not None:
                     callback(Trial(solves, trial_problem, trial, math.nan, math.nan, False))
@@ -243,6 +271,8 @@ def sequential_qp(
                     stop = "no progress"
                     detail = "legs hold; the trust region holds the step but J no longer falls"
                     break
+                if trust_active:  # the region held an accepted step: let the next one be longer
+                    delta *= 2.0
             else:
                 rejected += 1
                 if holds and t_legs.worst <= LEG_TOLERANCE_M:  # refused for its status: no region helps
@@ -260,6 +290,7 @@ def sequential_qp(
     extras: dict[str, Any] = {
         "sqp_iterations": solves,
         "sqp_rejected": rejected,
+        "sqp_fallbacks": fallbacks,
         "sqp_last_step_m": last_step,
         "trust_region_m": None if math.isinf(delta) else delta,
         "trust_active": trust_active,
@@ -267,6 +298,7 @@ def sequential_qp(
         "sqp_stop_detail": detail,
         "curvature": curvature,
         "qp_minimised": _minimised(weight),
+        "pose_weight": None if weight is None else ("psd" if weight.convex else "exact"),
         "pose_weight_term": None,
         "kkt_exact": None,
     }
@@ -340,6 +372,16 @@ def _minimised(weight: PoseWeight | None) -> str:
         "J + 1/2 sum_k (q_k - qbar_k)' W_k (q_k - qbar_k): the washout cost and the legs' curvature "
         f"sum_i lambda_i Hess l_i about the linearisation pose qbar ({part})"
     )
+
+
+def _moved(
+    problem: SixDofProblem, trial: SolveOutcome, pose: np.ndarray, radius: float
+) -> tuple[float, float]:
+    """A trial's step from ``pose`` [m] and its exact legs' worst excess [m] (``nan`` without an answer)."""
+    if trial.trajectory is None or problem.hexapod is None:
+        return math.nan, math.nan
+    t_pose = problem.pose(trial.trajectory.u_s)
+    return _step(t_pose - pose, radius), exact_legs(problem.hexapod, t_pose).worst
 
 
 def _leg_multipliers(outcome: SolveOutcome, legs_at: list[int]) -> np.ndarray | None:

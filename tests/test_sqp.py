@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from qpwash.solvers import Status
 
 from qpwash.errors import FormError
 from qpwash.forms import build_form
@@ -104,12 +105,10 @@ def weighted(problem: SixDofProblem, convexify: bool = True) -> tuple[SixDofProb
     """The problem re-linearised about a Clarabel answer, with the legs' curvature of its multipliers."""
     outcome = _solve_once(problem, "clarabel", "lifted", "high")
     assert outcome.coupling_lam is not None and np.max(np.abs(outcome.coupling_lam[:, :6])) > 0
+    assert problem.hexapod is not None
     pose = problem.pose(outcome.trajectory.u_s)
-    if convexify:
-        return problem.relinearised(pose, leg_lam=outcome.coupling_lam[:, :6]), outcome.trajectory.u_s
-    ws = dataclasses.replace(problem.workspace, curvature="exact")
-    moved = dataclasses.replace(problem, workspace=ws).relinearised(pose, leg_lam=outcome.coupling_lam[:, :6])
-    return moved, outcome.trajectory.u_s
+    weight = leg_curvature(problem.hexapod, pose, outcome.coupling_lam[:, :6], convexify=convexify)
+    return problem.relinearised(pose, weight=weight), outcome.trajectory.u_s
 
 
 def test_every_form_that_takes_the_pose_weight_minimises_j_plus_the_weight() -> None:
@@ -170,7 +169,7 @@ def test_the_step_test_does_not_stop_where_the_legs_first_hold() -> None:
     problem = reduce(load_scenario(SCENARIOS / "hexapod-sweep-seed1-draw6.toml"))
     assert isinstance(problem, SixDofProblem)
     costs = []
-    for solver, form, curvature in (("fftcg", "operator", "off"), ("clarabel", "lifted", "psd")):
+    for solver, form, curvature in (("fftcg", "operator", "off"), ("clarabel", "lifted", "auto")):
         out, outcomes = trace(problem, solver, form)
         assert out.status == "optimal" and out.extras["sqp_stop"] == "step test", out.extras[
             "sqp_stop_detail"
@@ -217,7 +216,7 @@ def test_the_legs_curvature_converges_where_the_plain_sequential_qp_does_not(tmp
     assert plain.extras["curvature"] == "off" and plain.extras["sqp_stop"] == "no progress"
     assert plain.extras["trust_active"] and plain.extras["kkt_exact"]["stationarity_rel"] > 1e-6
     second, outcomes = trace(problem, "piqp", "lifted")
-    assert second.extras["curvature"] == "psd" and second.extras["sqp_stop"] == "step test"
+    assert second.extras["curvature"] == "auto" and second.extras["sqp_stop"] == "step test"
     assert second.extras["sqp_iterations"] <= 6 and second.extras["sqp_rejected"] == 0
     assert second.extras["kkt_exact"]["stationarity_rel"] <= 1e-6
     assert all(o.status == "optimal" for o in outcomes)
@@ -240,3 +239,24 @@ def test_every_stop_is_named() -> None:
     assert converged.extras["qp_minimised"].startswith("J (") and converged.extras["pose_weight_term"] is None
     for extras in (out.extras, spent.extras, converged.extras):
         assert extras["sqp_stop"] in STOPS
+
+
+def test_auto_falls_back_to_the_psd_part_when_the_exact_curvature_fails() -> None:
+    # curvature = "auto": a re-solve with the exact (indefinite) curvature that does not end optimal is
+    # solved again about the same pose with its PSD part; here every exact one is spoiled.
+    problem = small()
+    kinds: list[str | None] = []
+
+    def once(p: SixDofProblem) -> Any:
+        outcome = _solve_once(p, "clarabel", "lifted", "mid")
+        weight = p.pose_weight
+        kinds.append(None if weight is None else ("psd" if weight.convex else "exact"))
+        if weight is not None and not weight.convex:
+            outcome.status = Status.MAX_ITER
+        return outcome
+
+    out = sequential_qp(problem, once(problem), once)
+    assert out.extras["curvature"] == "auto" and out.extras["sqp_stop"] == "step test"
+    assert kinds[0] is None and kinds[1:] == ["exact", "psd"] * out.extras["sqp_fallbacks"]
+    assert out.extras["sqp_iterations"] == len(kinds) - 1 and out.extras["pose_weight"] == "psd"
+    assert "positive semidefinite part" in out.extras["qp_minimised"]

@@ -95,6 +95,7 @@ def solve_row(job: SolveJob) -> dict[str, Any]:
     step = summary.get("sqp_last_step_m")
     row["sqp_last_step_m"] = math.nan if step is None else step
     row["sqp_stop"] = summary.get("sqp_stop", "")
+    row["curvature"] = summary.get("curvature", "")
     kkt = summary.get("kkt_exact") or {}
     row["kkt_stationarity_rel"] = kkt.get("stationarity_rel", math.nan)
     row["kkt_complementarity_rel"] = kkt.get("complementarity_rel", math.nan)

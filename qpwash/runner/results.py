@@ -111,6 +111,7 @@ SOLVE_COLUMNS: tuple[str, ...] = (
     "trust_active",
     "sqp_last_step_m",
     "sqp_stop",
+    "curvature",
     "kkt_stationarity_rel",
     "kkt_complementarity_rel",
     "primal_residual",
