@@ -39,10 +39,22 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from ..errors import FormError
+from ..pose_weight import PoseWeight
 from ..sixdof import SixDofProblem
 from ..workspace import POSE_SOURCE
 
-__all__ = ["StackedQP", "stacked_form"]
+__all__ = [
+    "POSE_WEIGHT_FORMS",
+    "StackedQP",
+    "coupling_matrix",
+    "pose_matrix",
+    "pose_weight_terms",
+    "stacked_form",
+]
+
+POSE_WEIGHT_FORMS = frozenset({"condensed", "lifted"})
+"""The six-DOF forms that take a pose weight (:attr:`qpwash.sixdof.SixDofProblem.pose_weight`)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -204,10 +216,26 @@ def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> S
         arrays["coupling_operator"] = CouplingOperator(
             problem.coupling, problem.pairs, problem.n, problem.dt, terminal=problem.terminal, starts=starts
         )
+    if problem.pose_weight is not None and form not in POSE_WEIGHT_FORMS:
+        raise FormError(
+            f"the {form} form does not take a pose weight (the legs' curvature of a sequential QP); "
+            f"forms that do: {', '.join(sorted(POSE_WEIGHT_FORMS))}"
+        )
     if form in ("condensed", "lifted"):
         arrays["constant"] = float(sum(p.constant for p in parts))
+        S = None
+        if problem.pose_weight is not None:
+            S = pose_matrix(problem, parts)
+            hess, linear, constant = pose_weight_terms(problem.pose_weight, S)
+            quad, lin = ("H", "c") if form == "condensed" else ("P", "q")
+            arrays[lin] = arrays[lin] + linear
+            arrays["constant"] += constant
+            arrays[quad] = arrays[quad] + (hess.toarray() if dense else hess)
+            if not dense:
+                arrays[quad] = sp.csc_matrix(arrays[quad])
+                arrays[quad].sort_indices()
         if problem.coupling is not None:
-            C, lo, hi = coupling_matrix(problem, parts)
+            C, lo, hi = coupling_matrix(problem, parts, S)
             rows = sp.vstack([C, -C], format="csc")
             G, h = arrays["G"], arrays["h"]
             if G is None:
@@ -257,40 +285,81 @@ def _quantity_rows(
     return Q, np.ascontiguousarray(pair.platform_offsets()[:rows, 0 if column == 2 else 2])
 
 
-def coupling_matrix(
-    problem: SixDofProblem, parts: tuple[Any, ...]
-) -> tuple[sp.csr_matrix, FloatArray, FloatArray]:
-    """``C`` (m r, n_var) with ``(C x + c_0)[i r + k] = (F_k q(k))_i``, and the bounds less ``c_0``.
+def pose_matrix(problem: SixDofProblem, parts: tuple[Any, ...]) -> tuple[sp.csr_matrix, FloatArray]:
+    """``(S, s_0)``: the pose at the row samples, ``q_j(k) = (S x + s_0)[j r + k]`` (inactive pairs: 0).
 
-    ``r = n + terminal`` row samples; ``c_0`` is the pose's part that the variables do not
-    move (a window's start in the condensed form; 0 in the lifted form, whose states start there).
+    ``r = n + terminal`` row samples; ``s_0`` is the part the variables do not move (a
+    window's start in the condensed form; 0 in the lifted form, whose states start there).
     """
-    coupling = problem.coupling
-    assert coupling is not None
     rows = problem.rows
-    F, lo, hi = coupling.at(rows)
     offsets = np.concatenate([[0], np.cumsum([p.n_var for p in parts])])
     total = int(offsets[-1])
-    blocks, shift = [], np.zeros((rows, coupling.m))
-    for i in range(coupling.m):
-        row = sp.csr_matrix((rows, total))
-        for j, (pair, column, sign) in enumerate(POSE_SOURCE):
-            weights = F[:, i, j]
-            if pair not in problem.pairs or not np.any(weights):
-                continue
-            p = problem.pairs.index(pair)
-            Q, q0 = _quantity_rows(parts[p], problem.problems[p], column, rows, problem.dt)
-            placed = sp.hstack(
+    blocks, shift = [], np.zeros((6, rows))
+    for j, (pair, column, sign) in enumerate(POSE_SOURCE):
+        if pair not in problem.pairs:
+            blocks.append(sp.csr_matrix((rows, total)))
+            continue
+        p = problem.pairs.index(pair)
+        Q, q0 = _quantity_rows(parts[p], problem.problems[p], column, rows, problem.dt)
+        blocks.append(
+            sp.hstack(
                 [
                     sp.csr_matrix((rows, int(offsets[p]))),
-                    Q,
+                    sign * Q,
                     sp.csr_matrix((rows, total - int(offsets[p + 1]))),
                 ],
                 format="csr",
             )
-            row = row + sp.diags(sign * weights) @ placed
-            shift[:, i] += sign * weights * q0
-        blocks.append(row)
-    C = sp.vstack(blocks, format="csr")
-    flat = np.ascontiguousarray(shift.T).reshape(-1)
-    return C, np.ascontiguousarray(lo.T).reshape(-1) - flat, np.ascontiguousarray(hi.T).reshape(-1) - flat
+        )
+        shift[j] = sign * q0
+    return sp.vstack(blocks, format="csr"), shift.reshape(-1)
+
+
+def _per_sample(blocks: FloatArray) -> sp.csr_matrix:
+    """The (a n, b n) matrix with entry ``(i n + k, j n + k) = blocks[k, i, j]`` of blocks (n, a, b)."""
+    n, a, b = blocks.shape
+    k, i, j = np.nonzero(blocks)
+    return sp.csr_matrix((blocks[k, i, j], (i * n + k, j * n + k)), shape=(a * n, b * n))
+
+
+def coupling_matrix(
+    problem: SixDofProblem, parts: tuple[Any, ...], pose: tuple[sp.csr_matrix, FloatArray] | None = None
+) -> tuple[sp.csr_matrix, FloatArray, FloatArray]:
+    """``C`` (m r, n_var) with ``(C x + c_0)[i r + k] = (F_k q(k))_i``, and the bounds less ``c_0``.
+
+    ``C = F S`` and ``c_0 = F s_0`` with ``(S, s_0)`` the :func:`pose_matrix` (given as
+    ``pose``, or built here); ``r = n + terminal`` row samples.
+    """
+    coupling = problem.coupling
+    assert coupling is not None
+    F, lo, hi = coupling.at(problem.rows)
+    S, s0 = pose_matrix(problem, parts) if pose is None else pose
+    Fk = _per_sample(np.asarray(F))
+    C = (Fk @ S).tocsr()
+    C.sort_indices()  # a product's indices need not be sorted; backends read CSC/CSR as canonical
+    c0 = np.asarray(Fk @ s0)
+    return C, np.ascontiguousarray(lo.T).reshape(-1) - c0, np.ascontiguousarray(hi.T).reshape(-1) - c0
+
+
+def pose_weight_terms(
+    weight: PoseWeight, pose: tuple[sp.csr_matrix, FloatArray]
+) -> tuple[sp.csr_matrix, FloatArray, float]:
+    """``(S^T W S, S^T W (s_0 - c), 1/2 (s_0 - c)^T W (s_0 - c))``: Hessian, linear term, constant.
+
+    ``W`` is the weight's per-sample blocks laid out as the pose's rows ``j n + k``
+    and ``c`` its centre, so that the three terms sum to ``1/2 sum_k (q_k - c_k)^T W_k
+    (q_k - c_k)`` with ``q = S x + s_0``. The weight covers the ``n`` input samples; a
+    window's terminal row sample (``r = n + 1``) has no pose weight.
+    """
+    S, s0 = pose
+    n = weight.W.shape[0]
+    rows = S.shape[0] // 6
+    if rows != n:  # drop the terminal row sample of each pose coordinate
+        keep = (np.arange(6)[:, None] * rows + np.arange(n)[None, :]).reshape(-1)
+        S, s0 = S[keep], s0[keep]
+    W = _per_sample(weight.W)
+    offset = s0 - np.ascontiguousarray(weight.centre.T).reshape(-1)
+    Wo = W @ offset
+    hess = (S.T @ W @ S).tocsc()
+    hess.sort_indices()  # a product's indices need not be sorted (PIQP reads them as sorted)
+    return hess, np.asarray(S.T @ Wo), 0.5 * float(offset @ Wo)
