@@ -8,6 +8,7 @@ DAQP on the dense condensed form), never with one backend's word.
 from __future__ import annotations
 
 import importlib.util
+import math
 
 import numpy as np
 import pytest
@@ -155,7 +156,7 @@ def test_missing_casadi_is_said_with_the_install_command(monkeypatch: pytest.Mon
 @pytest.mark.parametrize("solver, form", [("hpipm", "lifted"), ("qpoases", "condensed")])
 def test_sessions_warm_start_across_windows(solver: str, form: str) -> None:
     scenario = make_scenario(dt=DT, trajectory={"builtin": "random", "duration": 6.0, "seed": 4})
-    settings = MPCSettings(horizon_s=1.0)
+    settings = MPCSettings(horizon_s=1.0, deadline_s=math.inf)  # every window waited for: no timing in J
     kept = run_mpc(scenario, solver, form, "mid", settings, offline=False)
     cold = run_mpc(scenario, solver, form, "mid", settings, offline=False, native=False)
     ref = run_mpc(scenario, "piqp", "lifted", "mid", settings, offline=False)
