@@ -114,8 +114,23 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("backend, form", CASES, ids=[f"{b}-{f}" for b, f in CASES])
-@pytest.mark.parametrize("profile", sorted(PROFILES))
+SLOW_CASES = {("cvxpy-proxqp", "lifted", "low"), ("cvxpy-proxqp", "lifted", "mid")}
+"""Battery cases of a minute or more each on a 2-core machine: run with ``-m slow`` (high stays)."""
+
+BATTERY = [
+    pytest.param(
+        backend,
+        form,
+        profile,
+        id=f"{profile}-{backend}-{form}",
+        marks=[pytest.mark.slow] if (backend, form, profile) in SLOW_CASES else [],
+    )
+    for profile in sorted(PROFILES)
+    for backend, form in CASES
+]
+
+
+@pytest.mark.parametrize("backend, form, profile", BATTERY)
 def test_backend_battery(references, backend: str, form: str, profile: str) -> None:
     allowed_profiles, allowed, _why = EXPECTED_NON_OPTIMAL.get((backend, form), ((), set(), ""))
     for ride, sections in RIDES.items():

@@ -23,7 +23,14 @@ def assert_limits_met(outcome, abs_tol: float = 1e-6) -> None:
 @pytest.mark.parametrize("ride", sorted(REFERENCE))
 @pytest.mark.parametrize(
     "solver, form",
-    [("piqp", "lifted"), ("clarabel", "lifted"), ("piqp", "condensed"), ("clarabel", "condensed")],
+    [
+        ("piqp", "lifted"),
+        ("clarabel", "lifted"),
+        # The condensed form is dense in time (15-20 s a ride here): its agreement with the lifted
+        # form is tests/test_forms.py's; these are the slow extra checks.
+        pytest.param("piqp", "condensed", marks=pytest.mark.slow),
+        pytest.param("clarabel", "condensed", marks=pytest.mark.slow),
+    ],
 )
 def test_reference_optima(ride: str, solver: str, form: str) -> None:
     outcome = solve(make_scenario(trajectory={"builtin": ride}), solver, form, "high")
