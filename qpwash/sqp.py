@@ -26,9 +26,11 @@ but a QP that may be nonconvex. The scenario's ``curvature`` chooses
 (:data:`qpwash.scenario6.CURVATURES`): ``auto`` (the default) tries the exact
 curvature and, when that re-solve does not end ``optimal``, solves the same
 linearisation again with the PSD part (counted in ``sqp_fallbacks``);
-``exact``, ``psd`` and ``off`` use one kind. A form that takes no pose weight
-(:data:`qpwash.forms.stacked.POSE_WEIGHT_FORMS`; the operator form until
-``fftcg`` reads it) has ``curvature = "off"``. The certificate of a QP with
+``exact``, ``psd`` and ``off`` use one kind. Every six-DOF form takes the
+weight (:data:`qpwash.forms.stacked.POSE_WEIGHT_FORMS`; the operator form's
+``fftcg`` as a stage cost of its Riccati recursion,
+:mod:`qpwash.solvers.ipm.pose_cost`); one that did not would have
+``curvature = "off"``. The certificate of a QP with
 a nonconvex weight has no certified lower bound (:func:`qpwash.sixdof.certify6`).
 
 **Trust region** (globalisation, as in sequential linear programming): a

@@ -172,7 +172,12 @@ def standard_form(form: Any) -> StandardQP:
         shift = rows.offset()  # a window's start: the rows' part the variables do not move
         lo = np.ascontiguousarray((rows.lo - shift).T).reshape(-1)
         hi = np.ascontiguousarray((rows.hi - shift).T).reshape(-1)
-        return replace(view, G=RowsWithCoupling(view.G, rows), h=lambda: np.concatenate([pair_h(), hi, -lo]))
+        view = replace(view, G=RowsWithCoupling(view.G, rows), h=lambda: np.concatenate([pair_h(), hi, -lo]))
+        weight = form.problem.pose_weight
+        if weight is None:
+            return view
+        hess, linear = rows.pose_weight_terms(weight)  # the QP's pose weight (a sequential QP's)
+        return replace(view, P=_Sum(view.P, hess), q=view.q + linear)
     if kind == "condensed":
         return StandardQP(P=form.H, q=form.c, G=form.G, h=form.h, lb=form.lb, ub=form.ub)
     if kind == "lifted":
@@ -192,6 +197,22 @@ def standard_form(form: Any) -> StandardQP:
             ub=lambda: form.ub,
         )
     raise ValueError(f"unknown form {kind!r}")
+
+
+class _Sum:
+    """``P_1 + P_2`` of two symmetric operators that support ``@``."""
+
+    def __init__(self, first: Any, second: Any) -> None:
+        self.first, self.second = first, second
+        self.shape = first.shape
+
+    def __matmul__(self, x: FloatArray) -> FloatArray:
+        return np.asarray(self.first @ x, dtype=float) + np.asarray(self.second @ x, dtype=float)
+
+    @property
+    def T(self) -> _Sum:
+        """Itself (symmetric)."""
+        return self
 
 
 class _BlockDiagonal:

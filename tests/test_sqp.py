@@ -17,6 +17,7 @@ from qpwash.pipeline import _solve_once, reduce, solve
 from qpwash.pose_weight import PoseWeight, leg_curvature
 from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem, certify6, evaluate6
+from qpwash.solvers.quality import standard_form
 from qpwash.sqp import LEG_TOLERANCE_M, STEP_TOLERANCE_M, STOPS, exact_kkt, sequential_qp
 
 from .test_workspace import c1722_head, scenario
@@ -115,7 +116,9 @@ def test_every_form_that_takes_the_pose_weight_minimises_j_plus_the_weight() -> 
     problem, u = weighted(small(1.0))
     assert problem.pose_weight is not None
     rng = np.random.default_rng(5)
-    for trial in (u, u + 0.05 * rng.normal(size=u.shape)):
+    trials = (u, u + 0.05 * rng.normal(size=u.shape))
+    values: list[float] = []
+    for trial in trials:
         expected = evaluate6(problem, trial).cost + problem.pose_weight.value(problem.pose(trial))
         for form, dense in (("condensed", False), ("condensed", True), ("lifted", False)):
             qp = build_form(problem, form, dense=dense)
@@ -123,8 +126,14 @@ def test_every_form_that_takes_the_pose_weight_minimises_j_plus_the_weight() -> 
             P, c = (qp.H, qp.c) if form == "condensed" else (qp.P, qp.q)
             value = 0.5 * x @ (P @ x) + c @ x + qp.constant
             assert value == pytest.approx(expected, rel=1e-9), (form, dense)
-    with pytest.raises(FormError, match="does not take a pose weight"):
-        build_form(problem, "operator")
+        values.append(expected)
+    # The operator form (no constant): its standard view's quadratic, compared between the trials.
+    view = standard_form(build_form(problem, "operator"))
+    op = build_form(problem, "operator")
+    quad = [0.5 * x @ (view.P @ x) + view.q @ x for x in (op.from_inputs(t) for t in trials)]
+    assert quad[1] - quad[0] == pytest.approx(values[1] - values[0], rel=1e-9)
+    with pytest.raises(FormError, match="takes a pose weight only with coupled rows"):
+        build_form(dataclasses.replace(problem, coupling=None), "operator")
 
 
 @pytest.mark.parametrize("convexify", [True, False])
@@ -149,6 +158,29 @@ def test_the_certificate_judges_the_qp_with_its_pose_weight(convexify: bool) -> 
     assert bare.stationarity_rel > 1e3 * cert.stationarity_rel
 
 
+def test_fftcg_with_the_pose_weight_equals_piqp_lifted_with_it() -> None:
+    # The pose weight as a stage cost of fftcg's Riccati recursion (solvers/ipm/pose_cost.py): its
+    # answer and PIQP's on the lifted form with the same weight are certified optima of one QP.
+    problem, _ = weighted(small(1.0))
+    assert problem.pose_weight is not None
+    answers = {}
+    for solver, form in (("fftcg", "operator"), ("piqp", "lifted")):
+        out = _solve_once(problem, solver, form, "high")
+        assert out.status == "optimal", (solver, out.message)
+        cert = out.certificate
+        assert cert is not None and cert.passes(1e-8), (solver, cert)
+        weight = problem.pose_weight.value(problem.pose(out.trajectory.u_s))
+        assert cert.cost == pytest.approx(out.trajectory.cost + weight, rel=1e-12)
+        answers[solver] = (out, cert)
+    (f, f_cert), (p, p_cert) = answers["fftcg"], answers["piqp"]
+    assert abs(f_cert.cost - p_cert.cost) <= 1e-8 * abs(p_cert.cost)
+    assert f_cert.cost >= p_cert.lower_bound and p_cert.cost >= f_cert.lower_bound
+    # certify6 judges the operator form's stationarity with the weight's gradient: without it the
+    # same answer is far from stationary.
+    bare = certify6(dataclasses.replace(problem, pose_weight=None), f.trajectory.u_s, f.limit_lam, f.coupling_lam)
+    assert bare.stationarity_rel > 1e3 * max(f_cert.stationarity_rel, 1e-12)
+
+
 def trace(problem: SixDofProblem, solver: str, form: str) -> tuple[Any, list[Any]]:
     """The sequential QP of ``problem`` with every solve's outcome kept."""
     outcomes: list[Any] = []
@@ -163,13 +195,13 @@ def trace(problem: SixDofProblem, solver: str, form: str) -> tuple[Any, list[Any
 def test_the_step_test_does_not_stop_where_the_legs_first_hold() -> None:
     # Regression (results/hexapod/sweep/seed1.txt, draw 6): the old stop ("legs hold", the region
     # inactive) took fftcg's first re-solve, 3.5e-7 in J above PIQP's answer. The step test re-solves
-    # until a linearisation at the answer leaves it in place; fftcg (no pose weight on the operator form
-    # yet) and Clarabel (lifted, the legs' curvature) then agree on J within 1e-8 and both answers are
-    # KKT points of the exact-leg problem.
+    # until a linearisation at the answer leaves it in place; fftcg (operator form) and Clarabel
+    # (lifted), both with the legs' curvature, then agree on J within 1e-8 and both answers are KKT
+    # points of the exact-leg problem.
     problem = reduce(load_scenario(SCENARIOS / "hexapod-sweep-seed1-draw6.toml"))
     assert isinstance(problem, SixDofProblem)
     costs = []
-    for solver, form, curvature in (("fftcg", "operator", "off"), ("clarabel", "lifted", "auto")):
+    for solver, form, curvature in (("fftcg", "operator", "auto"), ("clarabel", "lifted", "auto")):
         out, outcomes = trace(problem, solver, form)
         assert out.status == "optimal" and out.extras["sqp_stop"] == "step test", out.extras[
             "sqp_stop_detail"
@@ -207,12 +239,13 @@ def test_the_exact_kkt_residual_is_small_at_an_answer_and_large_off_it() -> None
 def test_the_legs_curvature_converges_where_the_plain_sequential_qp_does_not(tmp_path: Path) -> None:
     # The first 30 s of the c1722 ride at 10 Hz (tests/test_workspace.py): without the legs' curvature
     # the answer drifts along directions the cost hardly sees and the trust region holds every step
-    # (fftcg: no pose weight on the operator form yet); with it (PIQP, lifted) the step test holds.
+    # (fftcg, curvature off); with it (PIQP, lifted; fftcg) the step test holds.
     # (Clarabel reports "Solved" on these weighted re-solves at a relative row excess of 3e-5 at mid,
     # 1.5e-6 at high: the judge downgrades it, so it is not the backend of this test.)
     problem = reduce(c1722_head(tmp_path))
-    assert isinstance(problem, SixDofProblem)
-    plain, _ = trace(problem, "fftcg", "operator")
+    assert isinstance(problem, SixDofProblem) and problem.workspace is not None
+    off = dataclasses.replace(problem, workspace=dataclasses.replace(problem.workspace, curvature="off"))
+    plain, _ = trace(off, "fftcg", "operator")
     assert plain.extras["curvature"] == "off" and plain.extras["sqp_stop"] == "no progress"
     assert plain.extras["trust_active"] and plain.extras["kkt_exact"]["stationarity_rel"] > 1e-6
     second, outcomes = trace(problem, "piqp", "lifted")
@@ -223,6 +256,10 @@ def test_the_legs_curvature_converges_where_the_plain_sequential_qp_does_not(tmp
     assert "legs' curvature" in second.extras["qp_minimised"]
     assert second.extras["pose_weight_term"] >= 0.0
     assert second.trajectory.cost <= plain.trajectory.cost * (1 + 1e-7)
+    third, outcomes = trace(problem, "fftcg", "operator")
+    assert third.extras["curvature"] == "auto" and third.extras["sqp_stop"] == "step test"
+    assert third.extras["sqp_iterations"] <= 6 and third.extras["kkt_exact"]["stationarity_rel"] <= 1e-6
+    assert abs(third.trajectory.cost - second.trajectory.cost) <= 1e-8 * second.trajectory.cost
 
 
 def test_every_stop_is_named() -> None:

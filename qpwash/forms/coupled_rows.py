@@ -31,7 +31,7 @@ from scipy.sparse.linalg import LinearOperator
 
 from ..workspace import POSE_SOURCE
 
-__all__ = ["CouplingOperator", "RowsWithCoupling", "kinematics", "kinematics_adjoint"]
+__all__ = ["CouplingOperator", "PoseWeightHessian", "RowsWithCoupling", "kinematics", "kinematics_adjoint"]
 
 FloatArray = NDArray[np.float64]
 
@@ -145,15 +145,30 @@ class CouplingOperator:
                 pose[:, j] = sign * kin[pair][0 if column == 2 else 2]
         return pose
 
-    def offset(self) -> FloatArray:
-        """``F_k q_0(k)`` (r, m): the rows' part from the pairs' starts (the free motion), zeros from rest."""
+    def free_pose(self) -> FloatArray:
+        """``q_0(k)`` (r, 6): the pose's part from the pairs' starts (the free motion), zeros from rest."""
         pose = np.zeros((self.rows_n, 6))
         k = np.arange(self.rows_n, dtype=float)
         for j, (pair, column, sign) in enumerate(POSE_SOURCE):
             if pair in self.starts:
                 theta0, v0, d0 = self.starts[pair]
                 pose[:, j] = sign * (theta0 if column == 2 else d0 + k * self.dt * v0)
-        return np.einsum("nij,nj->ni", self.F, pose)
+        return pose
+
+    def offset(self) -> FloatArray:
+        """``F_k q_0(k)`` (r, m): the rows' part from the pairs' starts (the free motion), zeros from rest."""
+        return np.einsum("nij,nj->ni", self.F, self.free_pose())
+
+    def pose_weight_terms(self, weight: Any) -> tuple[PoseWeightHessian, FloatArray]:
+        """``(S^T W S, S^T W (q_0 - c))`` of a :class:`~qpwash.pose_weight.PoseWeight`, in O(N).
+
+        The Hessian is an operator, the linear term a vector (n_var,): with them the
+        operator form's cost holds the term ``1/2 sum_k (q_k - c_k)^T W_k (q_k - c_k)``, as
+        :func:`qpwash.forms.stacked.pose_weight_terms` gives the condensed and lifted forms'.
+        The weight covers the ``n`` input samples; a window's terminal row sample has none.
+        """
+        hess = PoseWeightHessian(self, weight)
+        return hess, hess.adjoint(self.free_pose()[: self.n] - weight.centre)
 
     def rows(self, x: FloatArray) -> FloatArray:
         """``F_k q(k)`` (r, m) of the variables ``x`` from rest (add :meth:`offset` for a window's start)."""
@@ -192,6 +207,33 @@ class CouplingOperator:
     def as_operator(self) -> LinearOperator:
         """``C`` as a :class:`~scipy.sparse.linalg.LinearOperator`."""
         return LinearOperator(self.shape, matvec=self.matvec, rmatvec=self.rmatvec, dtype=np.float64)
+
+
+class PoseWeightHessian:
+    """``S^T W S`` (n_var x n_var, symmetric) of a pose weight, applied in O(N) by the pose's sums.
+
+    ``S`` is the map from the variables to the pose (:meth:`CouplingOperator.pose`).
+    """
+
+    def __init__(self, rows: CouplingOperator, weight: Any) -> None:
+        if weight.n != rows.n:
+            raise ValueError(f"a pose weight must have {rows.n} samples, got {weight.n}")
+        self.rows, self.W = rows, weight.W
+        self.shape = (rows.shape[1], rows.shape[1])
+
+    def adjoint(self, d: FloatArray) -> FloatArray:
+        """``S^T W d`` for a pose difference ``d`` (n, 6)."""
+        share = np.zeros((self.rows.rows_n, 6))
+        share[: self.rows.n] = np.einsum("nij,nj->ni", self.W, d)
+        return self.rows.pose_adjoint(share)
+
+    def __matmul__(self, x: FloatArray) -> FloatArray:
+        return self.adjoint(self.rows.pose(x)[: self.rows.n])
+
+    @property
+    def T(self) -> PoseWeightHessian:
+        """Itself (symmetric)."""
+        return self
 
 
 class _Transpose:

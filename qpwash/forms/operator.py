@@ -532,6 +532,10 @@ class OperatorQP:
         """Simulator input ``u_s`` (N+1, 2) from the solution vector."""
         return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
 
+    def from_inputs(self, u: FloatArray) -> FloatArray:
+        """Solution vector of a simulator input ``u_s`` (N+1, 2) (the inverse of :meth:`to_inputs`)."""
+        return np.ascontiguousarray(u, dtype=float).reshape(-1)
+
     def objective(self, x: FloatArray) -> float:
         """QP objective including the constant (equals J)."""
         return float(0.5 * x @ self.H.matvec(x) + self.c @ x + self.constant)

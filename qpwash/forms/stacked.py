@@ -53,8 +53,13 @@ __all__ = [
     "stacked_form",
 ]
 
-POSE_WEIGHT_FORMS = frozenset({"condensed", "lifted"})
-"""The six-DOF forms that take a pose weight (:attr:`qpwash.sixdof.SixDofProblem.pose_weight`)."""
+POSE_WEIGHT_FORMS = frozenset({"condensed", "lifted", "operator"})
+"""The six-DOF forms that take a pose weight (:attr:`qpwash.sixdof.SixDofProblem.pose_weight`).
+
+The operator form takes it with coupled rows (a hexapod's sequential QP): the term is then its
+``coupling_operator``'s (:meth:`~qpwash.forms.coupled_rows.CouplingOperator.pose_weight_terms`),
+and ``fftcg`` a stage cost on the pose (:mod:`qpwash.solvers.ipm.pose_cost`).
+"""
 
 FloatArray = NDArray[np.float64]
 
@@ -216,6 +221,8 @@ def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> S
         arrays["coupling_operator"] = CouplingOperator(
             problem.coupling, problem.pairs, problem.n, problem.dt, terminal=problem.terminal, starts=starts
         )
+    if problem.pose_weight is not None and form == "operator" and problem.coupling is None:
+        raise FormError("the operator form takes a pose weight only with coupled rows (the pose they read)")
     if problem.pose_weight is not None and form not in POSE_WEIGHT_FORMS:
         raise FormError(
             f"the {form} form does not take a pose weight (the legs' curvature of a sequential QP); "

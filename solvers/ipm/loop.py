@@ -82,6 +82,7 @@ from numpy.typing import NDArray
 
 from . import gen_gradient, gen_rows
 from .newton import Breakdown, Equality, Newton, step
+from .pose_cost import PoseCost
 from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
 from .rows import Rows
@@ -202,10 +203,13 @@ def prepare(stages: Stages, model: StageModel | None = None) -> float:
     """
     t0 = time.perf_counter()
     model = stage_model(stages) if model is None else model
-    key = (stages.rows, model.pattern, *(gen_gradient.pattern(op) for op in stages.pairs))
+    weighted = stages.pose_W is not None
+    key = (stages.rows, model.pattern, weighted, *(gen_gradient.pattern(op) for op in stages.pairs))
     if key in _PREPARED:
         return 0.0
     _touch_rows(stages)
+    if weighted:
+        PoseCost(stages).prepare()
     prepare_riccati(model)
     for op in stages.pairs:
         gen_gradient.prepare(op)
@@ -261,6 +265,7 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
     window = stages.window
     if window and settings.cg_max_iter:
         raise ValueError("the PCG refinement (cg_max_iter > 0) does not take a window")
+    pose = None if stages.pose_W is None else PoseCost(stages)
     z_l, z_h = rows.zeros(), rows.zeros()
     u, note, why = start(stages, rows, settings.eps, z_l)
     if u is None:
@@ -280,6 +285,7 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
         eq,
         settings.cg_max_iter,
         settings.cg_rtol,
+        pose,
     )
     setup_time = time.perf_counter() - t_start - compile_time
 
@@ -292,9 +298,11 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
     rounded = False  # the last step was cut because rounding left a slack <= 0
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
-        # Residuals: g = H u + c, r_d = g + C'(z_h - z_l) (+ A y); complementarity s'z.
+        # Residuals: g = H u + c (+ the pose weight's), r_d = g + C'(z_h - z_l) (+ A y); s'z.
         g = _gradient(stages, u)
         cost = _cost(stages, u, g)
+        if pose is not None:
+            cost += pose.add_gradient(u, g)
         r_d = g.copy()
         rows.adjoint_add(z_h, z_l, r_d)
         if eq is not None:
@@ -459,4 +467,4 @@ def stages_of(form: Any) -> Stages:
         return Stages.of_pair(form)
     problem = form.problem
     hint = None if problem.start is None else problem.split(problem.start)
-    return Stages.of_pairs(tuple(form.parts), problem.coupling, problem.pairs, hint)
+    return Stages.of_pairs(tuple(form.parts), problem.coupling, problem.pairs, hint, problem.pose_weight)

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator, cg
 
 from .gen_rows import MODE_MAX_STEP, MODE_MU, MODE_UPDATE
+from .pose_cost import PoseCost
 from .riccati import RiccatiFactor, StageModel
 from .rows import Rows
 from .structure import Stages
@@ -122,6 +123,8 @@ class Newton:
     equality: Equality | None
     cg_max_iter: int = 0
     cg_rtol: float = 1e-14
+    pose: PoseCost | None = None
+    """The pose weight (a stage cost on the pose, :mod:`.pose_cost`), or ``None``."""
 
 
 def step(
@@ -145,15 +148,18 @@ def step(
     rows.set_floor(u)
     state = (u, z_l, z_h)
     try:
-        # Newton matrix S = H + C' Sigma C, factorised exactly by the Riccati recursion; the
+        # Newton matrix S = H + C' Sigma C (+ S_q' W S_q, a pose weight), factorised exactly by the Riccati recursion; the
         # predictor's right-hand side -(H u + c) rides along with the factor pass.
         np.negative(g, out=g)
         if eq is not None:
             eq.rhs_start(g)  # - A y: the bordered system is solved for the step dy
+        weights = rows.barrier_weights(u, z_l, z_h, newton.two_r, newton.segment)
+        if newton.pose is not None:  # the pose weight: a stage state weight beside the barrier's
+            weights = newton.pose.weighted(weights)
         factor = RiccatiFactor.from_weights(
             newton.model,
             u.shape[0],
-            rows.barrier_weights(u, z_l, z_h, newton.two_r, newton.segment),
+            weights,
             segment=newton.segment,
             rhs=g,
             terminal=rows.terminal_weights(u, z_l, z_h),
@@ -243,6 +249,8 @@ def _solve(
                 op.H.matvec(np.ascontiguousarray(v[:, 2 * p : 2 * p + 2]).reshape(-1))
             ).reshape(n, 2)
         rows.adjoint_add(sig * rows.values(v, zero), None, out)
+        if newton.pose is not None:
+            newton.pose.add_hessian(v, out)
         return out.reshape(-1)
 
     def precondition(r: FloatArray) -> FloatArray:

@@ -69,6 +69,10 @@ class Stages:
     start
         A start the coupled rows may need (the at-rest input is outside a trust region), (n, m),
         or ``None``.
+    pose_W, pose_centre
+        A stage cost ``1/2 (q_k - c_k)^T W_k (q_k - c_k)`` on the pose coordinates the coupled
+        rows read (a sequential QP's legs' curvature, :mod:`.pose_cost`): ``W`` (n, n_pose,
+        n_pose) and ``c`` (n, n_pose) in :attr:`rows`' ``pose`` order, or ``None``.
     """
 
     pairs: tuple[Any, ...]
@@ -81,6 +85,8 @@ class Stages:
     p0: FloatArray
     kept: tuple[tuple[str, ...], ...]
     start: FloatArray | None = None
+    pose_W: FloatArray | None = None
+    pose_centre: FloatArray | None = None
 
     @property
     def n(self) -> int:
@@ -157,12 +163,19 @@ class Stages:
 
     @classmethod
     def of_pairs(
-        cls, ops: tuple[Any, ...], coupling: Any = None, names: tuple[str, ...] = (), start: Any = None
+        cls,
+        ops: tuple[Any, ...],
+        coupling: Any = None,
+        names: tuple[str, ...] = (),
+        start: Any = None,
+        pose_weight: Any = None,
     ) -> Stages:
         """The structure of pairs side by side, coupled by ``coupling`` (a ``CouplingRows``).
 
         ``names`` are the pairs' names (for the pose the coupled rows read); ``start`` a six-DOF
-        input hint split into pairs (:attr:`start`).
+        input hint split into pairs (:attr:`start`); ``pose_weight`` a
+        :class:`qpwash.pose_weight.PoseWeight` on the pose (:attr:`pose_W`), which must weigh
+        only coordinates the coupled rows read.
         """
         channels = tuple(tuple(q for q in range(5) if math.isfinite(op.lim[q])) for op in ops)
         terminal = bool(ops[0].terminal)
@@ -193,7 +206,8 @@ class Stages:
         hint = (
             None if start is None else np.ascontiguousarray(np.concatenate(list(start), axis=1), dtype=float)
         )
-        return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint)
+        W, centre = _pose_weight(pose_weight, pose, ops[0].n_samples)
+        return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint, W, centre)
 
     def state_index(self, p: int, quantity: int, sizes: list[int]) -> int:
         """The Riccati state of pair ``p``'s platform quantity (2, 3, 4), given each pair's state count."""
@@ -248,6 +262,26 @@ class Stages:
         z_all = zs[0] if len(zs) == 1 else np.concatenate(zs)
         box_all = boxes[0] if len(boxes) == 1 else np.concatenate(boxes)
         return x, z_all, box_all, y
+
+
+def _pose_weight(
+    weight: Any, pose: tuple[tuple[int, int, int, float], ...], n: int
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """``(W, centre)`` of a pose weight on the coordinates ``pose`` reads (no copy when it reads all six)."""
+    if weight is None:
+        return None, None
+    if weight.n != n:
+        raise ValueError(f"a pose weight must have {n} samples, got {weight.n}")
+    idx = [j for j, _, _, _ in pose]
+    other = [j for j in range(6) if j not in idx]
+    if other and (np.any(weight.W[:, other, :] != 0.0) or np.any(weight.W[:, :, other] != 0.0)):
+        raise ValueError("a pose weight on coordinates no coupled row reads is not a stage cost of the structure")
+    if idx == list(range(6)):
+        return weight.W, weight.centre
+    return (
+        np.ascontiguousarray(weight.W[:, idx][:, :, idx]),
+        np.ascontiguousarray(weight.centre[:, idx]),
+    )
 
 
 def _coupled_arrays(coupling: Any, rows: int) -> tuple[FloatArray, FloatArray, FloatArray]:
