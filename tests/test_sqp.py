@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 from qpwash.solvers import Status
+from qpwash.solvers.quality import standard_form
 
 from qpwash.errors import FormError
 from qpwash.forms import build_form
@@ -17,7 +18,6 @@ from qpwash.pipeline import _solve_once, reduce, solve
 from qpwash.pose_weight import PoseWeight, leg_curvature
 from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem, certify6, evaluate6
-from qpwash.solvers.quality import standard_form
 from qpwash.sqp import LEG_TOLERANCE_M, STEP_TOLERANCE_M, STOPS, exact_kkt, sequential_qp
 
 from .test_workspace import c1722_head, scenario
@@ -172,12 +172,14 @@ def test_fftcg_with_the_pose_weight_equals_piqp_lifted_with_it() -> None:
         weight = problem.pose_weight.value(problem.pose(out.trajectory.u_s))
         assert cert.cost == pytest.approx(out.trajectory.cost + weight, rel=1e-12)
         answers[solver] = (out, cert)
-    (f, f_cert), (p, p_cert) = answers["fftcg"], answers["piqp"]
+    (f, f_cert), (_, p_cert) = answers["fftcg"], answers["piqp"]
     assert abs(f_cert.cost - p_cert.cost) <= 1e-8 * abs(p_cert.cost)
     assert f_cert.cost >= p_cert.lower_bound and p_cert.cost >= f_cert.lower_bound
     # certify6 judges the operator form's stationarity with the weight's gradient: without it the
     # same answer is far from stationary.
-    bare = certify6(dataclasses.replace(problem, pose_weight=None), f.trajectory.u_s, f.limit_lam, f.coupling_lam)
+    bare = certify6(
+        dataclasses.replace(problem, pose_weight=None), f.trajectory.u_s, f.limit_lam, f.coupling_lam
+    )
     assert bare.stationarity_rel > 1e3 * max(f_cert.stationarity_rel, 1e-12)
 
 

@@ -148,8 +148,8 @@ def step(
     rows.set_floor(u)
     state = (u, z_l, z_h)
     try:
-        # Newton matrix S = H + C' Sigma C (+ S_q' W S_q, a pose weight), factorised exactly by the Riccati recursion; the
-        # predictor's right-hand side -(H u + c) rides along with the factor pass.
+        # Newton matrix S = H + C' Sigma C (+ S_q' W S_q, a pose weight), factorised exactly by the
+        # Riccati recursion; the predictor's right-hand side -(H u + c) rides along with the factor pass.
         np.negative(g, out=g)
         if eq is not None:
             eq.rhs_start(g)  # - A y: the bordered system is solved for the step dy

@@ -35,7 +35,7 @@ FloatArray = NDArray[np.float64]
 
 
 class PoseCost:
-    """The pose weight of a stage structure (:attr:`.structure.Stages.pose_W`): value, gradient, Newton weights.
+    """A structure's pose weight (:attr:`.structure.Stages.pose_W`): value, gradient, Newton weights.
 
     Parameters
     ----------
@@ -105,6 +105,7 @@ class PoseCost:
     def prepare(self) -> None:
         """Compile (or load) the two sweeps this term runs, on one stage of dummy data."""
         u = np.zeros((2, self.stages.m))
-        self.k.values(u, 1.0, np.zeros_like(self.stages.p0), self.span, self.cols, self.F, np.empty((2, len(self.q0))))
+        out = np.empty((2, len(self.q0)))
+        self.k.values(u, 1.0, np.zeros_like(self.stages.p0), self.span, self.cols, self.F, out)
         w = np.zeros((2, len(self.q0)))
         self.k.adjoint_add(w, w, False, 1.0, self.span, self.cols, self.F, np.zeros_like(u))

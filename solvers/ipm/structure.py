@@ -275,7 +275,7 @@ def _pose_weight(
     idx = [j for j, _, _, _ in pose]
     other = [j for j in range(6) if j not in idx]
     if other and (np.any(weight.W[:, other, :] != 0.0) or np.any(weight.W[:, :, other] != 0.0)):
-        raise ValueError("a pose weight on coordinates no coupled row reads is not a stage cost of the structure")
+        raise ValueError("a pose weight on a coordinate no coupled row reads is no stage cost here")
     if idx == list(range(6)):
         return weight.W, weight.centre
     return (
