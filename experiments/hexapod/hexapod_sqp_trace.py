@@ -16,7 +16,9 @@ re-solves, each trial printed (status, J, exact legs, its step from the
 linearisation point, accepted or not, trust region, whether a pose weight was
 in the QP, the exact-leg KKT residual, time), then the summary. ``SOLVER``
 defaults to ``fftcg`` (operator form; others lifted), mid; ``CURVATURE``
-(``psd``, ``exact``, ``off``) overrides the scenario's.
+(``psd``, ``exact``, ``off``) overrides the scenario's. An argument
+``time_limit=SECONDS`` (anywhere) sets each solve's wall-clock limit (mid's
+600 s by default; on a loaded machine a solve at N = 1e5 may need more).
 """
 
 from __future__ import annotations
@@ -34,8 +36,16 @@ from qpwash.sixdof import SixDofProblem
 from qpwash.sqp import Trial, exact_kkt, sequential_qp
 from qpwash.workspace import exact_legs
 
+TIME_LIMIT_S: float | None = None
+"""Each solve's wall-clock limit [s] (``time_limit=SECONDS``; ``None``: the profile's)."""
+
 
 def main(argv: list[str]) -> int:
+    limits = [a for a in argv if a.startswith("time_limit=")]
+    argv = [a for a in argv if not a.startswith("time_limit=")]
+    if limits:
+        global TIME_LIMIT_S
+        TIME_LIMIT_S = float(limits[-1].split("=", 1)[1])
     if len(argv) not in (2, 3, 4, 5):
         print(__doc__, file=sys.stderr)
         return 2
@@ -48,7 +58,7 @@ def main(argv: list[str]) -> int:
     problem, point = first, None
     for it in range(k + 1):
         t0 = time.perf_counter()
-        out = _solve_once(problem, solver, form, "mid")
+        out = _solve_once(problem, solver, form, "mid", time_limit_s=TIME_LIMIT_S)
         if out.trajectory is None:
             print(it, out.status)
             return 1
@@ -78,7 +88,7 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
 
     def once(problem: SixDofProblem) -> SolveOutcome:
         clock[0] = time.perf_counter()
-        return _solve_once(problem, solver, form, "mid")
+        return _solve_once(problem, solver, form, "mid", time_limit_s=TIME_LIMIT_S)
 
     def show(trial: Trial) -> None:
         seconds = time.perf_counter() - clock[0]
