@@ -9,8 +9,8 @@ leg), random per-DOF angle limits, head offset 0, 0.5 or 1 m, the cylinder
 (random radius and 8 or 16 sides) in half the draws, and an input weight R of
 1e-4, 1e-3 or 1e-2. Each is solved by ``qpwash.pipeline.solve`` (the
 sequential QP of :mod:`qpwash.sqp`, up to 30 re-solves, mid) with fftcg
-(operator form: no pose weight yet, ``curvature`` off) and PIQP (lifted form,
-the scenario's ``curvature``, ``auto``). A draw has *converged* for a backend
+(operator form) and PIQP (lifted form), both with the scenario's
+``curvature`` (``auto``: the legs' curvature as a pose weight in the QP). A draw has *converged* for a backend
 when it is ``optimal``, its sequential QP stopped by the step test and its
 exact legs hold within 1e-6 m; it is ``OK`` when both converged and their
 costs agree within 1e-8 relative, ``BAD`` when both converged and they do not,
