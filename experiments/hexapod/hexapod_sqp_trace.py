@@ -13,8 +13,9 @@ Stops early when the exact legs hold within :data:`qpwash.pipeline.LEG_TOLERANCE
 ``trust``: the sequential QP of :func:`qpwash.pipeline.solve` (:mod:`qpwash.sqp`:
 the legs' curvature, the trust region, the step test) with at most K
 re-solves, each trial printed (status, J, exact legs, its step from the
-linearisation point, accepted or not, trust region, whether a pose weight was
-in the QP, the exact-leg KKT residual, time), then the summary. ``SOLVER``
+linearisation point, accepted or not, trust region, the QP's pose weight
+(``exact``, ``psd`` or ``no``), the exact-leg KKT residual, time; a backend's
+message when not ``optimal``), then the summary. ``SOLVER``
 defaults to ``fftcg`` (operator form; others lifted), mid; ``CURVATURE``
 (``psd``, ``exact``, ``off``) overrides the scenario's. An argument
 ``time_limit=SECONDS`` (anywhere) sets each solve's wall-clock limit (mid's
@@ -104,9 +105,11 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
         print(
             f"{trial.number:3d} {out.status} J = {out.trajectory.cost:.9f}  exact legs {trial.legs_m:.2e} m  "
             f"step {trial.step_m:.2e} m  {'accepted' if trial.accepted else 'rejected'}  trust {delta}  "
-            f"weight {'yes' if problem.pose_weight is not None else 'no'}  KKT {residual}  {seconds:.1f} s",
+            f"weight {_kind(problem)}  KKT {residual}  {seconds:.1f} s",
             flush=True,
         )
+        if out.status != "optimal":
+            print(f"      {out.message[:300]}", flush=True)
 
     t0 = time.perf_counter()
     start = once(first)
@@ -120,6 +123,12 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
     print(f"status {out.status}, legs {legs}, kkt {out.extras['kkt_exact']}")
     print(f"total {time.perf_counter() - t0:.1f} s, peak RSS {peak_rss_mb():.0f} MB")
     return 0
+
+
+def _kind(problem: SixDofProblem) -> str:
+    """The QP's pose weight: ``exact``, ``psd`` or ``no``."""
+    weight = problem.pose_weight
+    return "no" if weight is None else ("psd" if weight.convex else "exact")
 
 
 if __name__ == "__main__":
