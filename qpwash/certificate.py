@@ -303,13 +303,19 @@ def _scan(u, lam, use_lam, dt, p0, lim, terminal):  # pragma: no cover - compile
     """One pass over the limit rows from ``u`` alone: ``(largest relative excess, complementarity)``.
 
     The platform states are running compensated sums from ``p0`` (no array of
-    limited quantities is formed); rows of an infinite limit are skipped, their
-    multipliers with them. The terminal row (after the last input, when
-    ``terminal``) bounds ``theta`` and ``d`` by their limits and ``v`` to 0.
+    limited quantities is formed), with no product inside them: ``theta / dt``,
+    ``v / dt`` and ``d / dt^2`` are sums of the inputs (``D += V + a / 2``), so
+    each is exact up to its compensation's rounding and a slack is known to the
+    spacing at its bound at any ``N``, as the in-house solver's rows
+    (:mod:`qpwash.solvers.ipm.gen_rows`; a product ``dt a`` in a sum rounds at
+    every sample, and ``d`` integrates that twice: ``eps dt^2 N^1.5 |a|``).
+    Rows of an infinite limit are skipped, their multipliers with them. The
+    terminal row (after the last input, when ``terminal``) bounds ``theta``
+    and ``d`` by their limits and ``v`` to 0.
     """
     n = u.shape[0]
-    h = 0.5 * dt * dt
-    th, v, d = p0[0], p0[1], p0[2]
+    dt2 = dt * dt
+    th, v, d = p0[0] / dt, p0[1] / dt, p0[2] / dt2
     cth = cv = cd = 0.0
     worst = 0.0
     s = 0.0
@@ -321,9 +327,9 @@ def _scan(u, lam, use_lam, dt, p0, lim, terminal):  # pragma: no cover - compile
         a1 = 0.0 if last else u[k, 1]
         y[0] = a0
         y[1] = a1
-        y[2] = th + cth
-        y[3] = v + cv
-        y[4] = d + cd
+        y[2] = dt * (th + cth)
+        y[3] = dt * (v + cv)
+        y[4] = dt2 * (d + cd)
         for i in range(5):
             if last and i < 2:
                 continue
@@ -342,9 +348,11 @@ def _scan(u, lam, use_lam, dt, p0, lim, terminal):  # pragma: no cover - compile
                 elif x < 0.0:
                     s, c = _two_sum(s, c, -x * (y[i] - lo))
         if not last:
-            d, cd = _two_sum(d, cd, dt * (v + cv) + h * a1)
-            th, cth = _two_sum(th, cth, dt * a0)
-            v, cv = _two_sum(v, cv, dt * a1)
+            d, cd = _two_sum(d, cd, v)
+            cd += cv
+            d, cd = _two_sum(d, cd, 0.5 * a1)
+            th, cth = _two_sum(th, cth, a0)
+            v, cv = _two_sum(v, cv, a1)
     return worst, s + c
 
 

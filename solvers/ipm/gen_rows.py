@@ -131,7 +131,8 @@ class _Source:
             s = _STATE[q]
             for prefix in prefixes:
                 value = f"(i{s}{p} + c{s}{p})" if prefix == "i" else f"{prefix}{s}{p}"
-                lines.append(f"q{prefix}{j} = {sign!r} * {value}")
+                unit = "dt" if q == 2 else "dt2"
+                lines.append(f"q{prefix}{j} = {sign!r} * ({unit} * {value})")
         return lines
 
     def coupled_value(self, prefix: str, kf: str) -> str:
@@ -146,9 +147,9 @@ class _Source:
         for p in range(self.P):
             if not terminal:
                 lines += [f"x{p}0 = u[{k}, {2 * p}]", f"x{p}1 = u[{k}, {2 * p + 1}]"]
-            y = f"_pick(q, x{p}0, x{p}1, it{p} + ct{p}, iv{p} + cv{p}, id{p} + cd{p})"
-            dy = f"_pick(q, a{p}0, a{p}1, jt{p}, jv{p}, jd{p})"
-            dya = f"_pick(q, b{p}0, b{p}1, kt{p}, kv{p}, kd{p})"
+            y = f"_pick(q, x{p}0, x{p}1, dt * (it{p} + ct{p}), dt * (iv{p} + cv{p}), dt2 * (id{p} + cd{p}))"
+            dy = f"_pick(q, a{p}0, a{p}1, dt * jt{p}, dt * jv{p}, dt2 * jd{p})"
+            dya = f"_pick(q, b{p}0, b{p}1, dt * kt{p}, dt * kv{p}, dt2 * kd{p})"
             skip = "q != 2 and q != 4" if terminal else f"{k} < cols[c, 1]"
             loop = [f"pp = {p}", f"for c in range(span[{p}, 0], span[{p}, 1]):", "    q = cols[c, 0]"]
             loop += [f"    if {skip}:", "        continue"]
@@ -180,7 +181,7 @@ class _Source:
         lines = []
         for p in range(self.P):
             if "i" in prefixes:
-                lines += [f"it{p} = p0[{p}, 0]", f"iv{p} = p0[{p}, 1]", f"id{p} = p0[{p}, 2]"]
+                lines += [f"it{p} = p0[{p}, 0] / dt", f"iv{p} = p0[{p}, 1] / dt", f"id{p} = p0[{p}, 2] / dt2"]
                 lines += [f"ct{p} = 0.0", f"cv{p} = 0.0", f"cd{p} = 0.0"]
             for prefix in prefixes:
                 if prefix != "i":
@@ -193,17 +194,19 @@ class _Source:
         lines = []
         for p in range(self.P):
             a0, a1 = f"{src}{p}0", f"{src}{p}1"
-            if prefix == "i":
+            if prefix == "i":  # no product: each add is exact up to the compensation's own rounding
                 lines += [
-                    f"id{p}, cd{p} = _add(id{p}, cd{p}, dt * (iv{p} + cv{p}) + h * {a1})",
-                    f"it{p}, ct{p} = _add(it{p}, ct{p}, dt * {a0})",
-                    f"iv{p}, cv{p} = _add(iv{p}, cv{p}, dt * {a1})",
+                    f"id{p}, cd{p} = _add(id{p}, cd{p}, iv{p})",
+                    f"cd{p} += cv{p}",
+                    f"id{p}, cd{p} = _add(id{p}, cd{p}, 0.5 * {a1})",
+                    f"it{p}, ct{p} = _add(it{p}, ct{p}, {a0})",
+                    f"iv{p}, cv{p} = _add(iv{p}, cv{p}, {a1})",
                 ]
             else:
                 lines += [
-                    f"{prefix}d{p} += dt * {prefix}v{p} + h * {a1}",
-                    f"{prefix}t{p} += dt * {a0}",
-                    f"{prefix}v{p} += dt * {a1}",
+                    f"{prefix}d{p} += {prefix}v{p} + 0.5 * {a1}",
+                    f"{prefix}t{p} += {a0}",
+                    f"{prefix}v{p} += {a1}",
                 ]
         return lines
 
@@ -223,7 +226,7 @@ class _Source:
         return lines
 
     def head(self, name: str, args: str, prefixes: tuple[str, ...], extra: list[str]) -> list[str]:
-        pre = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", *extra]
+        pre = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "dt2 = dt * dt", *extra]
         return ["@njit(cache=True)", f"def {name}({args}):", *indent(pre + self.start_sums(prefixes), 1)]
 
     # ------------------------------------------------------------------ kernels
@@ -353,7 +356,7 @@ class _Source:
             loop += ["    else:", *indent(self.sample(body, ("i",), "n", terminal=True), 2)]
         args = "u, dt, span, cols, zl, zh, lim, F, lo, hi, k0, kin0, d_in, w_state"
         head = ["@njit(cache=True)", f"def sigma({args}):"]
-        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", *pre]
+        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "dt2 = dt * dt", *pre]
         return head + indent(body_lines + loop, 1)
 
     def kinematics_at(self) -> list[str]:
@@ -365,7 +368,7 @@ class _Source:
         loop += indent([f"x{p}{q} = u[k, {2 * p + q}]" for p in range(self.P) for q in range(2)], 1)
         loop += indent(self.advance("i"), 1)
         head = ["@njit(cache=True)", "def kinematics_at(u, dt, step, p0, out):"]
-        return head + indent(["n = u.shape[0]", "h = 0.5 * dt * dt", *self.start_sums(("i",)), *loop], 1)
+        return head + indent(["n = u.shape[0]", "dt2 = dt * dt", *self.start_sums(("i",)), *loop], 1)
 
     def end_state(self) -> list[str]:
         loop = ["for k in range(u.shape[0]):"]
@@ -376,7 +379,7 @@ class _Source:
                 f"out[{6 * p + i}] = {name}{p}" for i, name in enumerate(("it", "iv", "id", "ct", "cv", "cd"))
             ]
         head = ["@njit(cache=True)", "def end_state(u, dt, p0, out):"]
-        return head + indent(["h = 0.5 * dt * dt", *self.start_sums(("i",)), *loop], 1)
+        return head + indent(["dt2 = dt * dt", *self.start_sums(("i",)), *loop], 1)
 
     def adjoint(self, name: str, other: bool) -> list[str]:
         """``out += C^T w``: backward sums ``lt, lv, ld`` per pair (the adjoint of the forward sums).

@@ -185,15 +185,13 @@ def step(
     if not (math.isfinite(alpha) and alpha > 0):
         raise Breakdown(f"no step possible (primal {a_p:.3g}, dual {a_d:.3g})")
     # The step to the boundary is computed from C du; the new slacks are recomputed from the
-    # rounded u + alpha du, whose rounding the double integrator of d amplifies (about
-    # dt^2 N^1.5 ulp(u), 1e-13 m at N = 1e5). Near the end a slack of that size would come out
-    # zero or negative: shorten the step until every recomputed slack is positive.
+    # rounded u + alpha du (rounded so that the running sums keep their accuracy: Rows.step_to).
+    # Near the end a slack within rounding of its bound could still come out zero or negative:
+    # shorten the step until every recomputed slack is positive.
     trial = g  # the right-hand sides are solved: their memory holds the trial point
     rounded = False
     for _ in range(_BACKTRACK):
-        np.multiply(du, alpha, out=trial)
-        trial += u
-        rows.snap_inputs(trial)
+        rows.step_to(u, du, alpha, trial)
         _, s_min = rows.merit(trial, z_l, z_h)
         if s_min > 0:
             break

@@ -18,6 +18,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from qpwash.exact import prepare as exact_prepare
+from qpwash.exact import shaped_step
+
 from . import gen_rows
 from .gen_rows import MODE_RHS
 from .riccati import Weights
@@ -58,11 +61,10 @@ class Rows:
         self.n_other = sum(1 for _, q in stages.columns if q >= 2) + stages.n_coupled
         self.lim, self.F, self.lo, self.hi, self.p0 = stages.lim, stages.F, stages.lo, stages.hi, stages.p0
         self.floor = np.zeros(self.n_cols)
-        # Rounding gains (from one spacing of an input, random signs over the horizon) and the
-        # input column each row's rounding comes from.
-        n, dt = self.n, self.dt
-        g_theta, g_d = dt * math.sqrt(n), dt * dt * n**1.5 / math.sqrt(3.0)
-        gains = (1.0, 1.0, g_theta, g_theta, g_d)
+        # Rounding gains (how far rounding a step moves a row, in spacings of its input column:
+        # :meth:`step_to`) and the input column each row's rounding comes from.
+        dt = self.dt
+        gains = (1.0, 1.0, dt, dt, 2.0 * dt * dt)  # the shaped rounding (step_to): independent of N
         self._gain = np.zeros((self.n_cols, stages.m))
         for c, (p, q) in enumerate(stages.columns):
             self._gain[c, 2 * p + (0 if q in (0, 2) else 1)] = gains[q]
@@ -75,6 +77,9 @@ class Rows:
             scale[self.n_pair_rows :] = np.max(np.maximum(np.abs(self.lo), np.abs(self.hi)), axis=0)
         self._spacing = np.spacing(scale)
         self._inputs = [(2 * p + q, c) for c, (p, q) in enumerate(stages.columns) if q < 2]
+        self._inner = np.full(stages.m, np.inf)
+        for col, c in self._inputs:
+            self._inner[col] = float(np.nextafter(self.lim[c], 0.0))
         self.shape = (self.n + int(stages.terminal), self.n_cols)
         """The shape of the multiplier arrays: ``(n + terminal, columns)``."""
 
@@ -131,10 +136,13 @@ class Rows:
     def end_state(self, u: FloatArray) -> FloatArray:
         """Each pair's ``(theta, v, d)`` after the last input of ``u``, (pairs, 3)."""
         sums = self._end_sums(u).reshape(-1, 6)
-        return sums[:, :3] + sums[:, 3:]
+        return (sums[:, :3] + sums[:, 3:]) * np.array([self.dt, self.dt, self.dt * self.dt])
 
     def _end_sums(self, u: FloatArray) -> FloatArray:
-        """Each pair's sums and compensations after the last input (6 a pair), as ``sigma`` takes them."""
+        """Each pair's sums and compensations after the last input (6 a pair), as ``sigma`` takes them.
+
+        In the kernels' units: ``theta / dt``, ``v / dt``, ``d / dt^2`` (:mod:`.gen_rows`).
+        """
         out = np.empty(6 * len(self.stages.pairs))
         self.k.end_state(u, self.dt, self.p0, out)
         return out
@@ -143,12 +151,12 @@ class Rows:
         """Set the rounding level ``floor[c]`` of each column's slacks (the centring keeps slacks above it).
 
         ``floor[c]`` is ``_FLOOR_FACTOR`` times the spacing of the doubles at the bound (a
-        recomputed slack is exact only to that) plus how far rounding ``u + alpha du`` to doubles
-        (one spacing of ``max |u|`` of an input column per sample, random signs) moves the
-        row's running sums over the horizon: ``dt sqrt(N)`` for ``theta`` and ``v``,
-        ``dt^2 N^1.5 / sqrt(3)`` for ``d``, a coupled row's ``|F|`` times those of the pose.
-        Below it a slack and its step are rounding noise, and the multiplier step
-        ``-(r_c + z ds) / s`` with it.
+        recomputed slack is exact only to that: the running sums themselves are exact, no
+        product enters them, :mod:`.gen_rows`) plus how far rounding a step to doubles moves the
+        row (:meth:`step_to`: ``dt`` spacings of ``max |u|`` of the input column for ``theta``
+        and ``v``, ``2 dt^2`` for ``d``, a coupled row's ``|F|`` times those of the pose; plain
+        rounding moved ``d`` by ``dt^2 N^1.5 / sqrt 3`` spacings). Below it a slack and its step
+        are rounding noise, and the multiplier step ``-(r_c + z ds) / s`` with it.
         """
         u_max = np.empty(u.shape[1])
         _column_abs_max(u, 1.0, u_max)
@@ -160,6 +168,17 @@ class Rows:
         sums = np.empty(z_l.shape[1])
         _column_sums(z_l, z_h, sums)
         return float(np.sum(self.floor * sums))
+
+    def step_to(self, u: FloatArray, du: FloatArray, alpha: float, out: FloatArray) -> None:
+        """``out = u + alpha du`` rounded so that every running sum keeps its accuracy, inputs inside.
+
+        The step is exact in double-double and rounded to doubles with a second-order error
+        feedback (:func:`qpwash.exact.shaped_step`): the rounding moves ``theta`` and ``v`` by at
+        most ``dt`` and ``d`` by ``2 dt^2`` spacings of ``u`` at any ``N`` (plain rounding: ``dt
+        sqrt(N)`` and ``dt^2 N^1.5 / sqrt 3``). Limited inputs are clipped to the largest doubles
+        strictly inside their limits (:meth:`snap_inputs`).
+        """
+        shaped_step(u, du, alpha, self._inner, out)
 
     def snap_inputs(self, u: FloatArray) -> None:
         """Clip the limited inputs of ``u`` in place to the largest doubles strictly inside their limits.
@@ -301,7 +320,8 @@ class Rows:
 
 
 def prepare() -> None:
-    """Compile (or load) the column reductions of :meth:`Rows.set_floor` and :meth:`Rows.floor_gap`."""
+    """Compile (or load) the column reductions of :meth:`Rows.set_floor`, :meth:`Rows.floor_gap`, the step."""
+    exact_prepare()
     x = np.zeros((1, 2))
     _column_abs_max(x, 1.0, np.empty(2))
     _column_sums(x, x, np.empty(2))
