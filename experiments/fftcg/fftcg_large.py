@@ -70,4 +70,5 @@ if __name__ == "__main__":
     if any(os.environ.get(k) != v for k, v in ENV.items()):
         os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **ENV})
     solver_arg = sys.argv[3] if len(sys.argv) > 3 else "fftcg"
-    sys.exit(main(int(sys.argv[1]), Path(sys.argv[2]), solver_arg, sys.argv[4] if len(sys.argv) > 4 else "mid"))
+    accuracy_arg = sys.argv[4] if len(sys.argv) > 4 else "mid"
+    sys.exit(main(int(sys.argv[1]), Path(sys.argv[2]), solver_arg, accuracy_arg))
