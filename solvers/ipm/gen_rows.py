@@ -17,9 +17,19 @@ constant (the start) and left out; with a terminal condition the stage after
 the last input has rows too (``theta``, ``d`` and the coupled rows there).
 
 Every sweep runs the sums on the fly (forward) or their adjoint (backward), so
-no limited quantity of a direction is ever stored. The iterate's own sums are
-compensated (Neumaier): ``d`` is a double sum, and over N = 1e7 samples plain
-rounding reaches 1e-7 of the limit. For an iterate ``u`` (slacks
+no limited quantity of a direction is ever stored. The sums are kept in the
+units ``theta / dt``, ``v / dt``, ``d / dt^2``, where they need no product,
+
+.. math::
+    T_{k+1} = T_k + \dot\theta_k, \quad V_{k+1} = V_k + a_k, \quad
+    D_{k+1} = D_k + V_k + a_k / 2,
+
+and a value is one product away (``theta = dt T``, ``d = dt^2 D``). The
+iterate's own sums are compensated (Neumaier, ``D`` taking ``V``'s compensation
+too), so each is exact up to the compensation's own rounding and a recomputed
+slack to the spacing at its bound, at any N: a product ``dt a`` inside a sum
+rounds at every sample and ``d`` integrates that twice (``eps dt^2 N^1.5 |a|``,
+the size of the old rounding floor). For an iterate ``u`` (slacks
 ``s_l = y - lo``, ``s_h = hi - y``, recomputed in every sweep) and a Newton
 direction ``du``,
 

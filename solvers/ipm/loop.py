@@ -50,16 +50,19 @@ positive): the iterate before it is returned with the reason in ``message``,
 never an exception. ``infeasible`` (a window proved so) and ``error`` (no
 strictly feasible start, or a residual that is not finite) return ``u = 0``.
 
-Rounding floor: a slack is recomputed as ``hi - y``, so it is known only to the
-spacing of the doubles at the bound, and rounding ``u + alpha du`` moves the
-running sums of ``theta``, ``v``, ``d`` by about ``dt sqrt(N)`` and
-``dt^2 N^1.5`` spacings of ``u``. The corrector never aims a slack below that
+Rounding floor: a slack is recomputed as ``hi - y`` from exact running sums
+(:mod:`.gen_rows`), so it is known to the spacing of the doubles at the bound;
+the step ``u + alpha du`` is exact in double-double and rounded to doubles with
+a second-order error feedback (:meth:`.rows.Rows.step_to`), which moves
+``theta`` and ``v`` by ``dt`` and ``d`` by ``2 dt^2`` spacings of ``u`` at any
+``N`` (plain rounding: ``dt sqrt(N)`` and ``dt^2 N^1.5 / sqrt 3``, the floor
+that kept N = 1e8 from mid). The corrector never aims a slack below that
 level (:meth:`.rows.Rows.set_floor`), a step whose recomputed slacks are not all
-positive is halved, and inputs are snapped strictly inside their limits. Where
+positive is halved, and inputs are kept strictly inside their limits. Where
 ``s^T z`` is within ``eps`` of ``sum z floor`` (all the rounding leaves to gain),
 or steps had to be cut, or the run stalls or breaks down, with the dual test
 met and ``s^T z <= eps max(1, |J|)``, the answer is ``optimal`` with ``message``
-saying so (``sum z floor`` exceeds ``eps = 1e-9`` at N = 1e5).
+saying so (before the exact step ``sum z floor`` exceeded ``eps = 1e-9`` at N = 1e5).
 
 Windows
 -------
