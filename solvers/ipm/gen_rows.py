@@ -158,8 +158,8 @@ class _Source:
             if not terminal:
                 lines += [f"x{p}0 = u[{k}, {2 * p}]", f"x{p}1 = u[{k}, {2 * p + 1}]"]
             y = f"_pick(q, x{p}0, x{p}1, dt * (it{p} + ct{p}), dt * (iv{p} + cv{p}), dt2 * (id{p} + cd{p}))"
-            dy = f"_pick(q, a{p}0, a{p}1, dt * jt{p}, dt * jv{p}, dt2 * jd{p})"
-            dya = f"_pick(q, b{p}0, b{p}1, dt * kt{p}, dt * kv{p}, dt2 * kd{p})"
+            dy = f"_pick(q, a{p}0, a{p}1, jt{p}, jv{p}, jd{p})"
+            dya = f"_pick(q, b{p}0, b{p}1, kt{p}, kv{p}, kd{p})"
             skip = "q != 2 and q != 4" if terminal else f"{k} < cols[c, 1]"
             loop = [f"pp = {p}", f"for c in range(span[{p}, 0], span[{p}, 1]):", "    q = cols[c, 0]"]
             loop += [f"    if {skip}:", "        continue"]
@@ -213,10 +213,10 @@ class _Source:
                     f"iv{p}, cv{p} = _add(iv{p}, cv{p}, {a1})",
                 ]
             else:
-                lines += [
-                    f"{prefix}d{p} += {prefix}v{p} + 0.5 * {a1}",
-                    f"{prefix}t{p} += {a0}",
-                    f"{prefix}v{p} += {a1}",
+                lines += [  # a direction's: as the Riccati recursion's kinematic states, in SI units
+                    f"{prefix}d{p} += dt * {prefix}v{p} + h * {a1}",
+                    f"{prefix}t{p} += dt * {a0}",
+                    f"{prefix}v{p} += dt * {a1}",
                 ]
         return lines
 
@@ -236,7 +236,8 @@ class _Source:
         return lines
 
     def head(self, name: str, args: str, prefixes: tuple[str, ...], extra: list[str]) -> list[str]:
-        pre = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "dt2 = dt * dt", *extra]
+        pre = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "dt2 = dt * dt", "h = 0.5 * dt * dt"]
+        pre += extra
         return ["@njit(cache=True)", f"def {name}({args}):", *indent(pre + self.start_sums(prefixes), 1)]
 
     # ------------------------------------------------------------------ kernels
