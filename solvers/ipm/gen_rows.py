@@ -236,7 +236,13 @@ class _Source:
         return lines
 
     def head(self, name: str, args: str, prefixes: tuple[str, ...], extra: list[str]) -> list[str]:
-        pre = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "dt2 = dt * dt", "h = 0.5 * dt * dt"]
+        pre = [
+            "n = u.shape[0]",
+            "nc = cols.shape[0]",
+            "mc = F.shape[1]",
+            "dt2 = dt * dt",
+            "h = 0.5 * dt * dt",
+        ]
         pre += extra
         return ["@njit(cache=True)", f"def {name}({args}):", *indent(pre + self.start_sums(prefixes), 1)]
 
