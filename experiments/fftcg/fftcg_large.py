@@ -1,10 +1,11 @@
 """One fftcg solve at large N (issue 4: "N = 1e7 solved on this machine").
 
-    python experiments/fftcg/fftcg_large.py 10000000 results/fftcg/N1e7.json [SOLVER [ACCURACY]]
+    python experiments/fftcg/fftcg_large.py 10000000 results/fftcg/N1e7.json [SOLVER [ACCURACY [LIMIT_S]]]
 
 Builds the seeded random ride of experiments/scenarios/random-ride.toml at the
 given N, solves it with SOLVER (default ``fftcg``; operator form, at ACCURACY:
-``mid`` by default, or ``low``, ``high``)
+``mid`` by default, or ``low``, ``high``; the solve's time limit LIMIT_S
+seconds, 4 h by default)
 and writes the summary (recomputed cost, violations, iterations, timings, peak
 RSS and bytes per sample above the baseline) as JSON. The baseline is taken as
 in the runner's children: after the imports, the judge's and the backend's warm-ups
@@ -24,7 +25,7 @@ from pathlib import Path
 ENV = {"MALLOC_MMAP_THRESHOLD_": "131072", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
-def main(N: int, out: Path, solver: str, accuracy: str = "mid") -> int:
+def main(N: int, out: Path, solver: str, accuracy: str = "mid", limit_s: float = 4 * 3600) -> int:
     from qpwash.solvers import get_backend
 
     from qpwash._util import peak_rss_mb
@@ -42,7 +43,7 @@ def main(N: int, out: Path, solver: str, accuracy: str = "mid") -> int:
     base = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "random-ride.toml")
     ride = random_ride(N * base.dt, base.dt, seed=0)
     t0 = time.perf_counter()
-    outcome = solve(base.with_ride(ride), solver, "operator", accuracy, time_limit_s=4 * 3600)
+    outcome = solve(base.with_ride(ride), solver, "operator", accuracy, time_limit_s=limit_s)
     peak_mb = peak_rss_mb()
     summary = outcome.summary() | {
         "wall_time_s": time.perf_counter() - t0,
@@ -71,4 +72,5 @@ if __name__ == "__main__":
         os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **ENV})
     solver_arg = sys.argv[3] if len(sys.argv) > 3 else "fftcg"
     accuracy_arg = sys.argv[4] if len(sys.argv) > 4 else "mid"
-    sys.exit(main(int(sys.argv[1]), Path(sys.argv[2]), solver_arg, accuracy_arg))
+    limit_arg = float(sys.argv[5]) if len(sys.argv) > 5 else 4 * 3600.0
+    sys.exit(main(int(sys.argv[1]), Path(sys.argv[2]), solver_arg, accuracy_arg, limit_arg))
