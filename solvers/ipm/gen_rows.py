@@ -17,9 +17,23 @@ constant (the start) and left out; with a terminal condition the stage after
 the last input has rows too (``theta``, ``d`` and the coupled rows there).
 
 Every sweep runs the sums on the fly (forward) or their adjoint (backward), so
-no limited quantity of a direction is ever stored. The iterate's own sums are
-compensated (Neumaier): ``d`` is a double sum, and over N = 1e7 samples plain
-rounding reaches 1e-7 of the limit. For an iterate ``u`` (slacks
+no limited quantity of a direction is ever stored. The sums are kept in the
+units ``theta / dt``, ``v / dt``, ``d / dt^2``, where they need no product,
+
+.. math::
+    T_{k+1} = T_k + \dot\theta_k, \quad V_{k+1} = V_k + a_k, \quad
+    D_{k+1} = D_k + V_k + a_k / 2,
+
+and a value is one product away (``theta = dt T``, ``d = dt^2 D``). The
+iterate's own sums are compensated (Neumaier, ``D`` taking ``V``'s compensation
+too), so each is exact up to the compensation's own rounding and a recomputed
+slack to the spacing at its bound, at any N: a product ``dt a`` inside a sum
+rounds at every sample and ``d`` integrates that twice (``eps dt^2 N^1.5 |a|``,
+the size of the old rounding floor). A direction's sums (``j``, ``k``: plain)
+keep the arithmetic of the Riccati recursion's kinematic states, in SI units
+(``d += dt v + dt^2 a / 2``), so that a multiplier step sees the ``C du`` the
+Newton system solved with (product-free sums there left the dual residual of
+the N = 3e5 ride at 1e-3 after a full step, against 1e-8). For an iterate ``u`` (slacks
 ``s_l = y - lo``, ``s_h = hi - y``, recomputed in every sweep) and a Newton
 direction ``du``,
 
@@ -131,7 +145,8 @@ class _Source:
             s = _STATE[q]
             for prefix in prefixes:
                 value = f"(i{s}{p} + c{s}{p})" if prefix == "i" else f"{prefix}{s}{p}"
-                lines.append(f"q{prefix}{j} = {sign!r} * {value}")
+                unit = "dt" if q == 2 else "dt2"
+                lines.append(f"q{prefix}{j} = {sign!r} * ({unit} * {value})")
         return lines
 
     def coupled_value(self, prefix: str, kf: str) -> str:
@@ -146,7 +161,7 @@ class _Source:
         for p in range(self.P):
             if not terminal:
                 lines += [f"x{p}0 = u[{k}, {2 * p}]", f"x{p}1 = u[{k}, {2 * p + 1}]"]
-            y = f"_pick(q, x{p}0, x{p}1, it{p} + ct{p}, iv{p} + cv{p}, id{p} + cd{p})"
+            y = f"_pick(q, x{p}0, x{p}1, dt * (it{p} + ct{p}), dt * (iv{p} + cv{p}), dt2 * (id{p} + cd{p}))"
             dy = f"_pick(q, a{p}0, a{p}1, jt{p}, jv{p}, jd{p})"
             dya = f"_pick(q, b{p}0, b{p}1, kt{p}, kv{p}, kd{p})"
             skip = "q != 2 and q != 4" if terminal else f"{k} < cols[c, 1]"
@@ -180,7 +195,7 @@ class _Source:
         lines = []
         for p in range(self.P):
             if "i" in prefixes:
-                lines += [f"it{p} = p0[{p}, 0]", f"iv{p} = p0[{p}, 1]", f"id{p} = p0[{p}, 2]"]
+                lines += [f"it{p} = p0[{p}, 0] / dt", f"iv{p} = p0[{p}, 1] / dt", f"id{p} = p0[{p}, 2] / dt2"]
                 lines += [f"ct{p} = 0.0", f"cv{p} = 0.0", f"cd{p} = 0.0"]
             for prefix in prefixes:
                 if prefix != "i":
@@ -193,14 +208,16 @@ class _Source:
         lines = []
         for p in range(self.P):
             a0, a1 = f"{src}{p}0", f"{src}{p}1"
-            if prefix == "i":
+            if prefix == "i":  # no product: each add is exact up to the compensation's own rounding
                 lines += [
-                    f"id{p}, cd{p} = _add(id{p}, cd{p}, dt * (iv{p} + cv{p}) + h * {a1})",
-                    f"it{p}, ct{p} = _add(it{p}, ct{p}, dt * {a0})",
-                    f"iv{p}, cv{p} = _add(iv{p}, cv{p}, dt * {a1})",
+                    f"id{p}, cd{p} = _add(id{p}, cd{p}, iv{p})",
+                    f"cd{p} += cv{p}",
+                    f"id{p}, cd{p} = _add(id{p}, cd{p}, 0.5 * {a1})",
+                    f"it{p}, ct{p} = _add(it{p}, ct{p}, {a0})",
+                    f"iv{p}, cv{p} = _add(iv{p}, cv{p}, {a1})",
                 ]
             else:
-                lines += [
+                lines += [  # a direction's: as the Riccati recursion's kinematic states, in SI units
                     f"{prefix}d{p} += dt * {prefix}v{p} + h * {a1}",
                     f"{prefix}t{p} += dt * {a0}",
                     f"{prefix}v{p} += dt * {a1}",
@@ -223,7 +240,14 @@ class _Source:
         return lines
 
     def head(self, name: str, args: str, prefixes: tuple[str, ...], extra: list[str]) -> list[str]:
-        pre = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", *extra]
+        pre = [
+            "n = u.shape[0]",
+            "nc = cols.shape[0]",
+            "mc = F.shape[1]",
+            "dt2 = dt * dt",
+            "h = 0.5 * dt * dt",
+        ]
+        pre += extra
         return ["@njit(cache=True)", f"def {name}({args}):", *indent(pre + self.start_sums(prefixes), 1)]
 
     # ------------------------------------------------------------------ kernels
@@ -353,7 +377,7 @@ class _Source:
             loop += ["    else:", *indent(self.sample(body, ("i",), "n", terminal=True), 2)]
         args = "u, dt, span, cols, zl, zh, lim, F, lo, hi, k0, kin0, d_in, w_state"
         head = ["@njit(cache=True)", f"def sigma({args}):"]
-        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", *pre]
+        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "dt2 = dt * dt", *pre]
         return head + indent(body_lines + loop, 1)
 
     def kinematics_at(self) -> list[str]:
@@ -365,7 +389,7 @@ class _Source:
         loop += indent([f"x{p}{q} = u[k, {2 * p + q}]" for p in range(self.P) for q in range(2)], 1)
         loop += indent(self.advance("i"), 1)
         head = ["@njit(cache=True)", "def kinematics_at(u, dt, step, p0, out):"]
-        return head + indent(["n = u.shape[0]", "h = 0.5 * dt * dt", *self.start_sums(("i",)), *loop], 1)
+        return head + indent(["n = u.shape[0]", "dt2 = dt * dt", *self.start_sums(("i",)), *loop], 1)
 
     def end_state(self) -> list[str]:
         loop = ["for k in range(u.shape[0]):"]
@@ -376,7 +400,7 @@ class _Source:
                 f"out[{6 * p + i}] = {name}{p}" for i, name in enumerate(("it", "iv", "id", "ct", "cv", "cd"))
             ]
         head = ["@njit(cache=True)", "def end_state(u, dt, p0, out):"]
-        return head + indent(["h = 0.5 * dt * dt", *self.start_sums(("i",)), *loop], 1)
+        return head + indent(["dt2 = dt * dt", *self.start_sums(("i",)), *loop], 1)
 
     def adjoint(self, name: str, other: bool) -> list[str]:
         """``out += C^T w``: backward sums ``lt, lv, ld`` per pair (the adjoint of the forward sums).
