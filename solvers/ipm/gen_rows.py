@@ -60,6 +60,8 @@ MODE_RHS = 3
 """``sweep`` writes the corrector weights ``(ds_h dz_h - sigma mu)/s_h - (ds_l dz_l - sigma mu)/s_l``."""
 
 _STATE = {2: "t", 4: "d"}
+_LS = "ls = 1 if lim.shape[0] > 1 else 0"
+"""The stride of ``lim`` over the row samples: one row of limits for all, or a row per row sample."""
 
 
 class RowPattern(NamedTuple):
@@ -87,8 +89,9 @@ def source(pattern: RowPattern) -> str:
     Common arguments: ``u`` (n, m) the iterate (``m = 2 x pairs``), ``dt``, ``p0`` (pairs, 3),
     ``span`` (pairs, 2) each pair's first and last + 1 column, ``cols`` (pair rows, 4) each pair
     row's quantity, first constrained sample, state-weight column and column among the rows
-    that are not input rows, ``zl``, ``zh`` (n + terminal, rows) the multipliers, ``lim`` (pair
-    rows,) the limits, ``F`` (1 or rows, m_c, 6), ``lo``, ``hi`` (1 or rows, m_c) the coupled rows.
+    that are not input rows, ``zl``, ``zh`` (n + terminal, rows) the multipliers, ``lim`` (1 or
+    n + terminal, pair rows) the limits (one row for every sample, or a row per row sample: a
+    window's limits graded along it), ``F`` (1 or rows, m_c, 6), ``lo``, ``hi`` (1 or rows, m_c) the coupled rows.
 
     * ``values(u, dt, p0, span, cols, F, out)``: every row's value at every row sample;
     * ``merit(u, dt, p0, span, cols, zl, zh, lim, F, lo, hi) -> (s'z, min s)`` over the rows;
@@ -170,9 +173,9 @@ class _Source:
         return lines
 
     @staticmethod
-    def slacks(bounds: str, pair_row: bool, col: str) -> list[str]:
+    def slacks(k: str, bounds: str, pair_row: bool, col: str) -> list[str]:
         if pair_row:
-            return [f"sl = y + lim[{col}]", f"sh = lim[{col}] - y"]
+            return [f"sl = y + lim[{k} * ls, {col}]", f"sh = lim[{k} * ls, {col}] - y"]
         return [f"sl = y - lo[{bounds}, i]", f"sh = hi[{bounds}, i] - y"]
 
     # ------------------------------------------------------------------ the running sums
@@ -238,26 +241,26 @@ class _Source:
         def body(k: str, col: str, y: str, dy: str, dya: str, bounds: str, pair_row: bool) -> list[str]:
             return [
                 f"y = {y}",
-                *self.slacks(bounds, pair_row, col),
+                *self.slacks(k, bounds, pair_row, col),
                 f"comp += sl * zl[{k}, {col}] + sh * zh[{k}, {col}]",
                 "smin = min(smin, sl, sh)",
             ]
 
         args = "u, dt, p0, span, cols, zl, zh, lim, F, lo, hi"
-        head = self.head("merit", args, ("i",), ["comp = 0.0", "smin = np.inf"])
+        head = self.head("merit", args, ("i",), ["comp = 0.0", "smin = np.inf", _LS])
         return head + indent([*self.loop(body, ("i",)), "return comp, smin"], 1)
 
     def centre(self) -> list[str]:
         def body(k: str, col: str, y: str, dy: str, dya: str, bounds: str, pair_row: bool) -> list[str]:
             return [
                 f"y = {y}",
-                *self.slacks(bounds, pair_row, col),
+                *self.slacks(k, bounds, pair_row, col),
                 f"zl[{k}, {col}] = 1.0 / max(sl, tiny)",
                 f"zh[{k}, {col}] = 1.0 / max(sh, tiny)",
             ]
 
         args = "u, dt, p0, span, cols, zl, zh, lim, F, lo, hi"
-        head = self.head("centre", args, ("i",), ["tiny = np.finfo(np.float64).tiny"])
+        head = self.head("centre", args, ("i",), ["tiny = np.finfo(np.float64).tiny", _LS])
         return head + indent(self.loop(body, ("i",)), 1)
 
     def sweep(self) -> list[str]:
@@ -275,7 +278,7 @@ class _Source:
                 rhs += [f"    out[{k}, n_other + i] = w_"]
             return [
                 f"y = {y}",
-                *self.slacks(bounds, pair_row, col),
+                *self.slacks(k, bounds, pair_row, col),
                 f"z_l = zl[{k}, {col}]",
                 f"z_h = zh[{k}, {col}]",
                 f"cdu = {dy}",
@@ -312,6 +315,7 @@ class _Source:
             "    r0 = 0.0",
             "    r1 = 0.0",
             "n_other = out.shape[1] - mc",
+            _LS,
         ]
         head = self.head("sweep", args, ("i", "j", "k"), extra)
         return head + indent([*self.loop(body, ("i", "j", "k")), "return r0, r1"], 1)
@@ -323,7 +327,9 @@ class _Source:
         def body(k: str, col: str, y: str, dy: str, dya: str, bounds: str, pair_row: bool) -> list[str]:
             lines = [f"y = {y}"]
             if pair_row:
-                lines += [f"sg = zl[{k}, {col}] / (y + lim[{col}]) + zh[{k}, {col}] / (lim[{col}] - y)"]
+                lines += [
+                    f"sg = zl[{k}, {col}] / (y + lim[{k} * ls, {col}]) + zh[{k}, {col}] / (lim[{k} * ls, {col}] - y)"
+                ]
                 return [
                     *lines,
                     "if q < 2:",
@@ -331,7 +337,7 @@ class _Source:
                     "else:",
                     "    w_state[r, cols[c, 2]] += sg",
                 ]
-            lines += [*self.slacks(bounds, False, col), f"sg = zl[{k}, {col}] / sl + zh[{k}, {col}] / sh"]
+            lines += [*self.slacks(k, bounds, False, col), f"sg = zl[{k}, {col}] / sl + zh[{k}, {col}] / sh"]
             for idx, (a, b) in enumerate(block):
                 (ja, _, _, sa), (jb, _, _, sb) = self.p.pose[a], self.p.pose[b]
                 lines.append(
@@ -353,7 +359,7 @@ class _Source:
             loop += ["    else:", *indent(self.sample(body, ("i",), "n", terminal=True), 2)]
         args = "u, dt, span, cols, zl, zh, lim, F, lo, hi, k0, kin0, d_in, w_state"
         head = ["@njit(cache=True)", f"def sigma({args}):"]
-        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", *pre]
+        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", _LS, *pre]
         return head + indent(body_lines + loop, 1)
 
     def kinematics_at(self) -> list[str]:

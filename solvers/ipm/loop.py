@@ -222,7 +222,7 @@ def _touch_rows(stages: Stages) -> None:
     u, g = np.zeros((1, m)), np.zeros((1, m))
     z = np.zeros((1 + int(stages.terminal), nc))
     other = np.zeros((z.shape[0], sum(1 for _, q in stages.columns if q >= 2) + stages.n_coupled))
-    data = (stages.lim, stages.F, stages.lo, stages.hi)
+    data = (stages.bounds, stages.F, stages.lo, stages.hi)
     p0, floor = np.zeros((P, 3)), np.zeros(nc)
     k.values(u, 1.0, p0, span, cols, stages.F, np.empty(z.shape))
     k.merit(u, 1.0, p0, span, cols, z, z, *data)

@@ -57,6 +57,7 @@ class Rows:
         self.n_rows = stages.n_rows
         self.n_other = sum(1 for _, q in stages.columns if q >= 2) + stages.n_coupled
         self.lim, self.F, self.lo, self.hi, self.p0 = stages.lim, stages.F, stages.lo, stages.hi, stages.p0
+        self.bounds = stages.bounds  # what the kernels take: the limits, graded along a window
         self.floor = np.zeros(self.n_cols)
         # Rounding gains (from one spacing of an input, random signs over the horizon) and the
         # input column each row's rounding comes from.
@@ -97,7 +98,7 @@ class Rows:
     # ------------------------------------------------------------------ at an iterate
     def merit(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> tuple[float, float]:
         """``(s^T z, min s)`` over every row at ``u``."""
-        return self.k.merit(u, self.dt, self.p0, *self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        return self.k.merit(u, self.dt, self.p0, *self.table, z_l, z_h, self.bounds, self.F, self.lo, self.hi)
 
     def values(self, u: FloatArray, p0: FloatArray | None = None) -> FloatArray:
         """Every row's value at ``u`` (n + terminal, columns); ``p0`` zeros for a direction."""
@@ -117,8 +118,8 @@ class Rows:
         rows = self.shape[0]
         lo = np.empty(self.shape)
         hi = np.empty(self.shape)
-        lo[:, : self.n_pair_rows] = -self.lim
-        hi[:, : self.n_pair_rows] = self.lim
+        lo[:, : self.n_pair_rows] = -self.bounds
+        hi[:, : self.n_pair_rows] = self.bounds
         if self.stages.n_coupled:
             lo[:, self.n_pair_rows :] = (
                 np.broadcast_to(self.lo, (rows, self.stages.n_coupled)) if self.lo.shape[0] == 1 else self.lo
@@ -168,8 +169,9 @@ class Rows:
         of the doubles there) would otherwise leave a slack of exactly 0; the clip moves ``u`` by
         at most one spacing.
         """
+        graded = self.bounds.shape[0] > 1
         for col, c in self._inputs:
-            inner = float(np.nextafter(self.lim[c], 0.0))
+            inner = np.nextafter(self.bounds[: self.n, c] if graded else self.bounds[0, c], 0.0)
             np.clip(u[:, col], -inner, inner, out=u[:, col])
 
     # ------------------------------------------------------------------ the Newton system
@@ -186,7 +188,7 @@ class Rows:
         kin = np.empty((-(-n // step), 6 * len(self.stages.pairs)))
         self.k.kinematics_at(u, self.dt, step, self.p0, kin)
         n_w = len(self.stages.weight_columns)
-        args = (*self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        args = (*self.table, z_l, z_h, self.bounds, self.F, self.lo, self.hi)
 
         def weights(k0: int, k1: int) -> tuple[FloatArray, FloatArray]:
             d_in = np.empty((k1 - k0, two_r.size))
@@ -208,7 +210,7 @@ class Rows:
             self.cols,
             z_l,
             z_h,
-            self.lim,
+            self.bounds,
             self.F,
             self.lo,
             self.hi,
@@ -235,7 +237,7 @@ class Rows:
         u, z_l, z_h = state
         corr = dua is not None
         other = dua if dua is not None else du
-        data = (self.lim, self.F, self.lo, self.hi, self.floor)
+        data = (self.bounds, self.F, self.lo, self.hi, self.floor)
         return self.k.sweep(
             mode, du, other, corr, smu, alpha, u, self.dt, self.p0, *self.table, z_l, z_h, *data, g, out
         )
@@ -269,7 +271,7 @@ class Rows:
         """
         z_l[:] = 0.0
         z_h[:] = 0.0
-        self.k.centre(u, self.dt, self.p0, *self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        self.k.centre(u, self.dt, self.p0, *self.table, z_l, z_h, self.bounds, self.F, self.lo, self.hi)
 
     def safeguard(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> None:
         """Keep every product ``s z`` at least ``mu / kappa`` (:data:`_KAPPA`), in place, after each step.

@@ -23,6 +23,7 @@ form's layout (:meth:`Stages.form_answer`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -69,6 +70,9 @@ class Stages:
     start
         A start the coupled rows may need (the at-rest input is outside a trust region), (n, m),
         or ``None``.
+    grade
+        A window's relative tightening of each pair row at each row sample, (n + terminal,),
+        growing along the window (:attr:`bounds`), or ``None`` (the limits as they are).
     """
 
     pairs: tuple[Any, ...]
@@ -81,6 +85,18 @@ class Stages:
     p0: FloatArray
     kept: tuple[tuple[str, ...], ...]
     start: FloatArray | None = None
+    grade: FloatArray | None = None
+
+    @functools.cached_property
+    def bounds(self) -> FloatArray:
+        """The pair rows' limits the kernels take: (1, pair rows), or graded (n + terminal, pair rows).
+
+        With :attr:`grade` the limit of column ``c`` at row sample ``k`` is ``lim[c] (1 - grade[k])``:
+        never wider than ``lim``.
+        """
+        if self.grade is None:
+            return np.ascontiguousarray(self.lim[None, :])
+        return np.ascontiguousarray(self.lim[None, :] * (1.0 - self.grade[:, None]))
 
     @property
     def n(self) -> int:
@@ -151,18 +167,24 @@ class Stages:
         return count + self.n_coupled * (n - 1 + int(self.terminal))
 
     @classmethod
-    def of_pair(cls, op: Any) -> Stages:
-        """The structure of one 2-DOF operator form (a whole ride, or a window)."""
-        return cls.of_pairs((op,))
+    def of_pair(cls, op: Any, grade: FloatArray | None = None) -> Stages:
+        """The structure of one 2-DOF operator form (a whole ride, or a window; ``grade``: :attr:`grade`)."""
+        return cls.of_pairs((op,), grade=grade)
 
     @classmethod
     def of_pairs(
-        cls, ops: tuple[Any, ...], coupling: Any = None, names: tuple[str, ...] = (), start: Any = None
+        cls,
+        ops: tuple[Any, ...],
+        coupling: Any = None,
+        names: tuple[str, ...] = (),
+        start: Any = None,
+        grade: FloatArray | None = None,
     ) -> Stages:
         """The structure of pairs side by side, coupled by ``coupling`` (a ``CouplingRows``).
 
         ``names`` are the pairs' names (for the pose the coupled rows read); ``start`` a six-DOF
-        input hint split into pairs (:attr:`start`).
+        input hint split into pairs (:attr:`start`); ``grade`` the pair rows' graded tightening
+        (:attr:`grade`), (n + terminal,) with entries in [0, 1).
         """
         channels = tuple(tuple(q for q in range(5) if math.isfinite(op.lim[q])) for op in ops)
         terminal = bool(ops[0].terminal)
@@ -193,7 +215,13 @@ class Stages:
         hint = (
             None if start is None else np.ascontiguousarray(np.concatenate(list(start), axis=1), dtype=float)
         )
-        return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint)
+        if grade is not None:
+            grade = np.ascontiguousarray(grade, dtype=float)
+            if grade.shape != (ops[0].n_samples + int(terminal),) or not (
+                np.all(grade >= 0.0) and np.all(grade < 1.0)
+            ):
+                raise ValueError("grade must have n + terminal entries in [0, 1)")
+        return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint, grade)
 
     def state_index(self, p: int, quantity: int, sizes: list[int]) -> int:
         """The Riccati state of pair ``p``'s platform quantity (2, 3, 4), given each pair's state count."""
