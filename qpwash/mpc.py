@@ -72,7 +72,7 @@ from numpy.typing import NDArray
 from .certificate import certify
 from .errors import InputError
 from .forms import build_form
-from .mpc_sessions import make_session
+from .mpc_sessions import FftcgSession, make_session
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
 from .simulator import integrate_from
@@ -498,8 +498,9 @@ def _receding_horizon(
     assert solve is not None
 
     def solve_window(i: int, wp: WashoutProblem, plan: FloatArray | None) -> tuple[Any, Any, bool]:
-        qp = build_form(wp, base, dense=dense)
         session = sessions[i]
+        # A session that builds its windows' forms itself (fftcg: O(n), no FFT) is given the problem.
+        qp = session.form(wp) if isinstance(session, FftcgSession) else build_form(wp, base, dense=dense)
         if session is not None:
             result, used = session.solve(qp, _initial_point(qp, plan) if session.takes_initial else None)
             return qp, result, used
@@ -539,6 +540,7 @@ def _receding_horizon(
         step_solve, step_iter, step_status = 0.0, 0, str(Status.OPTIMAL)
         plans: list[FloatArray | None] = []
         why: list[str] = []
+        audit: list[tuple[WashoutProblem, Any, Any, FloatArray, Status]] = []
         for i, plant in enumerate(plants):
             wp = _window_problem(plant.window_problem, k0, size, plant.x_e, plant.p, settings.preview)
             qp, result, used = solve_window(i, wp, plant.shifted(K, size))
@@ -552,9 +554,7 @@ def _receding_horizon(
             if u_plan is None:
                 reason = f"no plan ({status})"
             else:
-                cert = certify(wp, u_plan, qp.limit_multipliers(result.y, result.z, result.z_box))
-                certified += int(status is Status.OPTIMAL and cert.passes(profile.eps_abs))
-                worst_window = max(worst_window, cert.excess_rel)
+                audit.append((wp, qp, result, u_plan, status))
                 if status is not Status.OPTIMAL:
                     reason = str(status)
                 elif plant.excess(u_plan, k0) > 0:  # the whole plan: a later step may fall back on it
@@ -578,6 +578,11 @@ def _receding_horizon(
             worst_emitted = max(worst_emitted, plant.excess(apply, k0))
             plant.emit(apply, k0, plan)
         step_times.append(time.perf_counter() - t0)
+        # The certificates audit the plans; what is emitted does not depend on them: after the clock.
+        for wp, qp, result, u_plan, status in audit:
+            cert = certify(wp, u_plan, qp.limit_multipliers(result.y, result.z, result.z_box))
+            certified += int(status is Status.OPTIMAL and cert.passes(profile.eps_abs))
+            worst_window = max(worst_window, cert.excess_rel)
         solve_times.append(step_solve)
         iterations.append(step_iter)
         statuses.append("deadline" if late else step_status)

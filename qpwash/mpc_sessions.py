@@ -44,10 +44,12 @@ from .forms.ocp import ocp_form
 from .solvers import AccuracyProfile, BackendResult
 from .solvers.qpsolvers_ import _map_status, profile_options
 
-__all__ = ["NATIVE_SESSIONS", "WARM_SESSIONS", "Session", "make_session"]
+__all__ = ["FFTCG_SESSIONS", "NATIVE_SESSIONS", "WARM_SESSIONS", "FftcgSession", "Session", "make_session"]
 
 NATIVE_SESSIONS = ("osqp", "piqp", "hpipm", "qpoases", "fatrop")
 """Backends with a session (an update interface used across windows)."""
+FFTCG_SESSIONS = ("fftcg", "fftcg_stored")
+"""The in-house backends' window sessions (:class:`FftcgSession`)."""
 WARM_SESSIONS = frozenset({"osqp", "hpipm", "fatrop"})
 """Sessions that take the shifted previous plan as a primal start (qpOASES warm-starts by itself)."""
 
@@ -242,6 +244,51 @@ class _CasadiEngine:
         return result, warm
 
 
+class FftcgSession:
+    """``fftcg`` / ``fftcg_stored`` across the windows (:class:`qpwash.solvers.ipm.session.WindowSession`).
+
+    The session builds each window's form itself (:meth:`form`: O(n), no FFT), keeps the stage
+    model per window length, solves within limits graded along the window (never wider than the
+    window's) and starts from the previous plan shifted; a window with no strictly feasible start
+    is refused (``error``: the loop falls back), and no phase-one LP runs.
+    """
+
+    takes_initial = True
+
+    def __init__(self, solver: str, profile: AccuracyProfile) -> None:
+        from .solvers.ipm import backend, session
+
+        self.solver = solver
+        self.profile = profile
+        self._backend = backend
+        self._session = session
+        segment = backend.SEGMENT if solver == "fftcg" else None
+        self._engine = session.WindowSession(backend.settings(profile, segment))
+
+    @property
+    def setups(self) -> int:
+        """Window structures set up (one per window length and terminal condition)."""
+        return self._engine.setups
+
+    @property
+    def updates(self) -> int:
+        """Windows solved on a structure set up before."""
+        return self._engine.updates
+
+    def form(self, problem: Any) -> Any:
+        """The window's form (:func:`qpwash.solvers.ipm.session.window_form`)."""
+        return self._session.window_form(problem)
+
+    def solve(self, qp: Any, initial: np.ndarray | None = None) -> tuple[BackendResult, bool]:
+        """Solve the window ``qp`` from ``initial`` (the shifted plan, the form's ``x``) if given."""
+        t0 = time.perf_counter()
+        shifted = None if initial is None else np.asarray(initial, dtype=float).reshape(qp.n_samples, 2)
+        result = self._engine.solve(qp, shifted)
+        out = self._backend.backend_result(result, warm_start=result.warm_start)
+        out.solve_time_s = time.perf_counter() - t0
+        return out, result.warm_start
+
+
 class Session:
     """One backend across the windows; :meth:`solve` sets up or updates as the structure allows."""
 
@@ -287,6 +334,8 @@ class Session:
         return result, warm
 
 
-def make_session(solver: str, profile: AccuracyProfile) -> Session | None:
-    """A :class:`Session` for ``solver`` if it has one, else ``None``."""
+def make_session(solver: str, profile: AccuracyProfile) -> Session | FftcgSession | None:
+    """A :class:`Session` (:class:`FftcgSession` for fftcg) for ``solver`` if it has one, else ``None``."""
+    if solver in FFTCG_SESSIONS:
+        return FftcgSession(solver, profile)
     return Session(solver, profile) if solver in NATIVE_SESSIONS else None

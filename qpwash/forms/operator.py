@@ -46,6 +46,7 @@ __all__ = [
     "cumsum_operator",
     "displacement_operator",
     "operator_form",
+    "sensation_error",
     "state_space_gradient",
     "state_space_hessian",
 ]
@@ -338,6 +339,26 @@ def state_space_gradient(op: OperatorQP, x: FloatArray, out: FloatArray | None =
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(n, 2))
     _ss_apply(A, B, C, D, op.Q, op.R, X, ua, s0, _MODE_H, out)
+    return out
+
+
+def sensation_error(
+    state_space: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    x: FloatArray,
+    u_a: FloatArray,
+    x0: FloatArray | None = None,
+) -> FloatArray:
+    """The sensation error ``e = K (x - u_a) + f`` (n, 2) by the compensated state-space recursion.
+
+    ``f`` is the free response of the initial vestibular error state ``x0`` (``None``: at rest);
+    ``x`` and ``u_a`` are (n, 2). The forward pass of :func:`state_space_gradient`'s recursion.
+    """
+    A, B, C, D = _model_arrays(state_space)
+    X = np.ascontiguousarray(x, dtype=float)
+    ua = np.ascontiguousarray(u_a, dtype=float)
+    s0 = np.zeros(A.shape[0]) if x0 is None else np.ascontiguousarray(x0, dtype=float)
+    out = np.empty(X.shape)
+    _ss_apply(A, B, C, D, _ONES, _ZEROS, X, ua, s0, _MODE_K, out)
     return out
 
 

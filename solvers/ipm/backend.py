@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 # The interior point and its kernels (numba, SciPy) are imported inside the functions that
 # solve, so that listing the backends (``qpwash solvers``, the registry) loads no solver stack.
 
-__all__ = ["SEGMENT", "backends", "prepare", "warmup"]
+__all__ = ["SEGMENT", "backend_result", "backends", "prepare", "settings", "warmup"]
 
 _STATUS = {
     "optimal": Status.OPTIMAL,
@@ -88,22 +88,23 @@ def _solve(form: Any, profile: AccuracyProfile, segment: int | None = SEGMENT) -
         return _solve_coupled(form, profile, segment)
     if getattr(form, "parts", None) is not None:  # six DOF: one solve per independent pair
         return solve_parts(partial(_solve, segment=segment), form, profile)
-    result = solve(Stages.of_pair(form), _settings(profile, segment))
-    return _backend_result(
+    result = solve(Stages.of_pair(form), settings(profile, segment))
+    return backend_result(
         result,
         cg_iterations_total=int(sum(result.cg_iterations)),
         cg_iterations_max=int(max(result.cg_iterations, default=0)),
     )
 
 
-def _settings(profile: AccuracyProfile, segment: int | None) -> Settings:
+def settings(profile: AccuracyProfile, segment: int | None) -> Settings:
+    """The interior point's settings for ``profile`` (tolerance, time limit) and the Riccati ``segment``."""
     from .loop import Settings
 
     limit = profile.time_limit_s if math.isfinite(profile.time_limit_s) else math.inf
     return Settings(eps=profile.eps_abs, time_limit_s=limit, segment=segment)
 
 
-def _backend_result(result: Result, **extras: Any) -> BackendResult:
+def backend_result(result: Result, **extras: Any) -> BackendResult:
     """The backend's answer from a :class:`~.loop.Result` (``extras`` first in its extras)."""
     return BackendResult(
         x=result.x,
@@ -137,8 +138,8 @@ def _solve_coupled(form: Any, profile: AccuracyProfile, segment: int | None) -> 
 
     start = time.perf_counter()
     joint_form, joint, apart = split_coupled(form)
-    result = solve(stages_of(joint_form), _settings(profile, segment))
-    out = _backend_result(result, coupled=True, coupled_pairs=[form.problem.pairs[i] for i in joint])
+    result = solve(stages_of(joint_form), settings(profile, segment))
+    out = backend_result(result, coupled=True, coupled_pairs=[form.problem.pairs[i] for i in joint])
     if not apart:
         return out
     n = form.n_samples

@@ -83,7 +83,24 @@ def pattern(op: Any) -> tuple[tuple[tuple[bool, ...], ...], ...]:
 
 
 def _kernel(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray) -> Callable[..., None]:
-    return _cached(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
+    """The compiled gradient of the model's pattern; looked up by the arrays' identity first.
+
+    The masks (a tuple of tuples per matrix, hashed) cost more than a window's gradient itself
+    when computed at every call; a model's arrays are the same objects from call to call.
+    """
+    key = (id(A), id(B), id(C), id(D))
+    hit = _BY_ARRAYS.get(key)
+    if hit is not None and all(x is y for x, y in zip(hit[0], (A, B, C, D), strict=True)):
+        return hit[1]
+    kernel = _cached(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
+    if len(_BY_ARRAYS) > 256:
+        _BY_ARRAYS.clear()
+    _BY_ARRAYS[key] = ((A, B, C, D), kernel)
+    return kernel
+
+
+_BY_ARRAYS: dict[tuple[int, ...], tuple[tuple[FloatArray, ...], Callable[..., None]]] = {}
+"""Compiled gradients by the identity of the model's arrays (kept alive with them: the check is ``is``)."""
 
 
 @functools.lru_cache(maxsize=64)

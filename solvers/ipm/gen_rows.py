@@ -91,7 +91,8 @@ def source(pattern: RowPattern) -> str:
     row's quantity, first constrained sample, state-weight column and column among the rows
     that are not input rows, ``zl``, ``zh`` (n + terminal, rows) the multipliers, ``lim`` (1 or
     n + terminal, pair rows) the limits (one row for every sample, or a row per row sample: a
-    window's limits graded along it), ``F`` (1 or rows, m_c, 6), ``lo``, ``hi`` (1 or rows, m_c) the coupled rows.
+    window's limits graded along it), ``F`` (1 or rows, m_c, 6), ``lo``, ``hi`` (1 or rows, m_c) the
+    coupled rows.
 
     * ``values(u, dt, p0, span, cols, F, out)``: every row's value at every row sample;
     * ``merit(u, dt, p0, span, cols, zl, zh, lim, F, lo, hi) -> (s'z, min s)`` over the rows;
@@ -327,9 +328,8 @@ class _Source:
         def body(k: str, col: str, y: str, dy: str, dya: str, bounds: str, pair_row: bool) -> list[str]:
             lines = [f"y = {y}"]
             if pair_row:
-                lines += [
-                    f"sg = zl[{k}, {col}] / (y + lim[{k} * ls, {col}]) + zh[{k}, {col}] / (lim[{k} * ls, {col}] - y)"
-                ]
+                bound = f"lim[{k} * ls, {col}]"
+                lines += [f"sg = zl[{k}, {col}] / (y + {bound}) + zh[{k}, {col}] / ({bound} - y)"]
                 return [
                     *lines,
                     "if q < 2:",
@@ -359,7 +359,8 @@ class _Source:
             loop += ["    else:", *indent(self.sample(body, ("i",), "n", terminal=True), 2)]
         args = "u, dt, span, cols, zl, zh, lim, F, lo, hi, k0, kin0, d_in, w_state"
         head = ["@njit(cache=True)", f"def sigma({args}):"]
-        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", _LS, *pre]
+        body_lines = ["n = u.shape[0]", "nc = cols.shape[0]", "mc = F.shape[1]", "h = 0.5 * dt * dt", _LS]
+        body_lines += pre
         return head + indent(body_lines + loop, 1)
 
     def kinematics_at(self) -> list[str]:

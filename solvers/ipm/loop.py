@@ -86,10 +86,10 @@ from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
 from .rows import Rows
 from .rows import prepare as rows_prepare
-from .start import THIN, start
+from .start import THIN, WARM, start
 from .structure import Stages
 
-__all__ = ["SIGMA_MIN", "Result", "Settings", "prepare", "solve"]
+__all__ = ["SIGMA_MIN", "WARM_MU", "Result", "Settings", "prepare", "solve"]
 
 FloatArray = NDArray[np.float64]
 
@@ -106,6 +106,14 @@ braking hard next to its travel limit, 2 to 4 samples): ``s'z`` alternating betw
 for ever while the dual residual fell (3 of 601 windows of the 6 s random ride at H = 1 s).
 0.01 still cycled on one of them; 0.02 solved all, at a median of 9 iterations against 8
 (0.05: 10, 0.1: 12). A whole ride keeps the plain rule.
+"""
+
+
+WARM_MU = 1e-2
+"""``s z`` of every row at a start from a window's shifted plan (a cold start has ``s z = 1``).
+
+Measured on the first 4 s of the 60 s random ride at H = 2 s (fftcg_stored, mid): a median of
+11 iterations a window with ``s z = 1``, 9 with ``1e-2``, 10 with ``1e-4``.
 """
 
 
@@ -188,6 +196,8 @@ class Result:
     history: list[dict[str, float]] = field(default_factory=list)
     message: str = ""
     y: FloatArray | None = None
+    warm_start: bool = False
+    """Whether the start was a window's shifted previous plan (:func:`.start.shifted_start`)."""
 
 
 _PREPARED: set[Any] = set()
@@ -238,8 +248,27 @@ def _touch_rows(stages: Stages) -> None:
     k.adjoint_other(other, 1.0, span, cols, stages.F, g)
 
 
-def solve(stages: Stages, settings: Settings | None = None) -> Result:
+def solve(
+    stages: Stages,
+    settings: Settings | None = None,
+    *,
+    initial: FloatArray | None = None,
+    model: StageModel | None = None,
+    phase_one: bool = True,
+) -> Result:
     """Solve the stage structure's QP; see the module docstring for the method.
+
+    Parameters
+    ----------
+    stages, settings
+        The problem and the settings.
+    initial
+        A window's previous plan shifted (n, m): the start when it (or a blend of it with a
+        braking input) is strictly inside every row (:func:`.start.shifted_start`).
+    model
+        The structure's :func:`.riccati.stage_model`, when the caller keeps it across solves.
+    phase_one
+        Whether a window without a shifted or braking start tries the phase-one LP (O(n^2)).
 
     Returns
     -------
@@ -251,7 +280,7 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
     t_start = time.perf_counter()
     m = stages.m
     rows = Rows(stages)
-    model = stage_model(stages)
+    model = stage_model(stages) if model is None else model
     # The kernels generated for this structure: compiled once per pattern and machine (numba
     # keeps them on disk), a one-time cost counted apart and not against the time limit.
     compile_time = prepare(stages, model)
@@ -262,12 +291,17 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
     if window and settings.cg_max_iter:
         raise ValueError("the PCG refinement (cg_max_iter > 0) does not take a window")
     z_l, z_h = rows.zeros(), rows.zeros()
-    u, note, why = start(stages, rows, settings.eps, z_l)
+    u, note, why = start(stages, rows, settings.eps, z_l, initial, phase_one)
+    warm = note == WARM
+    note = "" if warm else note
     if u is None:
         return _no_start(
             stages, why, settings.eps, time.perf_counter() - t_start - compile_time, compile_time
         )
     rows.start_multipliers(u, z_l, z_h)
+    if warm:  # near the answer already: start the multipliers nearer the end of the central path
+        z_l *= WARM_MU
+        z_h *= WARM_MU
     eq = Equality(stages, rows) if stages.terminal else None
     newton = Newton(
         stages,
@@ -369,6 +403,7 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
         history=history,
         message="; ".join(part for part in (note, message) if part),
         y=y,
+        warm_start=warm,
     )
 
 

@@ -115,6 +115,11 @@ class Rows:
         return y - lo, hi - y
 
     def _bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Every entry's lower and upper bound (n + terminal, columns), built once (read only)."""
+        return self._bound_arrays
+
+    @functools.cached_property
+    def _bound_arrays(self) -> tuple[FloatArray, FloatArray]:
         rows = self.shape[0]
         lo = np.empty(self.shape)
         hi = np.empty(self.shape)
@@ -127,6 +132,8 @@ class Rows:
             hi[:, self.n_pair_rows :] = (
                 np.broadcast_to(self.hi, (rows, self.stages.n_coupled)) if self.hi.shape[0] == 1 else self.hi
             )
+        lo.flags.writeable = False
+        hi.flags.writeable = False
         return lo, hi
 
     def end_state(self, u: FloatArray) -> FloatArray:
@@ -169,10 +176,20 @@ class Rows:
         of the doubles there) would otherwise leave a slack of exactly 0; the clip moves ``u`` by
         at most one spacing.
         """
-        graded = self.bounds.shape[0] > 1
-        for col, c in self._inputs:
-            inner = np.nextafter(self.bounds[: self.n, c] if graded else self.bounds[0, c], 0.0)
+        for col, inner in self._inner:
             np.clip(u[:, col], -inner, inner, out=u[:, col])
+
+    @functools.cached_property
+    def _inner(self) -> list[tuple[int, Any]]:
+        """Each limited input column and the largest double strictly inside its limit (per sample: graded)."""
+        graded = self.bounds.shape[0] > 1
+        out: list[tuple[int, Any]] = []
+        for col, c in self._inputs:
+            if graded:
+                out.append((col, np.nextafter(self.bounds[: self.n, c], 0.0)))
+            else:
+                out.append((col, float(np.nextafter(self.bounds[0, c], 0.0))))
+        return out
 
     # ------------------------------------------------------------------ the Newton system
     def barrier_weights(
@@ -291,22 +308,34 @@ class Rows:
         (a window of the 60 s random ride at H = 2 s).
         """
         s_l, s_h = self.slacks(u)
-        act = self.active
-        compl = float(np.vdot(s_l[act], z_l[act]) + np.vdot(s_h[act], z_h[act]))
-        mu = compl / max(self.n_rows, 1)
-        if not (math.isfinite(mu) and mu > 0):
-            return
-        lo = mu / _KAPPA
-        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            np.maximum(z_l, np.where(act, lo / s_l, 0.0), out=z_l)
-            np.maximum(z_h, np.where(act, lo / s_h, 0.0), out=z_h)
+        _safeguard(s_l, s_h, self.active, z_l, z_h, max(self.n_rows, 1), _KAPPA)
 
 
 def prepare() -> None:
     """Compile (or load) the column reductions of :meth:`Rows.set_floor` and :meth:`Rows.floor_gap`."""
     x = np.zeros((1, 2))
     _column_abs_max(x, 1.0, np.empty(2))
+    _safeguard(np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2), dtype=np.bool_), x, x.copy(), 1, _KAPPA)
     _column_sums(x, x, np.empty(2))
+
+
+@njit(cache=True)
+def _safeguard(s_l, s_h, act, z_l, z_h, n_rows, kappa):  # pragma: no cover - compiled
+    """``z = max(z, mu / (kappa s))`` where active, ``mu = s'z / n_rows`` (:meth:`Rows.safeguard`)."""
+    compl = 0.0
+    for k in range(act.shape[0]):
+        for c in range(act.shape[1]):
+            if act[k, c]:
+                compl += s_l[k, c] * z_l[k, c] + s_h[k, c] * z_h[k, c]
+    mu = compl / n_rows
+    if not (np.isfinite(mu) and mu > 0.0):
+        return
+    lo = mu / kappa
+    for k in range(act.shape[0]):
+        for c in range(act.shape[1]):
+            if act[k, c]:
+                z_l[k, c] = max(z_l[k, c], lo / s_l[k, c])
+                z_h[k, c] = max(z_h[k, c], lo / s_h[k, c])
 
 
 @njit(cache=True)

@@ -34,7 +34,10 @@ from numpy.typing import NDArray
 from .rows import Rows
 from .structure import Stages
 
-__all__ = ["THIN", "pair_start", "start"]
+__all__ = ["THIN", "WARM", "pair_start", "shifted_start", "start"]
+
+WARM = "started from the previous plan shifted"
+"""The note of a start from the shifted plan (:func:`shifted_start`)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -56,18 +59,33 @@ margin is taken: an interior-point method started a rounding error away from a l
 braking candidate that stops just short of the travel limit) takes steps of 1e-12 and stalls.
 """
 _START_SCALES = tuple(1.0 - np.geomspace(1e-5, 0.7, 17))
+_BLEND = (1e-3, 1e-2, 0.1, 0.5)
+"""Weights of a braking candidate blended into the shifted plan (:func:`shifted_start`), lightest first."""
 """Scales of the start hint tried when rest is outside a coupled row (:func:`_scaled`)."""
 
 
-def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[FloatArray | None, str, str]:
+def start(
+    stages: Stages,
+    rows: Rows,
+    eps: float,
+    zeros: FloatArray,
+    initial: FloatArray | None = None,
+    phase_one: bool = True,
+) -> tuple[FloatArray | None, str, str]:
     """A strictly feasible input (n, m), a note on how it was found, and why not (``""`` if found).
 
     The reason is ``"infeasible"`` (a pair's phase-one LP has a negative margin), ``"no
     interior"`` (no start strictly inside by more than :data:`THIN` ``eps``), or ``"coupled"``
     (no start strictly inside the coupled rows). ``zeros`` is a multiplier array of zeros (the
-    rows' shape), which the checks read.
+    rows' shape), which the checks read. ``initial``: a window's shifted previous plan, tried
+    first (:func:`shifted_start`); ``phase_one=False`` leaves out the phase-one LP and its
+    centring (O(n^2)): a window with neither a shifted nor a braking start is then "no interior".
     """
     n, m = stages.n, stages.m
+    if initial is not None and stages.window:
+        u0 = shifted_start(stages, rows, eps, initial)
+        if u0 is not None:
+            return u0, WARM, ""
     if not stages.window:
         rest = np.zeros((n, m))
         if rows.merit(rest, zeros, zeros)[1] > 0:
@@ -79,7 +97,7 @@ def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[Fl
             return None, "", "coupled"
         return scaled, f"started from the given start scaled by {scale:g} (rest is outside a coupled row)", ""
     if len(stages.pairs) == 1 and not stages.n_coupled:
-        u, why = pair_start(stages.pairs[0], rows, eps)
+        u, why = pair_start(stages.pairs[0], rows, eps, phase_one)
         return u, "", why
     parts = []
     for op in stages.pairs:
@@ -93,7 +111,91 @@ def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[Fl
     return None, "", "coupled"
 
 
-def pair_start(op: Any, rows: Rows, eps: float) -> tuple[FloatArray | None, str]:
+def shifted_start(stages: Stages, rows: Rows, eps: float, plan: FloatArray) -> FloatArray | None:
+    """A strictly feasible start from the previous window's plan shifted, or ``None``: O(n), no LP.
+
+    ``plan`` (n, m) is the previous plan without its first inputs, extended by zeros (at rest).
+    With the window's limits graded along it (:attr:`.structure.Stages.grade`, growing by ``g``
+    per sample) every row of the shifted plan is inside its limit by ``g`` of it, except the
+    terminal rows (the plan's own terminal state, with the same grade). The plan is taken when
+    its smallest slack is above :data:`THIN` ``eps`` of its limit; else it is blended with the
+    braking candidates of :func:`pair_start` (``(1 - w) plan + w brake`` for ``w`` in
+    :data:`_BLEND`; the rows are convex, so a blend keeps ``1 - w`` of the plan's margin and
+    gains ``w`` of the candidate's where the plan is thin), the blend with the largest margin
+    above that level taken. ``v_n = 0`` of a terminal window is met to the tolerance (the
+    Newton steps keep it to rounding from there). Only 2-DOF windows (one pair, no coupled rows).
+    """
+    if len(stages.pairs) != 1 or stages.n_coupled:
+        return None
+    op = stages.pairs[0]
+    u = np.array(plan, dtype=float, order="C")
+    if u.shape != (stages.n, stages.m) or not np.all(np.isfinite(u)):
+        return None
+    min_margin = THIN * eps
+    best, best_margin = None, min_margin
+    if _warm_feasible(u, op, rows, eps):
+        best_margin = _margin(u, rows)
+        best = u if best_margin > min_margin else None
+        if best is not None and best_margin >= _GOOD_MARGIN:
+            return best
+    for brake in _brake_candidates(op):
+        for w in _BLEND:
+            trial = np.ascontiguousarray((1.0 - w) * u + w * brake)
+            if not _warm_feasible(trial, op, rows, eps):
+                continue
+            margin = _margin(trial, rows)
+            if margin > best_margin:
+                best, best_margin = trial, margin
+        if best is not None:
+            break
+    return best
+
+
+def _warm_feasible(u: FloatArray, op: Any, rows: Rows, eps: float) -> bool:
+    """Strictly inside every row (inputs snapped in place), ``|v_n| <= eps v_max`` with a terminal row."""
+    rows.snap_inputs(u)
+    zeros = rows.zeros()
+    _, s_min = rows.merit(u, zeros, zeros)
+    if not s_min > 0:
+        return False
+    if not op.terminal:
+        return True
+    v_max = float(op.lim[3])
+    scale = v_max if math.isfinite(v_max) else 1.0
+    return abs(float(rows.end_state(u)[0, 1])) <= eps * scale
+
+
+def _theta_decay(op: Any) -> FloatArray:
+    """``theta_dot`` (n,): ``theta`` decays towards 0 (:data:`_THETA_TAU`, at most half its limit)."""
+    n, dt = op.n_samples, float(op.dt)
+    theta0 = float(op.start[0])
+    lim = op.lim
+    td = np.zeros(n)
+    if math.isfinite(lim[2]) and theta0 != 0.0:
+        cap = 0.5 * lim[0] if math.isfinite(lim[0]) else math.inf
+        theta = theta0
+        for k in range(n):
+            td[k] = -min(max(theta / (_THETA_TAU * dt), -cap), cap)
+            theta += dt * td[k]
+    return td
+
+
+def _brake_candidates(op: Any) -> list[FloatArray]:
+    """The braking inputs (n, 2) of :func:`pair_start`, gentlest first (each an O(n) construction)."""
+    n, dt = op.n_samples, float(op.dt)
+    _, v0, d0 = (float(x) for x in op.start)
+    lim = op.lim
+    td = _theta_decay(op)
+    a_max = lim[1] if math.isfinite(lim[1]) else 1.0
+    out = []
+    for beta in _BRAKE:
+        a = _brake_and_centre(n, dt, v0, d0, beta * a_max, lim[3])
+        if a is not None:
+            out.append(np.column_stack([td, a]))
+    return out
+
+
+def pair_start(op: Any, rows: Rows, eps: float, phase_one: bool = True) -> tuple[FloatArray | None, str]:
     """A strictly feasible input (n, 2) of one pair's window and ``""``, or ``None`` and why not.
 
     ``rows`` are the pair's own rows. Candidates, in this order: for each braking level in
@@ -105,26 +207,13 @@ def pair_start(op: Any, rows: Rows, eps: float) -> tuple[FloatArray | None, str]
     strictly feasible when every recomputed slack, terminal rows included, is positive and
     ``|v_n|`` is at rounding level; the first with every slack above :data:`_GOOD_MARGIN` of its
     limit is taken, else the phase-one LP's input (with the same ``theta_dot``) if its margin
-    is larger, else the best candidate, if its margin is above :data:`THIN` ``eps``.
+    is larger, else the best candidate, if its margin is above :data:`THIN` ``eps``
+    (``phase_one=False``: no LP).
     """
-    n, dt = op.n_samples, float(op.dt)
-    theta0, v0, d0 = (float(x) for x in op.start)
-    lim = op.lim
+    n = op.n_samples
     min_margin = THIN * eps
-    td = np.zeros(n)
-    if math.isfinite(lim[2]) and theta0 != 0.0:
-        cap = 0.5 * lim[0] if math.isfinite(lim[0]) else math.inf
-        theta = theta0
-        for k in range(n):
-            td[k] = -min(max(theta / (_THETA_TAU * dt), -cap), cap)
-            theta += dt * td[k]
-    a_max = lim[1] if math.isfinite(lim[1]) else 1.0
-    candidates = []
-    for beta in _BRAKE:
-        a = _brake_and_centre(n, dt, v0, d0, beta * a_max, lim[3])
-        if a is not None:
-            candidates.append(np.column_stack([td, a]))
-    candidates.append(np.zeros((n, 2)))
+    td = _theta_decay(op)
+    candidates = [*_brake_candidates(op), np.zeros((n, 2))]
     best, best_margin = None, 0.0
     for u in candidates:
         margin = _margin(u, rows)
@@ -132,7 +221,7 @@ def pair_start(op: Any, rows: Rows, eps: float) -> tuple[FloatArray | None, str]
             best, best_margin = u, margin
             if margin >= _GOOD_MARGIN:
                 return u, ""
-    margin, a = _phase_one(op, bool(op.terminal))
+    margin, a = _phase_one(op, bool(op.terminal)) if phase_one else (0.0, None)
     if a is not None and margin > max(best_margin, min_margin):
         u = np.column_stack([td, _centre(op, bool(op.terminal), a)])
         if _strictly_feasible(u, op, rows):

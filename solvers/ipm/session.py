@@ -1,0 +1,199 @@
+r"""One pair's receding-horizon windows solved by the interior point, kept across the windows.
+
+A receding horizon solves a window of the same length at every control step:
+the same model, weights and limits; only the start (the vestibular and the
+platform state) and the ride over the window move. :class:`WindowSession`
+keeps what depends on the structure alone, once per window length: the stage
+model of the Riccati recursion (:func:`.riccati.stage_model`) and the graded
+limits. Per window it builds :class:`WindowForm` (``c`` and the constant by
+the compensated state-space recursion, O(n): no FFT, no Markov parameters),
+and starts the interior point from the previous plan shifted, pulled inside.
+
+Graded limits (no widening)
+---------------------------
+Row sample ``k`` of a window (``k = 0`` the input applied now) is solved within
+``lim (1 - g k)`` (:attr:`.structure.Stages.grade`, :data:`GRADE_STEP`): the
+limits grow tighter along the window and are never wider than the window's
+own. The previous window's plan satisfied its row ``k + 1`` within
+``lim (1 - g (k + 1))``; shifted, that row is row ``k`` of the next window, so
+the shifted plan is inside every row by ``g lim`` (the zeros appended after a
+terminal condition leave the platform at rest where the plan left it, inside
+by the same margin) except the new terminal rows, which the braking blend of
+:func:`.start.shifted_start` moves inside. A window whose plan brakes at
+exactly a limit (no interior at the limits themselves) therefore still has a
+strictly feasible start: the previous plan's, strictly inside by
+construction. With no start at all the window is refused (``error``) and the
+caller falls back; the phase-one LP (O(n^2)) is not run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qpwash.forms._rows import from_rows
+from qpwash.forms.operator import sensation_error
+
+from . import gen_gradient
+from .loop import Result, Settings, solve
+from .riccati import StageModel, stage_model
+from .structure import Stages
+
+__all__ = ["GRADE_STEP", "WindowForm", "WindowSession", "grade"]
+
+FloatArray = NDArray[np.float64]
+
+GRADE_STEP = 2e-7
+"""Relative tightening added per row sample along a window (``g``): the margin the shift leaves.
+
+Twice :data:`.start.THIN` ``eps`` at the mid profile (``eps = 1e-6``), the smallest margin the
+interior point accepts as a start. At H = 2 s and 100 Hz the last row of a window is solved
+within ``1 - 4e-5`` of its limit; the row applied now within the limit itself.
+"""
+
+
+def grade(n: int, terminal: bool, step: float = GRADE_STEP) -> FloatArray:
+    """The graded tightening ``g k`` of the row samples ``k = 0 .. n - 1 (+ terminal)``, capped below 1/2."""
+    return np.minimum(step * np.arange(n + int(terminal), dtype=float), 0.5)
+
+
+@dataclass(frozen=True, eq=False)
+class WindowForm:
+    """A window's operator form as the interior point reads it, built in O(n) (no FFT buffer).
+
+    The attributes are those of :class:`qpwash.forms.OperatorQP` that the interior point and the
+    receding-horizon loop read: ``c`` and ``constant`` come from the compensated state-space
+    recursion (:func:`window_form`), ``lim`` the window's limits (before grading).
+    """
+
+    c: FloatArray
+    constant: float
+    lim: FloatArray
+    Q: FloatArray
+    R: FloatArray
+    u_a: FloatArray
+    n_samples: int
+    dt: float
+    state_space: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+    p0: FloatArray | None = None
+    terminal: bool = False
+    x0: FloatArray | None = None
+    form: str = "operator"
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the platform starts at rest with no terminal condition."""
+        return self.p0 is None and not self.terminal
+
+    @property
+    def start(self) -> FloatArray:
+        """The platform state ``(theta, v, d)`` at the first sample (zeros at rest)."""
+        return np.zeros(3) if self.p0 is None else np.asarray(self.p0, dtype=float)
+
+    @property
+    def n_var(self) -> int:
+        """Number of decision variables."""
+        return 2 * self.n_samples
+
+    def to_inputs(self, x: FloatArray) -> FloatArray:
+        """Simulator input (n, 2) from the solution vector."""
+        return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
+
+    def limit_multipliers(
+        self, y: FloatArray | None, z: FloatArray | None, z_box: FloatArray | None
+    ) -> FloatArray | None:
+        """Signed multipliers on the limit rows, as :meth:`qpwash.forms.OperatorQP.limit_multipliers`."""
+        if z is None or z_box is None or (self.terminal and y is None):
+            return None
+        n = self.n_samples
+        z = np.asarray(z, dtype=float)
+        lam = from_rows(z[: 6 * n], z_box, n)
+        if not self.terminal:
+            return lam
+        last = np.zeros((1, 5))
+        last[0, 2] = z[6 * n] - z[6 * n + 1]
+        last[0, 3] = float(np.asarray(y)[0])
+        last[0, 4] = z[6 * n + 2] - z[6 * n + 3]
+        return np.vstack([lam, last])
+
+
+def window_form(problem: Any) -> WindowForm:
+    """The :class:`WindowForm` of a window (:meth:`qpwash.problem.WashoutProblem.window`).
+
+    ``c`` is the gradient at ``u = 0`` and ``constant`` the cost there, ``sum Q e^2`` with
+    ``e = f - K u_a`` the sensation error of the ride from the window's vestibular state, both by
+    the compensated recursion (:func:`qpwash.forms.operator.state_space_gradient`'s).
+    """
+    model = problem.model
+    n = problem.n
+    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in (model.A, model.B, model.C, model.D))
+    u_a = np.array(problem.u_a, dtype=float, order="C").reshape(n, 2)
+    x0 = None if problem.x0 is None else np.array(problem.x0, dtype=float)
+    Q = np.array(problem.Q, dtype=float)
+    R = np.array(problem.R, dtype=float)
+    zero = np.zeros((n, 2))
+    e = sensation_error((A, B, C, D), zero, u_a, x0)
+    form = WindowForm(
+        c=np.empty(0),
+        constant=float(np.sum(e * e @ Q)),
+        lim=problem.limit_vector(),
+        Q=Q,
+        R=R,
+        u_a=u_a,
+        n_samples=n,
+        dt=float(problem.dt),
+        state_space=(A, B, C, D),
+        p0=None if problem.p0 is None else np.array(problem.p0, dtype=float),
+        terminal=bool(problem.terminal),
+        x0=x0,
+    )
+    c = np.empty((n, 2))
+    gen_gradient.gradient(form, zero, c)
+    object.__setattr__(form, "c", c.reshape(-1))
+    return form
+
+
+class WindowSession:
+    """The interior point on one pair's windows: the structure kept, each window from the shifted plan.
+
+    Parameters
+    ----------
+    settings
+        The interior point's settings (tolerance, time limit, Riccati segment).
+    step
+        The graded tightening per row sample (:data:`GRADE_STEP`).
+    """
+
+    def __init__(self, settings: Settings, step: float = GRADE_STEP) -> None:
+        if not (0.0 <= step < 1e-3 and math.isfinite(step)):
+            raise ValueError(f"step must be in [0, 1e-3), got {step}")
+        self.settings = settings
+        self.step = step
+        self._models: dict[Any, StageModel] = {}
+        self._grades: dict[tuple[int, bool], FloatArray] = {}
+        self.setups = 0
+        self.updates = 0
+
+    def stages(self, form: Any) -> Stages:
+        """The stage structure of a window, its limits graded (:func:`grade`)."""
+        key = (int(form.n_samples), bool(form.terminal))
+        g = self._grades.get(key)
+        if g is None:
+            g = self._grades[key] = grade(*key, self.step)
+        return Stages.of_pair(form, g)
+
+    def solve(self, form: Any, shifted: FloatArray | None = None) -> Result:
+        """Solve a window; ``shifted`` the previous plan shifted (n, 2), tried as the start."""
+        stages = self.stages(form)
+        key = (stages.rows, stages.kept, id(form.state_space[0]))
+        model = self._models.get(key)
+        if model is None:
+            model = self._models[key] = stage_model(stages)
+            self.setups += 1
+        else:
+            self.updates += 1
+        return solve(stages, self.settings, initial=shifted, model=model, phase_one=False)
