@@ -261,7 +261,6 @@ class FftcgSession:
         self.solver = solver
         self.profile = profile
         self._backend = backend
-        self._session = session
         segment = backend.SEGMENT if solver == "fftcg" else None
         self._engine = session.WindowSession(backend.settings(profile, segment))
 
@@ -276,8 +275,8 @@ class FftcgSession:
         return self._engine.updates
 
     def form(self, problem: Any) -> Any:
-        """The window's form (:func:`qpwash.solvers.ipm.session.window_form`)."""
-        return self._session.window_form(problem)
+        """The window's form (:meth:`qpwash.solvers.ipm.session.WindowSession.form`)."""
+        return self._engine.form(problem)
 
     def solve(self, qp: Any, initial: np.ndarray | None = None) -> tuple[BackendResult, bool]:
         """Solve the window ``qp`` from ``initial`` (the shifted plan, the form's ``x``) if given."""

@@ -115,11 +115,6 @@ def test_what_is_emitted_is_within_every_limit_exactly(solver: str) -> None:
     assert binds[0] > 1 - 1e-5 and binds[1] > 1 - 1e-5 and binds[4] > 1 - 1e-3, binds
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="fftcg widens a window without interior by eps / 10 (its plan then exceeds the limits and "
-    "falls back); issue 22: solve thin windows within the limits",
-)
 def test_a_window_longer_than_the_ride_is_the_offline_optimum() -> None:
     scenario = short("doublet-pitch", 2.0)
     result = run_mpc(scenario, "fftcg", None, "mid", MPCSettings(horizon_s=5.0, every=1, deadline_s=math.inf))

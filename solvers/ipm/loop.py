@@ -89,7 +89,7 @@ from .rows import prepare as rows_prepare
 from .start import THIN, WARM, start
 from .structure import Stages
 
-__all__ = ["SIGMA_MIN", "WARM_MU", "Result", "Settings", "prepare", "solve"]
+__all__ = ["SIGMA_MIN", "Result", "Settings", "prepare", "solve"]
 
 FloatArray = NDArray[np.float64]
 
@@ -106,14 +106,6 @@ braking hard next to its travel limit, 2 to 4 samples): ``s'z`` alternating betw
 for ever while the dual residual fell (3 of 601 windows of the 6 s random ride at H = 1 s).
 0.01 still cycled on one of them; 0.02 solved all, at a median of 9 iterations against 8
 (0.05: 10, 0.1: 12). A whole ride keeps the plain rule.
-"""
-
-
-WARM_MU = 1e-2
-"""``s z`` of every row at a start from a window's shifted plan (a cold start has ``s z = 1``).
-
-Measured on the first 4 s of the 60 s random ride at H = 2 s (fftcg_stored, mid): a median of
-11 iterations a window with ``s z = 1``, 9 with ``1e-2``, 10 with ``1e-4``.
 """
 
 
@@ -292,16 +284,17 @@ def solve(
         raise ValueError("the PCG refinement (cg_max_iter > 0) does not take a window")
     z_l, z_h = rows.zeros(), rows.zeros()
     u, note, why = start(stages, rows, settings.eps, z_l, initial, phase_one)
+    # A start from the shifted plan keeps the centred multipliers z = 1 / s (s z = 1) of a cold
+    # start: with s z = 1e-2 the first 4 s of the 60 s random ride at H = 2 s took a median of 9
+    # iterations a window against 11, but a start away from the window's answer then cycled
+    # (s'z alternating between two values, 30 iterations).
     warm = note == WARM
-    note = "" if warm else note
     if u is None:
         return _no_start(
             stages, why, settings.eps, time.perf_counter() - t_start - compile_time, compile_time
         )
     rows.start_multipliers(u, z_l, z_h)
-    if warm:  # near the answer already: start the multipliers nearer the end of the central path
-        z_l *= WARM_MU
-        z_h *= WARM_MU
+    note = "" if warm else note
     eq = Equality(stages, rows) if stages.terminal else None
     newton = Newton(
         stages,

@@ -28,6 +28,7 @@ caller falls back; the phase-one LP (O(n^2)) is not run.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -53,6 +54,14 @@ GRADE_STEP = 2e-7
 Twice :data:`.start.THIN` ``eps`` at the mid profile (``eps = 1e-6``), the smallest margin the
 interior point accepts as a start. At H = 2 s and 100 Hz the last row of a window is solved
 within ``1 - 4e-5`` of its limit; the row applied now within the limit itself.
+"""
+
+
+WARM_MAX_ITER = 30
+"""Iterations a window started from the shifted plan may take before it is solved again from cold.
+
+Cold and warm windows of the 60 s random ride at H = 2 s take 9 to 17 iterations; a warm start that
+stalls or cycles (2 of 301 windows of the pitch-surge ride at H = 1 s ran to 200) is cut here.
 """
 
 
@@ -121,16 +130,21 @@ class WindowForm:
         return np.vstack([lam, last])
 
 
-def window_form(problem: Any) -> WindowForm:
+def window_form(problem: Any, state_space: tuple[FloatArray, ...] | None = None) -> WindowForm:
     """The :class:`WindowForm` of a window (:meth:`qpwash.problem.WashoutProblem.window`).
 
     ``c`` is the gradient at ``u = 0`` and ``constant`` the cost there, ``sum Q e^2`` with
     ``e = f - K u_a`` the sensation error of the ride from the window's vestibular state, both by
     the compensated recursion (:func:`qpwash.forms.operator.state_space_gradient`'s).
+    ``state_space``: the model's ``(A, B, C, D)`` as C-contiguous arrays, when the caller keeps them
+    (the compiled kernels and the stage model are looked up by them).
     """
     model = problem.model
     n = problem.n
-    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in (model.A, model.B, model.C, model.D))
+    if state_space is None:
+        matrices = (model.A, model.B, model.C, model.D)
+        state_space = tuple(np.ascontiguousarray(M, dtype=float) for M in matrices)
+    A, B, C, D = state_space
     u_a = np.array(problem.u_a, dtype=float, order="C").reshape(n, 2)
     x0 = None if problem.x0 is None else np.array(problem.x0, dtype=float)
     Q = np.array(problem.Q, dtype=float)
@@ -172,11 +186,22 @@ class WindowSession:
         if not (0.0 <= step < 1e-3 and math.isfinite(step)):
             raise ValueError(f"step must be in [0, 1e-3), got {step}")
         self.settings = settings
+        self._warm_settings = dataclasses.replace(settings, max_iter=min(settings.max_iter, WARM_MAX_ITER))
         self.step = step
+        self.retries = 0
         self._models: dict[Any, StageModel] = {}
         self._grades: dict[tuple[int, bool], FloatArray] = {}
+        self._arrays: tuple[Any, tuple[FloatArray, ...]] | None = None
         self.setups = 0
         self.updates = 0
+
+    def form(self, problem: Any) -> WindowForm:
+        """The window's :class:`WindowForm`, on the model's arrays kept by the session."""
+        model = problem.model
+        if self._arrays is None or self._arrays[0] is not model:
+            arrays = tuple(np.ascontiguousarray(M, dtype=float) for M in (model.A, model.B, model.C, model.D))
+            self._arrays = (model, arrays)
+        return window_form(problem, self._arrays[1])
 
     def stages(self, form: Any) -> Stages:
         """The stage structure of a window, its limits graded (:func:`grade`)."""
@@ -196,4 +221,13 @@ class WindowSession:
             self.setups += 1
         else:
             self.updates += 1
-        return solve(stages, self.settings, initial=shifted, model=model, phase_one=False)
+        if shifted is not None:
+            warm = solve(stages, self._warm_settings, initial=shifted, model=model, phase_one=False)
+            if warm.status == "optimal" or not warm.warm_start:
+                return warm
+            self.retries += 1  # the warm start stalled or cycled: the window again from a cold start
+            cold = solve(stages, self.settings, model=model, phase_one=False)
+            cold.iterations += warm.iterations
+            cold.solve_time_s += warm.solve_time_s
+            return cold
+        return solve(stages, self.settings, model=model, phase_one=False)

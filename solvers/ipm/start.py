@@ -60,6 +60,14 @@ braking candidate that stops just short of the travel limit) takes steps of 1e-1
 """
 _START_SCALES = tuple(1.0 - np.geomspace(1e-5, 0.7, 17))
 _BLEND = (1e-3, 1e-2, 0.1, 0.5)
+WARM_MARGIN = 1e-4
+"""A shifted start is taken as it is, or with the lightest blend, once every slack is above this fraction.
+
+The shifted plan alone is inside its rows by the grade's step (2e-7 of a limit): started there,
+5 of 301 windows of the pitch-surge ride at H = 1 s stalled (``s'z`` stuck near 1). A blend
+with a braking input that leaves every slack above 1e-4 (or 1e-6, or 1e-3: the same windows)
+stalled on none.
+"""
 """Weights of a braking candidate blended into the shifted plan (:func:`shifted_start`), lightest first."""
 """Scales of the start hint tried when rest is outside a coupled row (:func:`_scaled`)."""
 
@@ -83,7 +91,7 @@ def start(
     """
     n, m = stages.n, stages.m
     if initial is not None and stages.window:
-        u0 = shifted_start(stages, rows, eps, initial)
+        u0, _ = shifted_start(stages, rows, eps, initial)
         if u0 is not None:
             return u0, WARM, ""
     if not stages.window:
@@ -111,33 +119,37 @@ def start(
     return None, "", "coupled"
 
 
-def shifted_start(stages: Stages, rows: Rows, eps: float, plan: FloatArray) -> FloatArray | None:
-    """A strictly feasible start from the previous window's plan shifted, or ``None``: O(n), no LP.
+def shifted_start(
+    stages: Stages, rows: Rows, eps: float, plan: FloatArray
+) -> tuple[FloatArray | None, float]:
+    """A strictly feasible start from the previous window's plan shifted and its blend weight: O(n), no LP.
 
     ``plan`` (n, m) is the previous plan without its first inputs, extended by zeros (at rest).
     With the window's limits graded along it (:attr:`.structure.Stages.grade`, growing by ``g``
     per sample) every row of the shifted plan is inside its limit by ``g`` of it, except the
     terminal rows (the plan's own terminal state, with the same grade). The plan is taken when
-    its smallest slack is above :data:`THIN` ``eps`` of its limit; else it is blended with the
+    its smallest slack is above :data:`WARM_MARGIN` of its limit; else it is blended with the
     braking candidates of :func:`pair_start` (``(1 - w) plan + w brake`` for ``w`` in
     :data:`_BLEND`; the rows are convex, so a blend keeps ``1 - w`` of the plan's margin and
-    gains ``w`` of the candidate's where the plan is thin), the blend with the largest margin
-    above that level taken. ``v_n = 0`` of a terminal window is met to the tolerance (the
-    Newton steps keep it to rounding from there). Only 2-DOF windows (one pair, no coupled rows).
+    gains ``w`` of the candidate's where the plan is thin): the first blend above
+    :data:`WARM_MARGIN`, else the start with the largest margin above :data:`THIN` ``eps``.
+    ``v_n = 0`` of a terminal window is met to the tolerance (the Newton steps keep it to rounding
+    from there). Only 2-DOF windows (one pair, no coupled rows). Returns the start (``None``: none)
+    and the blend's weight ``w`` (0: the plan itself).
     """
     if len(stages.pairs) != 1 or stages.n_coupled:
-        return None
+        return None, 0.0
     op = stages.pairs[0]
     u = np.array(plan, dtype=float, order="C")
     if u.shape != (stages.n, stages.m) or not np.all(np.isfinite(u)):
-        return None
-    min_margin = THIN * eps
-    best, best_margin = None, min_margin
+        return None, 0.0
+    best, best_w, best_margin = None, 0.0, THIN * eps
     if _warm_feasible(u, op, rows, eps):
-        best_margin = _margin(u, rows)
-        best = u if best_margin > min_margin else None
-        if best is not None and best_margin >= _GOOD_MARGIN:
-            return best
+        margin = _margin(u, rows)
+        if margin > best_margin:
+            best, best_margin = u, margin
+            if margin >= WARM_MARGIN:
+                return best, 0.0
     for brake in _brake_candidates(op):
         for w in _BLEND:
             trial = np.ascontiguousarray((1.0 - w) * u + w * brake)
@@ -145,10 +157,10 @@ def shifted_start(stages: Stages, rows: Rows, eps: float, plan: FloatArray) -> F
                 continue
             margin = _margin(trial, rows)
             if margin > best_margin:
-                best, best_margin = trial, margin
-        if best is not None:
-            break
-    return best
+                best, best_w, best_margin = trial, w, margin
+                if margin >= WARM_MARGIN:
+                    return best, best_w
+    return best, best_w
 
 
 def _warm_feasible(u: FloatArray, op: Any, rows: Rows, eps: float) -> bool:
