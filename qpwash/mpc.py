@@ -31,9 +31,12 @@ window's active set. Other backends get that shifted plan as the initial
 point in the form's variables where their qpsolvers interface uses one
 (``WARM_START``: ProxQP, QPALM, SCS); the rest start cold each window. The
 result counts the warm starts and the updates.
-The in-house ``fftcg`` and ``fftcg_stored`` solve each window on the operator
-form (which takes the window's start and terminal rows), stateless: each
-window from its own strictly feasible start (:data:`OPERATOR_WINDOWS`).
+The in-house ``fftcg`` and ``fftcg_stored`` (:data:`OPERATOR_WINDOWS`) keep a
+window session (:class:`~qpwash.mpc_sessions.FftcgSession`): the window's form
+built in O(n), its limits graded along it (never wider; the input applied now
+within the limits), the previous plan shifted as the strictly feasible start;
+``native=False`` solves each window stateless on the operator form from its own
+start (a braking input or a phase-one LP).
 
 Offline reference
 -----------------
@@ -45,7 +48,9 @@ reference is :data:`OFFLINE_REFERENCE`'s and ``offline_status`` names it.
 
 Latency is wall time in this process, measured after one warm-up window: the
 backend's own solve call, and the whole step (building the window's problem
-and form, the solve, the state update).
+and form, the solve, the exact check of the plan, the state update). Each
+plan's certificate is computed after the step's clock: it is an audit
+(``certified_steps``), and what is emitted does not depend on it.
 
 Six degrees of freedom
 ----------------------
