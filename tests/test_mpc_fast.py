@@ -132,3 +132,19 @@ def test_thin_windows_emit_nothing_beyond_a_limit(solver: str) -> None:
     assert np.all(np.abs(y) <= lim)
     binds = np.max(np.abs(y), axis=0) / lim  # the check is not vacuous: the limits are reached
     assert binds[0] > 1 - 1e-5 and binds[1] > 1 - 1e-5 and binds[4] > 1 - 1e-3, binds
+
+
+def test_the_session_closed_loop_equals_the_stateless_one() -> None:
+    # The same short ride with the session (graded windows, warm starts) and stateless (each
+    # window from its own start, the limits as they are): the same closed loop to the tolerance.
+    scenario = short("doublet-pitch", 1.5)
+    settings = MPCSettings(horizon_s=0.5, deadline_s=math.inf)
+    kept = run_mpc(scenario, "fftcg_stored", None, "mid", settings, offline=False)
+    cold = run_mpc(scenario, "fftcg_stored", None, "mid", settings, offline=False, native=False)
+    assert kept.fallbacks == cold.fallbacks == 0
+    assert kept.warm_started >= kept.steps - 2 and cold.warm_started == 0
+    assert kept.extras["session_setups"] >= 1 and cold.extras["session_setups"] is None
+    assert kept.trajectory.cost == pytest.approx(cold.trajectory.cost, rel=1e-6)
+    lim = build_problem(scenario).limit_vector()[:2]
+    du = np.abs(np.asarray(kept.trajectory.u_s) - np.asarray(cold.trajectory.u_s)) / lim
+    assert np.max(du) < 1e-3
