@@ -90,7 +90,7 @@ from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
 from .rows import Rows
 from .rows import prepare as rows_prepare
-from .start import THIN, start
+from .start import THIN, WARM, start
 from .structure import Stages
 
 __all__ = ["SIGMA_MIN", "Result", "Settings", "prepare", "solve"]
@@ -192,6 +192,8 @@ class Result:
     history: list[dict[str, float]] = field(default_factory=list)
     message: str = ""
     y: FloatArray | None = None
+    warm_start: bool = False
+    """Whether the start was a window's shifted previous plan (:func:`.start.shifted_start`)."""
 
 
 _PREPARED: set[Any] = set()
@@ -229,7 +231,7 @@ def _touch_rows(stages: Stages) -> None:
     u, g = np.zeros((1, m)), np.zeros((1, m))
     z = np.zeros((1 + int(stages.terminal), nc))
     other = np.zeros((z.shape[0], sum(1 for _, q in stages.columns if q >= 2) + stages.n_coupled))
-    data = (stages.lim, stages.F, stages.lo, stages.hi)
+    data = (stages.bounds, stages.F, stages.lo, stages.hi)
     p0, floor = np.zeros((P, 3)), np.zeros(nc)
     k.values(u, 1.0, p0, span, cols, stages.F, np.empty(z.shape))
     k.merit(u, 1.0, p0, span, cols, z, z, *data)
@@ -245,8 +247,27 @@ def _touch_rows(stages: Stages) -> None:
     k.adjoint_other(other, 1.0, span, cols, stages.F, g)
 
 
-def solve(stages: Stages, settings: Settings | None = None) -> Result:
+def solve(
+    stages: Stages,
+    settings: Settings | None = None,
+    *,
+    initial: FloatArray | None = None,
+    model: StageModel | None = None,
+    phase_one: bool = True,
+) -> Result:
     """Solve the stage structure's QP; see the module docstring for the method.
+
+    Parameters
+    ----------
+    stages, settings
+        The problem and the settings.
+    initial
+        A window's previous plan shifted (n, m): the start when it (or a blend of it with a
+        braking input) is strictly inside every row (:func:`.start.shifted_start`).
+    model
+        The structure's :func:`.riccati.stage_model`, when the caller keeps it across solves.
+    phase_one
+        Whether a window without a shifted or braking start tries the phase-one LP (O(n^2)).
 
     Returns
     -------
@@ -258,7 +279,7 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
     t_start = time.perf_counter()
     m = stages.m
     rows = Rows(stages)
-    model = stage_model(stages)
+    model = stage_model(stages) if model is None else model
     # The kernels generated for this structure: compiled once per pattern and machine (numba
     # keeps them on disk), a one-time cost counted apart and not against the time limit.
     compile_time = prepare(stages, model)
@@ -270,12 +291,18 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
         raise ValueError("the PCG refinement (cg_max_iter > 0) does not take a window")
     pose = None if stages.pose_W is None else PoseCost(stages)
     z_l, z_h = rows.zeros(), rows.zeros()
-    u, note, why = start(stages, rows, settings.eps, z_l)
+    u, note, why = start(stages, rows, settings.eps, z_l, initial, phase_one)
+    # A start from the shifted plan keeps the centred multipliers z = 1 / s (s z = 1) of a cold
+    # start: with s z = 1e-2 the first 4 s of the 60 s random ride at H = 2 s took a median of 9
+    # iterations a window against 11, but a start away from the window's answer then cycled
+    # (s'z alternating between two values, 30 iterations).
+    warm = note == WARM
     if u is None:
         return _no_start(
             stages, why, settings.eps, time.perf_counter() - t_start - compile_time, compile_time
         )
     rows.start_multipliers(u, z_l, z_h)
+    note = "" if warm else note
     eq = Equality(stages, rows) if stages.terminal else None
     newton = Newton(
         stages,
@@ -380,6 +407,7 @@ def solve(stages: Stages, settings: Settings | None = None) -> Result:
         history=history,
         message="; ".join(part for part in (note, message) if part),
         y=y,
+        warm_start=warm,
     )
 
 

@@ -11,7 +11,6 @@ every row and no projection or tightening is needed.
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any
 
 import numpy as np
@@ -60,6 +59,7 @@ class Rows:
         self.n_rows = stages.n_rows
         self.n_other = sum(1 for _, q in stages.columns if q >= 2) + stages.n_coupled
         self.lim, self.F, self.lo, self.hi, self.p0 = stages.lim, stages.F, stages.lo, stages.hi, stages.p0
+        self.bounds = stages.bounds  # what the kernels take: the limits, graded along a window
         self.floor = np.zeros(self.n_cols)
         # Rounding gains (how far rounding a step moves a row, in spacings of its input column:
         # :meth:`step_to`) and the input column each row's rounding comes from.
@@ -102,7 +102,7 @@ class Rows:
     # ------------------------------------------------------------------ at an iterate
     def merit(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> tuple[float, float]:
         """``(s^T z, min s)`` over every row at ``u``."""
-        return self.k.merit(u, self.dt, self.p0, *self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        return self.k.merit(u, self.dt, self.p0, *self.table, z_l, z_h, self.bounds, self.F, self.lo, self.hi)
 
     def values(self, u: FloatArray, p0: FloatArray | None = None) -> FloatArray:
         """Every row's value at ``u`` (n + terminal, columns); ``p0`` zeros for a direction."""
@@ -119,11 +119,16 @@ class Rows:
         return y - lo, hi - y
 
     def _bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Every entry's lower and upper bound (n + terminal, columns), built once (read only)."""
+        return self._bound_arrays
+
+    @functools.cached_property
+    def _bound_arrays(self) -> tuple[FloatArray, FloatArray]:
         rows = self.shape[0]
         lo = np.empty(self.shape)
         hi = np.empty(self.shape)
-        lo[:, : self.n_pair_rows] = -self.lim
-        hi[:, : self.n_pair_rows] = self.lim
+        lo[:, : self.n_pair_rows] = -self.bounds
+        hi[:, : self.n_pair_rows] = self.bounds
         if self.stages.n_coupled:
             lo[:, self.n_pair_rows :] = (
                 np.broadcast_to(self.lo, (rows, self.stages.n_coupled)) if self.lo.shape[0] == 1 else self.lo
@@ -131,6 +136,8 @@ class Rows:
             hi[:, self.n_pair_rows :] = (
                 np.broadcast_to(self.hi, (rows, self.stages.n_coupled)) if self.hi.shape[0] == 1 else self.hi
             )
+        lo.flags.writeable = False
+        hi.flags.writeable = False
         return lo, hi
 
     def end_state(self, u: FloatArray) -> FloatArray:
@@ -187,9 +194,20 @@ class Rows:
         of the doubles there) would otherwise leave a slack of exactly 0; the clip moves ``u`` by
         at most one spacing.
         """
-        for col, c in self._inputs:
-            inner = float(np.nextafter(self.lim[c], 0.0))
+        for col, inner in self._inner:
             np.clip(u[:, col], -inner, inner, out=u[:, col])
+
+    @functools.cached_property
+    def _inner(self) -> list[tuple[int, Any]]:
+        """Each limited input column and the largest double strictly inside its limit (per sample: graded)."""
+        graded = self.bounds.shape[0] > 1
+        out: list[tuple[int, Any]] = []
+        for col, c in self._inputs:
+            if graded:
+                out.append((col, np.nextafter(self.bounds[: self.n, c], 0.0)))
+            else:
+                out.append((col, float(np.nextafter(self.bounds[0, c], 0.0))))
+        return out
 
     # ------------------------------------------------------------------ the Newton system
     def barrier_weights(
@@ -205,7 +223,7 @@ class Rows:
         kin = np.empty((-(-n // step), 6 * len(self.stages.pairs)))
         self.k.kinematics_at(u, self.dt, step, self.p0, kin)
         n_w = len(self.stages.weight_columns)
-        args = (*self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        args = (*self.table, z_l, z_h, self.bounds, self.F, self.lo, self.hi)
 
         def weights(k0: int, k1: int) -> tuple[FloatArray, FloatArray]:
             d_in = np.empty((k1 - k0, two_r.size))
@@ -227,7 +245,7 @@ class Rows:
             self.cols,
             z_l,
             z_h,
-            self.lim,
+            self.bounds,
             self.F,
             self.lo,
             self.hi,
@@ -254,7 +272,7 @@ class Rows:
         u, z_l, z_h = state
         corr = dua is not None
         other = dua if dua is not None else du
-        data = (self.lim, self.F, self.lo, self.hi, self.floor)
+        data = (self.bounds, self.F, self.lo, self.hi, self.floor)
         return self.k.sweep(
             mode, du, other, corr, smu, alpha, u, self.dt, self.p0, *self.table, z_l, z_h, *data, g, out
         )
@@ -288,7 +306,7 @@ class Rows:
         """
         z_l[:] = 0.0
         z_h[:] = 0.0
-        self.k.centre(u, self.dt, self.p0, *self.table, z_l, z_h, self.lim, self.F, self.lo, self.hi)
+        self.k.centre(u, self.dt, self.p0, *self.table, z_l, z_h, self.bounds, self.F, self.lo, self.hi)
 
     def safeguard(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> None:
         """Keep every product ``s z`` at least ``mu / kappa`` (:data:`_KAPPA`), in place, after each step.
@@ -308,15 +326,7 @@ class Rows:
         (a window of the 60 s random ride at H = 2 s).
         """
         s_l, s_h = self.slacks(u)
-        act = self.active
-        compl = float(np.vdot(s_l[act], z_l[act]) + np.vdot(s_h[act], z_h[act]))
-        mu = compl / max(self.n_rows, 1)
-        if not (math.isfinite(mu) and mu > 0):
-            return
-        lo = mu / _KAPPA
-        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            np.maximum(z_l, np.where(act, lo / s_l, 0.0), out=z_l)
-            np.maximum(z_h, np.where(act, lo / s_h, 0.0), out=z_h)
+        _safeguard(s_l, s_h, self.active, z_l, z_h, max(self.n_rows, 1), _KAPPA)
 
 
 def prepare() -> None:
@@ -324,7 +334,27 @@ def prepare() -> None:
     exact_prepare()
     x = np.zeros((1, 2))
     _column_abs_max(x, 1.0, np.empty(2))
+    _safeguard(np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2), dtype=np.bool_), x, x.copy(), 1, _KAPPA)
     _column_sums(x, x, np.empty(2))
+
+
+@njit(cache=True)
+def _safeguard(s_l, s_h, act, z_l, z_h, n_rows, kappa):  # pragma: no cover - compiled
+    """``z = max(z, mu / (kappa s))`` where active, ``mu = s'z / n_rows`` (:meth:`Rows.safeguard`)."""
+    compl = 0.0
+    for k in range(act.shape[0]):
+        for c in range(act.shape[1]):
+            if act[k, c]:
+                compl += s_l[k, c] * z_l[k, c] + s_h[k, c] * z_h[k, c]
+    mu = compl / n_rows
+    if not (np.isfinite(mu) and mu > 0.0):
+        return
+    lo = mu / kappa
+    for k in range(act.shape[0]):
+        for c in range(act.shape[1]):
+            if act[k, c]:
+                z_l[k, c] = max(z_l[k, c], lo / s_l[k, c])
+                z_h[k, c] = max(z_h[k, c], lo / s_h[k, c])
 
 
 @njit(cache=True)

@@ -23,6 +23,7 @@ form's layout (:meth:`Stages.form_answer`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -73,6 +74,9 @@ class Stages:
         A stage cost ``1/2 (q_k - c_k)^T W_k (q_k - c_k)`` on the pose coordinates the coupled
         rows read (a sequential QP's legs' curvature, :mod:`.pose_cost`): ``W`` (n, n_pose,
         n_pose) and ``c`` (n, n_pose) in :attr:`rows`' ``pose`` order, or ``None``.
+    grade
+        A window's relative tightening of each pair row at each row sample, (n + terminal,),
+        growing along the window (:attr:`bounds`), or ``None`` (the limits as they are).
     """
 
     pairs: tuple[Any, ...]
@@ -87,6 +91,18 @@ class Stages:
     start: FloatArray | None = None
     pose_W: FloatArray | None = None
     pose_centre: FloatArray | None = None
+    grade: FloatArray | None = None
+
+    @functools.cached_property
+    def bounds(self) -> FloatArray:
+        """The pair rows' limits the kernels take: (1, pair rows), or graded (n + terminal, pair rows).
+
+        With :attr:`grade` the limit of column ``c`` at row sample ``k`` is ``lim[c] (1 - grade[k])``:
+        never wider than ``lim``.
+        """
+        if self.grade is None:
+            return np.ascontiguousarray(self.lim[None, :])
+        return np.ascontiguousarray(self.lim[None, :] * (1.0 - self.grade[:, None]))
 
     @property
     def n(self) -> int:
@@ -157,9 +173,9 @@ class Stages:
         return count + self.n_coupled * (n - 1 + int(self.terminal))
 
     @classmethod
-    def of_pair(cls, op: Any) -> Stages:
-        """The structure of one 2-DOF operator form (a whole ride, or a window)."""
-        return cls.of_pairs((op,))
+    def of_pair(cls, op: Any, grade: FloatArray | None = None) -> Stages:
+        """The structure of one 2-DOF operator form (a whole ride, or a window; ``grade``: :attr:`grade`)."""
+        return cls.of_pairs((op,), grade=grade)
 
     @classmethod
     def of_pairs(
@@ -169,13 +185,15 @@ class Stages:
         names: tuple[str, ...] = (),
         start: Any = None,
         pose_weight: Any = None,
+        grade: FloatArray | None = None,
     ) -> Stages:
         """The structure of pairs side by side, coupled by ``coupling`` (a ``CouplingRows``).
 
         ``names`` are the pairs' names (for the pose the coupled rows read); ``start`` a six-DOF
         input hint split into pairs (:attr:`start`); ``pose_weight`` a
         :class:`qpwash.pose_weight.PoseWeight` on the pose (:attr:`pose_W`), which must weigh
-        only coordinates the coupled rows read.
+        only coordinates the coupled rows read; ``grade`` the pair rows' graded tightening
+        (:attr:`grade`), (n + terminal,) with entries in [0, 1).
         """
         channels = tuple(tuple(q for q in range(5) if math.isfinite(op.lim[q])) for op in ops)
         terminal = bool(ops[0].terminal)
@@ -207,7 +225,13 @@ class Stages:
             None if start is None else np.ascontiguousarray(np.concatenate(list(start), axis=1), dtype=float)
         )
         W, centre = _pose_weight(pose_weight, pose, ops[0].n_samples)
-        return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint, W, centre)
+        if grade is not None:
+            grade = np.ascontiguousarray(grade, dtype=float)
+            if grade.shape != (ops[0].n_samples + int(terminal),) or not (
+                np.all(grade >= 0.0) and np.all(grade < 1.0)
+            ):
+                raise ValueError("grade must have n + terminal entries in [0, 1)")
+        return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint, W, centre, grade)
 
     def state_index(self, p: int, quantity: int, sizes: list[int]) -> int:
         """The Riccati state of pair ``p``'s platform quantity (2, 3, 4), given each pair's state count."""
