@@ -77,9 +77,10 @@ class Rows:
             scale[self.n_pair_rows :] = np.max(np.maximum(np.abs(self.lo), np.abs(self.hi)), axis=0)
         self._spacing = np.spacing(scale)
         self._inputs = [(2 * p + q, c) for c, (p, q) in enumerate(stages.columns) if q < 2]
-        self._inner = np.full(stages.m, np.inf)
+        # The largest double strictly inside each limited input's widest limit (the step's clip).
+        self._inner_cols = np.full(stages.m, np.inf)
         for col, c in self._inputs:
-            self._inner[col] = float(np.nextafter(self.lim[c], 0.0))
+            self._inner_cols[col] = float(np.nextafter(np.max(self.bounds[:, c]), 0.0))
         self.shape = (self.n + int(stages.terminal), self.n_cols)
         """The shape of the multiplier arrays: ``(n + terminal, columns)``."""
 
@@ -185,7 +186,9 @@ class Rows:
         sqrt(N)`` and ``dt^2 N^1.5 / sqrt 3``). Limited inputs are clipped to the largest doubles
         strictly inside their limits (:meth:`snap_inputs`).
         """
-        shaped_step(u, du, alpha, self._inner, out)
+        shaped_step(u, du, alpha, self._inner_cols, out)
+        if self.bounds.shape[0] > 1:  # a window's graded limits: each sample inside its own
+            self.snap_inputs(out)
 
     def snap_inputs(self, u: FloatArray) -> None:
         """Clip the limited inputs of ``u`` in place to the largest doubles strictly inside their limits.
