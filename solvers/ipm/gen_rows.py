@@ -32,8 +32,8 @@ rounds at every sample and ``d`` integrates that twice (``eps dt^2 N^1.5 |a|``,
 the size of the old rounding floor). A direction's sums (``j``, ``k``: plain)
 keep the arithmetic of the Riccati recursion's kinematic states, in SI units
 (``d += dt v + dt^2 a / 2``), so that a multiplier step sees the ``C du`` the
-Newton system solved with (product-free sums there left the dual residual of
-the N = 3e5 ride at 1e-3 after a full step, against 1e-8). For an iterate ``u`` (slacks
+Newton system solved with (product-free sums there left a dual residual some
+five decades larger after the first full step of an N = 3e5 ride). For an iterate ``u`` (slacks
 ``s_l = y - lo``, ``s_h = hi - y``, recomputed in every sweep) and a Newton
 direction ``du``,
 
