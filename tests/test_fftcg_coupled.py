@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from qpwash.solvers import Status, get_backend, get_profile
 from qpwash.solvers.ipm import loop
+from qpwash.solvers.ipm.gen_rows import MODE_MAX_STEP
 from qpwash.solvers.ipm.loop import Settings, stages_of
 from qpwash.solvers.ipm.riccati import RiccatiFactor, stage_model
 from qpwash.solvers.ipm.rows import Rows
@@ -137,6 +138,29 @@ def test_the_coupled_riccati_solve_is_exact(which: str) -> None:
         return out
 
     assert np.max(np.abs(S(x) - r)) <= 1e-9 * np.max(np.abs(r))
+
+
+@pytest.mark.parametrize("which", ["hexapod", "per sample"])
+def test_the_sweeps_see_the_rows_of_a_direction_as_values_does(which: str) -> None:
+    # The step to the boundary comes from the sweep's own sums of the direction (C du in the
+    # Riccati recursion's arithmetic); it must be the one the rows' values give, coupled rows too.
+    problem = {
+        "hexapod": lambda: problem_of(scenario(0.6, hexapod=BINDING, cylinder={"radius": 0.03})),
+        "per sample": lambda: relinearised(problem_of(scenario(0.6, hexapod=BINDING))),
+    }[which]()
+    stages = stages_of(build_form(problem, "operator"))
+    rows = Rows(stages)
+    rng = np.random.default_rng(4)
+    u = np.zeros((problem.n, stages.m))
+    du = rng.standard_normal(u.shape)
+    z = np.where(rows.active, 1.0, 0.0)
+    a_p, _ = rows.sweep(MODE_MAX_STEP, du, None, 0.0, 0.0, u, z.copy(), z.copy())
+    s_l, s_h = rows.slacks(u)
+    dy = rows.values(du, np.zeros_like(stages.p0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dy < 0, -s_l / dy, np.where(dy > 0, s_h / dy, np.inf))
+    expected = float(np.min(np.where(rows.active, ratio, np.inf)))
+    assert a_p == pytest.approx(expected, rel=1e-12)
 
 
 # ---------------------------------------------------------------- fftcg against PIQP and Clarabel

@@ -144,9 +144,11 @@ class _Source:
         for j, p, q, sign in self.p.pose:
             s = _STATE[q]
             for prefix in prefixes:
-                value = f"(i{s}{p} + c{s}{p})" if prefix == "i" else f"{prefix}{s}{p}"
-                unit = "dt" if q == 2 else "dt2"
-                lines.append(f"q{prefix}{j} = {sign!r} * ({unit} * {value})")
+                if prefix == "i":  # the iterate's sums: theta / dt, d / dt^2
+                    value = f"({'dt' if q == 2 else 'dt2'} * (i{s}{p} + c{s}{p}))"
+                else:  # a direction's: in SI units
+                    value = f"{prefix}{s}{p}"
+                lines.append(f"q{prefix}{j} = {sign!r} * {value}")
         return lines
 
     def coupled_value(self, prefix: str, kf: str) -> str:
