@@ -249,8 +249,9 @@ class FftcgSession:
 
     The session builds each window's form itself (:meth:`form`: O(n), no FFT), keeps the stage
     model per window length, solves within limits graded along the window (never wider than the
-    window's) and starts from the previous plan shifted; a window with no strictly feasible start
-    is refused (``error``: the loop falls back), and no phase-one LP runs.
+    window's) and starts from the previous plan shifted; a warm window that stalls is solved again
+    from a braking start, then (where there is none) from the phase-one LP's; a window with no
+    strictly feasible start is refused (``error``: the loop falls back).
     """
 
     takes_initial = True

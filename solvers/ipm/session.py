@@ -22,8 +22,11 @@ by the same margin) except the new terminal rows, which the braking blend of
 :func:`.start.shifted_start` moves inside. A window whose plan brakes at
 exactly a limit (no interior at the limits themselves) therefore still has a
 strictly feasible start: the previous plan's, strictly inside by
-construction. With no start at all the window is refused (``error``) and the
-caller falls back; the phase-one LP (O(n^2)) is not run.
+construction. A warm window that stalls or cycles (:data:`WARM_MAX_ITER`) is
+solved again from a braking start, and only where there is none from the
+phase-one LP's (O(n^2): 1 window of 401 on the pitch-surge ride at H = 1 s, 0
+of 6001 on the 60 s random ride at H = 2 s); with no start at all the window is
+refused (``error``) and the caller falls back. No limit is widened.
 """
 
 from __future__ import annotations
@@ -36,8 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qpwash.forms._rows import from_rows
-from qpwash.forms.operator import sensation_error
+from qpwash.forms.operator import OperatorQP, sensation_error
 
 from . import gen_gradient
 from .loop import Result, Settings, solve
@@ -93,15 +95,10 @@ class WindowForm:
     x0: FloatArray | None = None
     form: str = "operator"
 
-    @property
-    def at_rest(self) -> bool:
-        """Whether the platform starts at rest with no terminal condition."""
-        return self.p0 is None and not self.terminal
-
-    @property
-    def start(self) -> FloatArray:
-        """The platform state ``(theta, v, d)`` at the first sample (zeros at rest)."""
-        return np.zeros(3) if self.p0 is None else np.asarray(self.p0, dtype=float)
+    # The same as the operator form's (they read only ``p0``, ``terminal`` and ``n_samples``).
+    at_rest = OperatorQP.at_rest
+    start = OperatorQP.start
+    limit_multipliers = OperatorQP.limit_multipliers
 
     @property
     def n_var(self) -> int:
@@ -111,23 +108,6 @@ class WindowForm:
     def to_inputs(self, x: FloatArray) -> FloatArray:
         """Simulator input (n, 2) from the solution vector."""
         return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
-
-    def limit_multipliers(
-        self, y: FloatArray | None, z: FloatArray | None, z_box: FloatArray | None
-    ) -> FloatArray | None:
-        """Signed multipliers on the limit rows, as :meth:`qpwash.forms.OperatorQP.limit_multipliers`."""
-        if z is None or z_box is None or (self.terminal and y is None):
-            return None
-        n = self.n_samples
-        z = np.asarray(z, dtype=float)
-        lam = from_rows(z[: 6 * n], z_box, n)
-        if not self.terminal:
-            return lam
-        last = np.zeros((1, 5))
-        last[0, 2] = z[6 * n] - z[6 * n + 1]
-        last[0, 3] = float(np.asarray(y)[0])
-        last[0, 4] = z[6 * n + 2] - z[6 * n + 3]
-        return np.vstack([lam, last])
 
 
 def window_form(problem: Any, state_space: tuple[FloatArray, ...] | None = None) -> WindowForm:
@@ -189,6 +169,7 @@ class WindowSession:
         self._warm_settings = dataclasses.replace(settings, max_iter=min(settings.max_iter, WARM_MAX_ITER))
         self.step = step
         self.retries = 0
+        self.phase_one = 0
         self._models: dict[Any, StageModel] = {}
         self._grades: dict[tuple[int, bool], FloatArray] = {}
         self._arrays: tuple[Any, tuple[FloatArray, ...]] | None = None
@@ -221,13 +202,22 @@ class WindowSession:
             self.setups += 1
         else:
             self.updates += 1
-        if shifted is not None:
-            warm = solve(stages, self._warm_settings, initial=shifted, model=model, phase_one=False)
-            if warm.status == "optimal" or not warm.warm_start:
-                return warm
-            self.retries += 1  # the warm start stalled or cycled: the window again from a cold start
-            cold = solve(stages, self.settings, model=model, phase_one=False)
-            cold.iterations += warm.iterations
-            cold.solve_time_s += warm.solve_time_s
-            return cold
-        return solve(stages, self.settings, model=model, phase_one=False)
+        if shifted is None:
+            return solve(stages, self.settings, model=model, phase_one=False)
+        warm = solve(stages, self._warm_settings, initial=shifted, model=model, phase_one=False)
+        if warm.status == "optimal" or not warm.warm_start:
+            return warm
+        # The warm start stalled or cycled: again from a braking start, and where there is none
+        # (the braking inputs are outside the window's rows) from the phase-one LP's, O(n^2): the
+        # pitch-surge ride at H = 1 s (4 s, mid) had one such window of 401, the 60 s random ride
+        # at H = 2 s none.
+        self.retries += 1
+        tries = [warm, solve(stages, self.settings, model=model, phase_one=False)]
+        if tries[-1].status == "error":
+            self.phase_one += 1
+            tries.append(solve(stages, self.settings, model=model, phase_one=True))
+        done = [r for r in tries if r.status == "optimal"]
+        out = done[0] if done else next((r for r in tries if r.status != "error"), tries[-1])
+        out.iterations = sum(r.iterations for r in tries)
+        out.solve_time_s = sum(r.solve_time_s for r in tries)
+        return out

@@ -120,7 +120,7 @@ def start(
 
 
 def shifted_start(
-    stages: Stages, rows: Rows, eps: float, plan: FloatArray
+    stages: Stages, rows: Rows, eps: float, plan: FloatArray, target: float | None = None
 ) -> tuple[FloatArray | None, float]:
     """A strictly feasible start from the previous window's plan shifted and its blend weight: O(n), no LP.
 
@@ -128,7 +128,8 @@ def shifted_start(
     With the window's limits graded along it (:attr:`.structure.Stages.grade`, growing by ``g``
     per sample) every row of the shifted plan is inside its limit by ``g`` of it, except the
     terminal rows (the plan's own terminal state, with the same grade). The plan is taken when
-    its smallest slack is above :data:`WARM_MARGIN` of its limit; else it is blended with the
+    its smallest slack is above ``target`` (default :data:`WARM_MARGIN`) of its limit; else it is
+    blended with the
     braking candidates of :func:`pair_start` (``(1 - w) plan + w brake`` for ``w`` in
     :data:`_BLEND`; the rows are convex, so a blend keeps ``1 - w`` of the plan's margin and
     gains ``w`` of the candidate's where the plan is thin): the first blend above
@@ -143,12 +144,13 @@ def shifted_start(
     u = np.array(plan, dtype=float, order="C")
     if u.shape != (stages.n, stages.m) or not np.all(np.isfinite(u)):
         return None, 0.0
+    target = WARM_MARGIN if target is None else target
     best, best_w, best_margin = None, 0.0, THIN * eps
     if _warm_feasible(u, op, rows, eps):
         margin = _margin(u, rows)
         if margin > best_margin:
             best, best_margin = u, margin
-            if margin >= WARM_MARGIN:
+            if margin >= target:
                 return best, 0.0
     for brake in _brake_candidates(op):
         for w in _BLEND:
@@ -158,7 +160,7 @@ def shifted_start(
             margin = _margin(trial, rows)
             if margin > best_margin:
                 best, best_w, best_margin = trial, w, margin
-                if margin >= WARM_MARGIN:
+                if margin >= target:
                     return best, best_w
     return best, best_w
 
