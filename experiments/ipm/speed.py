@@ -113,25 +113,68 @@ def main(base: str, out: Path, measures: tuple[str, ...]) -> int:
                     print(label, side, rep, json.dumps(result)[:300], flush=True)
             out.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(runs, indent=1, default=str) + "\n")
+    report(base, out, runs)
+    return 0
+
+
+def _cpu() -> str:
+    """The CPU's model name (``/proc/cpuinfo``) and its vector extensions of interest."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "unknown CPU"
+    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    name, flags = fields.get("model name", ""), fields.get("flags", "").split()
+    have = [f for f in ("avx2", "fma", "avx512f") if f in flags]
+    return f"{name} ({', '.join(have) or 'no AVX2'}; {os.cpu_count()} cores)"
+
+
+def report(base: str, out: Path, runs: dict[str, Any]) -> None:
+    """``OUT_DIR/speed.md`` from the runs: medians per side, old / new, and the hexapod / box ratios."""
+    figures = ("factor_wall_us_per_sample_median", "factor_cpu_us_per_sample_min", "solve_time_s", "cpu_s")
+    median: dict[tuple[str, str, str], float] = {}
     lines = [f"# Speed of issue 21: {base} (old) against this checkout (new), medians of {REPEATS}", ""]
-    lines += ["| measure | figure | old | new | old / new |", "|---|---|---:|---:|---:|"]
+    lines += [
+        f"`python experiments/ipm/speed.py {base} {out}`; {_cpu()}; one BLAS thread, each run in a fresh",
+        "process, the trees alternating (old, new, old, ...). `solve_time_s` is the backend's wall clock,",
+        "`cpu_s` the process's CPU time over the same call (on the shared machine the wall clock includes",
+        "waiting for a core: compare the load column).",
+        "",
+        "| measure | figure | old | new | old / new | load (1 min) |",
+        "|---|---|---:|---:|---:|---|",
+    ]
     for label, sides in runs.items():
-        figures = (
-            "factor_wall_us_per_sample_median",
-            "factor_cpu_us_per_sample_min",
-            "solve_time_s",
-            "cpu_s",
-        )
-        keys = [k for k in figures if k in sides["old"][0]]
-        for key in keys:
-            a = statistics.median(r[key] for r in sides["old"])
-            b = statistics.median(r[key] for r in sides["new"])
-            lines.append(f"| {label} | {key} | {a:.4g} | {b:.4g} | {a / b:.3g} |")
+        loads = [r["load_avg_1m"] for side in sides.values() for r in side if "load_avg_1m" in r]
+        load = f"{min(loads):.1f}-{max(loads):.1f}" if loads else "-"
+        for key in (k for k in figures if k in sides["old"][0]):
+            a = statistics.median(float(r[key]) for r in sides["old"])
+            b = statistics.median(float(r[key]) for r in sides["new"])
+            median[(label, key, "old")], median[(label, key, "new")] = a, b
+            lines.append(f"| {label} | {key} | {a:.4g} | {b:.4g} | {a / b:.3g} | {load} |")
+    every = [r for sides in runs.values() for side in sides.values() for r in side]
+    statuses = sorted({r["status"] for r in every if "status" in r})
+    lines += ["", f"Statuses of every timed solve: {', '.join(statuses)}.", ""]
+    ratios = []
+    for variant in ("fftcg", "fftcg_stored"):
+        for key in ("solve_time_s", "cpu_s"):
+            cells = []
+            for side in ("old", "new"):
+                hexa = median.get((f"hexapod N=1e4 {variant}", key, side))
+                box = median.get((f"box N=1e4 {variant}", key, side))
+                cells.append(f"{hexa / box:.3g}" if hexa and box else "-")
+            if cells != ["-", "-"]:
+                ratios.append(f"| {variant} | {key} | {cells[0]} | {cells[1]} |")
+    if ratios:
+        lines += ["Hexapod QP over the box six-DOF QP of the same ride at N = 1e4 (target: new <= 2.5):", ""]
+        lines += ["| variant | figure | old | new |", "|---|---|---:|---:|", *ratios]
     (out / "speed.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    return 0
 
 
 if __name__ == "__main__":
     a = sys.argv[1:]
+    if a[2:] == ["report"]:  # only rewrite speed.md from speed.json
+        report(a[0], Path(a[1]), json.loads((Path(a[1]) / "speed.json").read_text()))
+        sys.exit(0)
     sys.exit(main(a[0], Path(a[1]), tuple(a[2:]) or tuple(MEASURES)))
