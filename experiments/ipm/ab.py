@@ -8,7 +8,8 @@ robustness-1 sixdof hexapod mpc``) in a fresh process per tree, with ``qpwash``
 and ``qpwash.solvers`` imported from that tree (as ``experiments/fftcg/fftcg_ab.py``
 maps them), the base tree first. Writes ``OUT_DIR/ab.csv`` (one row per case and
 solver: both statuses and costs, the relative cost difference, iterations, times,
-whether the pair agrees), ``OUT_DIR/mpc_steps.csv`` (the receding-horizon steps
+whether the pair agrees; the rows of suites not run this time are kept from an earlier
+``ab.csv`` there), ``OUT_DIR/mpc_steps.csv`` (the receding-horizon steps
 whose status differs) and ``OUT_DIR/summary.md``. A pair agrees when both
 statuses are equal and the costs are within 1e-10 relative, or the new cost is
 lower and the new answer's certificate passes.
@@ -78,11 +79,21 @@ def agree(old: dict[str, Any], new: dict[str, Any]) -> tuple[float, bool]:
     return rel, old["status"] == new["status"] and (abs(rel) <= REL or better)
 
 
+def _kept(path: Path, suites: tuple[str, ...]) -> list[dict[str, Any]]:
+    """The rows of an earlier ``ab.csv`` in ``path`` whose suite is not rerun now (their order kept)."""
+    if not path.is_file():
+        return []
+    earlier = pd.read_csv(path)
+    return [row for row in earlier.to_dict("records") if row["suite"] not in suites]
+
+
 def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     trees = {"old": export(base, TREES / base), "new": ROOT}
     revisions = {"old": base, "new": _fftcg_ab().revision(ROOT)}
-    rows, steps = [], []
+    rows, steps = _kept(out / "ab.csv", suites), []
+    dirty = "+dirty" if revisions["new"].endswith("+dirty") else ""
+    revision_pair = f"{base}..{revisions['new'][:12]}{dirty}"
     for suite in suites:
         found = {label: probe(tree, suite) for label, tree in trees.items()}
         (out / f"records-{suite}.json").write_text(json.dumps(found, indent=1, default=str) + "\n")
@@ -90,7 +101,7 @@ def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
         for old in found["old"]:
             new = new_by_key[(old["case"], old["solver"])]
             rel, ok = agree(old, new)
-            row = {"suite": suite, "case": old["case"], "solver": old["solver"]}
+            row = {"suite": suite, "case": old["case"], "solver": old["solver"], "revisions": revision_pair}
             for key in ("status", "cost", "iterations", "solve_time_s", "fallbacks", "step_p99_ms", "wall_s"):
                 if key in old:
                     row[f"{key}_old"], row[f"{key}_new"] = old[key], new.get(key)
@@ -105,22 +116,28 @@ def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
                     )
         pd.DataFrame(rows).to_csv(out / "ab.csv", index=False)
     changed = pd.DataFrame(steps, columns=["case", "solver", "step", "old", "new"])
-    changed.to_csv(out / "mpc_steps.csv", index=False)
+    if "mpc" in suites or not (out / "mpc_steps.csv").is_file():
+        changed.to_csv(out / "mpc_steps.csv", index=False)
     table = pd.DataFrame(rows)
     lines = [
         f"# A/B of issue 21: {revisions['old']} (old) against {revisions['new']} (new)",
         "",
         f"`python experiments/ipm/ab.py {base} {out} {' '.join(suites)}`; one BLAS thread, each tree in",
         "its own process per suite, the old tree first; load average at the end "
-        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores.",
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores. Suites not run this time are kept from an",
+        "earlier run in this folder (their revisions in the first column; `-`: not recorded).",
         "",
-        "| suite | pairs | agree | statuses equal | largest rel. cost diff | the same, both optimal |",
+        "| suite (old..new) | pairs | agree | statuses equal | largest rel. cost diff "
+        "| the same, both optimal |",
         "|---|---:|---:|---:|---:|---:|",
     ]
+    if "revisions" not in table:
+        table["revisions"] = "-"
     for suite, group in table.groupby("suite", sort=False):
         both = group[(group["status_old"] == "optimal") & (group["status_new"] == "optimal")]
+        pair = ", ".join(sorted({str(r) if isinstance(r, str) else "-" for r in group["revisions"]}))
         lines.append(
-            f"| {suite} | {len(group)} | {int(group['agrees'].sum())} | "
+            f"| {suite} ({pair}) | {len(group)} | {int(group['agrees'].sum())} | "
             f"{int((group['status_old'] == group['status_new']).sum())} | "
             f"{group['rel_cost_diff'].abs().max():.2g} | {both['rel_cost_diff'].abs().max():.2g} |"
         )
