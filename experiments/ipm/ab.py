@@ -84,7 +84,8 @@ def _kept(path: Path, suites: tuple[str, ...]) -> list[dict[str, Any]]:
     if not path.is_file():
         return []
     earlier = pd.read_csv(path)
-    return [row for row in earlier.to_dict("records") if row["suite"] not in suites]
+    records = [{str(k): v for k, v in row.items()} for row in earlier.to_dict("records")]
+    return [row for row in records if row["suite"] not in suites]
 
 
 def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
@@ -133,11 +134,11 @@ def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
     ]
     if "revisions" not in table:
         table["revisions"] = "-"
-    for suite, group in table.groupby("suite", sort=False):
+    for name, group in table.groupby("suite", sort=False):
         both = group[(group["status_old"] == "optimal") & (group["status_new"] == "optimal")]
         pair = ", ".join(sorted({str(r) if isinstance(r, str) else "-" for r in group["revisions"]}))
         lines.append(
-            f"| {suite} ({pair}) | {len(group)} | {int(group['agrees'].sum())} | "
+            f"| {name} ({pair}) | {len(group)} | {int(group['agrees'].sum())} | "
             f"{int((group['status_old'] == group['status_new']).sum())} | "
             f"{group['rel_cost_diff'].abs().max():.2g} | {both['rel_cost_diff'].abs().max():.2g} |"
         )
