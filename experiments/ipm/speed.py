@@ -66,8 +66,8 @@ def run(tree: Path, script: Path, *args: str) -> dict[str, Any]:
 MEASURES: dict[str, list[tuple[str, Path, tuple[str, ...]]]] = {
     "factor": [("factor", HERE / "factor_probe.py", ("100000",))],
     "hexapod-1e5": [
-        ("hexapod N=1e5 fftcg", HERE / "speed_probe.py", (str(HEXAPOD), "100000", "fftcg")),
         ("hexapod N=1e5 fftcg_stored", HERE / "speed_probe.py", (str(HEXAPOD), "100000", "fftcg_stored")),
+        ("hexapod N=1e5 fftcg", HERE / "speed_probe.py", (str(HEXAPOD), "100000", "fftcg")),
     ],
     "hexapod-1e4": [
         ("hexapod N=1e4 fftcg", HERE / "speed_probe.py", (str(HEXAPOD), "10000", "fftcg")),
@@ -111,8 +111,8 @@ def main(base: str, out: Path, measures: tuple[str, ...]) -> int:
                     )
                     runs[label][side].append(result)
                     print(label, side, rep, json.dumps(result)[:300], flush=True)
-            out.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(runs, indent=1, default=str) + "\n")
+                    out.mkdir(parents=True, exist_ok=True)
+                    path.write_text(json.dumps(runs, indent=1, default=str) + "\n")  # every run kept
     report(base, out, runs)
     return 0
 
@@ -136,35 +136,40 @@ def report(base: str, out: Path, runs: dict[str, Any]) -> None:
     median: dict[tuple[str, str, str], float] = {}
     lines = [f"# Speed of issue 21: {base} (old) against this checkout (new), medians of {REPEATS}", ""]
     lines += [
-        f"`python experiments/ipm/speed.py {base} {out}`; {_cpu()}; one BLAS thread, each run in a fresh",
-        "process, the trees alternating (old, new, old, ...). `solve_time_s` is the backend's wall clock,",
+        f"`python experiments/ipm/speed.py {base} {out} [MEASURE ...]`; {_cpu()}; one BLAS thread, each",
+        "run in a fresh process, the trees alternating (old, new, old, ...). `solve_time_s` is the backend's",
+        "wall clock,",
         "`cpu_s` the process's CPU time over the same call (on the shared machine the wall clock includes",
         "waiting for a core: compare the load column).",
         "",
-        "| measure | figure | old | new | old / new | load (1 min) |",
-        "|---|---|---:|---:|---:|---|",
+        "| measure | figure | old | new | old / new | runs old, new | statuses | load (1 min) |",
+        "|---|---|---:|---:|---:|---|---|---|",
     ]
     for label, sides in runs.items():
+        if not sides["old"] or not sides["new"]:
+            continue
         loads = [r["load_avg_1m"] for side in sides.values() for r in side if "load_avg_1m" in r]
         load = f"{min(loads):.1f}-{max(loads):.1f}" if loads else "-"
+        count = f"{len(sides['old'])}, {len(sides['new'])}"
+        found = {side: sorted({str(r.get("status", "")) for r in rows}) for side, rows in sides.items()}
+        status = " / ".join(",".join(v) for v in found.values()) if found["old"] != [""] else "-"
         for key in (k for k in figures if k in sides["old"][0]):
             a = statistics.median(float(r[key]) for r in sides["old"])
             b = statistics.median(float(r[key]) for r in sides["new"])
             median[(label, key, "old")], median[(label, key, "new")] = a, b
-            lines.append(f"| {label} | {key} | {a:.4g} | {b:.4g} | {a / b:.3g} | {load} |")
-    every = [r for sides in runs.values() for side in sides.values() for r in side]
-    statuses = sorted({r["status"] for r in every if "status" in r})
-    lines += ["", f"Statuses of every timed solve: {', '.join(statuses)}.", ""]
+            shown = f"{a:.4g} | {b:.4g} | {a / b:.3g} | {count} | {status}"
+            lines.append(f"| {label} | {key} | {shown} | {load} |")
+    lines += ["", "Statuses: old / new, of every timed solve of that measure.", ""]
     ratios = []
     for variant in ("fftcg", "fftcg_stored"):
         for key in ("solve_time_s", "cpu_s"):
-            cells = []
+            found_ratio = []
             for side in ("old", "new"):
                 hexa = median.get((f"hexapod N=1e4 {variant}", key, side))
                 box = median.get((f"box N=1e4 {variant}", key, side))
-                cells.append(f"{hexa / box:.3g}" if hexa and box else "-")
-            if cells != ["-", "-"]:
-                ratios.append(f"| {variant} | {key} | {cells[0]} | {cells[1]} |")
+                found_ratio.append(f"{hexa / box:.3g}" if hexa and box else "-")
+            if found_ratio != ["-", "-"]:
+                ratios.append(f"| {variant} | {key} | {found_ratio[0]} | {found_ratio[1]} |")
     if ratios:
         lines += ["Hexapod QP over the box six-DOF QP of the same ride at N = 1e4 (target: new <= 2.5):", ""]
         lines += ["| variant | figure | old | new |", "|---|---|---:|---:|", *ratios]

@@ -7,7 +7,7 @@ its hexapod and cylinder, the box six-DOF QP of the same ride), the operator for
 (FFT spectra released, as the pipeline does for fftcg), compiles or loads the
 backend's kernels by one solve of the same scenario at 200 samples (and the
 backend's ``prepare`` where it has one), then times one call of the backend's
-``solve`` (mid accuracy, one BLAS thread): wall clock, the process's CPU time,
+``solve`` (mid accuracy with a 4 h time limit, one BLAS thread): wall clock, the process's CPU time,
 and the backend's own ``solve_time_s``.
 """
 
@@ -18,8 +18,12 @@ import os
 import sys
 import time
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
+
+TIME_LIMIT_S = 4 * 3600.0
+"""The timed solve's limit (mid's tolerances; its own 600 s limit would end loaded runs as ``time_limit``)."""
 
 
 def problem_at(path: Path, N: int, box: bool) -> Any:
@@ -48,7 +52,8 @@ def main(path: Path, N: int, solver: str, out: Path, box: bool) -> int:
 
     backend = get_backend(solver)
     assert backend.solve is not None
-    profile = get_profile("mid")
+    # mid, without its 600 s wall-clock limit: on a loaded machine the limit cuts a timed solve short
+    profile = replace(get_profile("mid"), time_limit_s=TIME_LIMIT_S)
     backend.solve(form_of(problem_at(path, 200, box)), profile)  # compiled (or loaded) before the clock
     form = form_of(problem_at(path, N, box))
     prepare = getattr(backend, "prepare", None)
