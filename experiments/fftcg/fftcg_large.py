@@ -40,11 +40,13 @@ def main(N: int, out: Path, solver: str) -> int:
     baseline_mb = process_memory()["rss"]
     base = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "random-ride.toml")
     ride = random_ride(N * base.dt, base.dt, seed=0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     outcome = solve(base.with_ride(ride), solver, "operator", "mid", time_limit_s=4 * 3600)
     peak_mb = peak_rss_mb()
     summary = outcome.summary() | {
         "wall_time_s": time.perf_counter() - t0,
+        "pipeline_cpu_s": time.process_time() - c0,  # the process's CPU time over the same span
+        "load_avg_1m": os.getloadavg()[0],
         "baseline_rss_mb": baseline_mb,
         "bytes_per_sample": (peak_mb - baseline_mb) * 2**20 / (N + 1),
         "extras": outcome.extras,

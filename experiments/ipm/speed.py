@@ -132,7 +132,14 @@ def _cpu() -> str:
 
 def report(base: str, out: Path, runs: dict[str, Any]) -> None:
     """``OUT_DIR/speed.md`` from the runs: medians per side, old / new, and the hexapod / box ratios."""
-    figures = ("factor_wall_us_per_sample_median", "factor_cpu_us_per_sample_min", "solve_time_s", "cpu_s")
+    figures = (
+        "factor_wall_us_per_sample_median",
+        "factor_cpu_us_per_sample_min",
+        "solve_time_s",
+        "cpu_s",
+        "wall_time_s",
+        "pipeline_cpu_s",
+    )
     median: dict[tuple[str, str, str], float] = {}
     lines = [f"# Speed of issue 21: {base} (old) against this checkout (new), medians of {REPEATS}", ""]
     lines += [
