@@ -157,14 +157,16 @@ def report(base: str, out: Path, runs: dict[str, Any]) -> None:
             continue
         loads = [r["load_avg_1m"] for side in sides.values() for r in side if "load_avg_1m" in r]
         load = f"{min(loads):.1f}-{max(loads):.1f}" if loads else "-"
-        count = f"{len(sides['old'])}, {len(sides['new'])}"
         found = {side: sorted({str(r.get("status", "")) for r in rows}) for side, rows in sides.items()}
         status = " / ".join(",".join(v) for v in found.values()) if found["old"] != [""] else "-"
-        for key in (k for k in figures if k in sides["old"][0]):
-            a = statistics.median(float(r[key]) for r in sides["old"])
-            b = statistics.median(float(r[key]) for r in sides["new"])
+        for key in figures:
+            olds = [float(r[key]) for r in sides["old"] if key in r]  # a figure added later: the runs that have it
+            news = [float(r[key]) for r in sides["new"] if key in r]
+            if not olds or not news:
+                continue
+            a, b = statistics.median(olds), statistics.median(news)
             median[(label, key, "old")], median[(label, key, "new")] = a, b
-            shown = f"{a:.4g} | {b:.4g} | {a / b:.3g} | {count} | {status}"
+            shown = f"{a:.4g} | {b:.4g} | {a / b:.3g} | {len(olds)}, {len(news)} | {status}"
             lines.append(f"| {label} | {key} | {shown} | {load} |")
     lines += ["", "Statuses: old / new, of every timed solve of that measure.", ""]
     ratios = []
