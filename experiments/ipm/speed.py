@@ -160,7 +160,7 @@ def report(base: str, out: Path, runs: dict[str, Any]) -> None:
         found = {side: sorted({str(r.get("status", "")) for r in rows}) for side, rows in sides.items()}
         status = " / ".join(",".join(v) for v in found.values()) if found["old"] != [""] else "-"
         for key in figures:
-            olds = [float(r[key]) for r in sides["old"] if key in r]  # a figure added later: the runs that have it
+            olds = [float(r[key]) for r in sides["old"] if key in r]  # the runs that record it
             news = [float(r[key]) for r in sides["new"] if key in r]
             if not olds or not news:
                 continue
