@@ -1,6 +1,6 @@
 """The A/B of issue 21: the revision before ``solvers/ipm`` and this checkout on the same cases.
 
-    python experiments/ipm/ab.py BASE_REV OUT_DIR [SUITE ...]
+    python experiments/ipm/ab.py BASE_REV OUT_DIR [SUITE ...] [--reuse]
 
 Exports ``BASE_REV`` (``git archive``) to ``TMPDIR/qpwash-ab-trees/BASE_REV`` once, then runs
 ``experiments/ipm/ab_probe.py`` for every suite (default: ``robustness-0
@@ -12,7 +12,9 @@ whether the pair agrees; the rows of suites not run this time are kept from an e
 ``ab.csv`` there), ``OUT_DIR/mpc_steps.csv`` (the receding-horizon steps
 whose status differs) and ``OUT_DIR/summary.md``. A pair agrees when both
 statuses are equal and the costs are within 1e-10 relative, or the new cost is
-lower and the new answer's certificate passes.
+lower and the new answer's certificate passes. ``--reuse``: a suite whose
+``OUT_DIR/records-SUITE.json`` exists is judged from those records (``{"old": [...],
+"new": [...]}``, e.g. the two trees' probes run side by side by hand) instead of probed again.
 """
 
 from __future__ import annotations
@@ -88,7 +90,7 @@ def _kept(path: Path, suites: tuple[str, ...]) -> list[dict[str, Any]]:
     return [row for row in records if row["suite"] not in suites]
 
 
-def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
+def main(base: str, out: Path, suites: tuple[str, ...], reuse: bool = False) -> int:
     out.mkdir(parents=True, exist_ok=True)
     trees = {"old": export(base, TREES / base), "new": ROOT}
     revisions = {"old": base, "new": _fftcg_ab().revision(ROOT)}
@@ -96,8 +98,12 @@ def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
     dirty = "+dirty" if revisions["new"].endswith("+dirty") else ""
     revision_pair = f"{base}..{revisions['new'][:12]}{dirty}"
     for suite in suites:
-        found = {label: probe(tree, suite) for label, tree in trees.items()}
-        (out / f"records-{suite}.json").write_text(json.dumps(found, indent=1, default=str) + "\n")
+        records = out / f"records-{suite}.json"
+        if reuse and records.is_file():  # the suite's records of an earlier run, judged again
+            found = json.loads(records.read_text())
+        else:
+            found = {label: probe(tree, suite) for label, tree in trees.items()}
+            records.write_text(json.dumps(found, indent=1, default=str) + "\n")
         new_by_key = {(r["case"], r["solver"]): r for r in found["new"]}
         for old in found["old"]:
             new = new_by_key[(old["case"], old["solver"])]
@@ -157,5 +163,5 @@ def main(base: str, out: Path, suites: tuple[str, ...]) -> int:
 
 
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    sys.exit(main(args[0], Path(args[1]), tuple(args[2:]) or SUITES))
+    args = [a for a in sys.argv[1:] if a != "--reuse"]
+    sys.exit(main(args[0], Path(args[1]), tuple(args[2:]) or SUITES, reuse="--reuse" in sys.argv[1:]))
