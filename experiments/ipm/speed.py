@@ -18,7 +18,7 @@ run) and ``OUT_DIR/speed.md`` (medians and ratios). Measurements (default: all):
 * ``2dof-1e5``: ``experiments/fftcg/fftcg_large.py``'s random ride at N = 1e5 with ``fftcg``
   and ``fftcg_stored`` (target: not slower than 5 %).
 
-Times are medians of ``REPEATS`` (3) runs; the CPU time of the solve is given beside the
+Times are medians of the runs (``REPEATS``, 3); the CPU time of the solve is given beside the
 wall clock (on the shared 2-core machine the wall clock includes waiting for a core).
 """
 
@@ -36,7 +36,8 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-REPEATS = 3
+REPEATS = int(os.environ.get("QPWASH_SPEED_REPEATS", "3"))
+"""Runs per tree and measure (``QPWASH_SPEED_REPEATS`` overrides the 3)."""
 LARGE = ROOT / "experiments" / "fftcg" / "fftcg_large.py"
 HEXAPOD = ROOT / "experiments" / "scenarios" / "hexapod-random6-qp.toml"
 ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MALLOC_MMAP_THRESHOLD_": "131072"}
@@ -141,7 +142,7 @@ def report(base: str, out: Path, runs: dict[str, Any]) -> None:
         "pipeline_cpu_s",
     )
     median: dict[tuple[str, str, str], float] = {}
-    lines = [f"# Speed of issue 21: {base} (old) against this checkout (new), medians of {REPEATS}", ""]
+    lines = [f"# Speed of issue 21: {base} (old) against this checkout (new), medians of the runs", ""]
     lines += [
         f"`python experiments/ipm/speed.py {base} {out} [MEASURE ...]`; {_cpu()}; one BLAS thread, each",
         "run in a fresh process, the trees alternating (old, new, old, ...). `solve_time_s` is the backend's",
