@@ -14,7 +14,9 @@ experiment scripts (the draws depend on the seeds only). Suites:
   the random six-DOF ride at N = 1e3 and 1e4, the four JSBSim rides), both variants, mid;
 * ``hexapod``: ``experiments/hexapod/hexapod_sweep.py 0 12`` (the sequential QP with fftcg, mid);
 * ``mpc``: the 60 s random ride at 100 Hz (``results/mpc6/random-ride-60s.toml``), K = 1,
-  mid, H = 1 and 2 s, both variants.
+  mid, H = 1 and 2 s, both variants; ``mpc:H:SOLVER`` one of those cases (``mpc:1:fftcg``), so
+  that the cases can run in processes side by side (their records, concatenated in the suite's
+  order, are the suite's).
 """
 
 from __future__ import annotations
@@ -125,7 +127,8 @@ def hexapod() -> list[dict[str, Any]]:
     return out
 
 
-def mpc() -> list[dict[str, Any]]:
+def mpc(only: tuple[float, str] | None = None) -> list[dict[str, Any]]:
+    """The receding-horizon suite (``only``: one of its (horizon, solver) cases)."""
     from qpwash.mpc import MPCSettings, run_mpc
     from qpwash.scenario import load_scenario
 
@@ -133,6 +136,8 @@ def mpc() -> list[dict[str, Any]]:
     out = []
     for horizon in (1.0, 2.0):
         for solver in FFTCG:
+            if only is not None and (horizon, solver) != only:
+                continue
             t0 = time.perf_counter()
             # Every window solved and waited for (no deadline), so both trees judge the same plans.
             wait = {"deadline_s": math.inf} if "deadline_s" in MPCSettings.__dataclass_fields__ else {}
@@ -163,6 +168,9 @@ def mpc() -> list[dict[str, Any]]:
 def main(suite: str, out: Path) -> int:
     if suite.startswith("robustness-"):
         records = robustness(int(suite.split("-")[1]))
+    elif suite.startswith("mpc:"):  # mpc:H:SOLVER, one case of the mpc suite (cases run side by side)
+        _, horizon, solver = suite.split(":")
+        records = mpc((float(horizon), solver))
     else:
         records = {"sixdof": sixdof, "hexapod": hexapod, "mpc": mpc}[suite]()
     out.write_text(json.dumps(records, indent=1, default=str) + "\n")
