@@ -32,7 +32,8 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
-REPEATS = 3
+REPEATS = int(os.environ.get("QPWASH_COLD_REPEATS", "3"))
+"""Runs of each kind (``QPWASH_COLD_REPEATS`` overrides the 3)."""
 DEFAULT = ROOT / "experiments" / "scenarios" / "doublet-pitch.toml"
 KEYS = ("status", "N", "iterations", "solve_time_s", "setup_time_s", "compile_time_s", "build_time_s")
 
@@ -91,7 +92,7 @@ def main(out: Path, scenario: Path, solver: str) -> int:
     every = [r for rows in runs.values() for r in rows]
     warm = median["warm"]["solve_time_s"]
     lines = [
-        f"# Cold cache against warm: `qpwash solve {scenario.name} --solver {solver}`, medians of {REPEATS}",
+        f"# Cold cache against warm: `qpwash solve {scenario.name} --solver {solver}`, medians of {REPEATS} run(s)",
         "",
         f"`python experiments/ipm/cold_cache.py {out} {scenario.relative_to(ROOT)} {solver}`; "
         f"N = {runs['warm'][0]['N']}, statuses {sorted({r['status'] for r in every})}, load average "
