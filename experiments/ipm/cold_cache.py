@@ -92,7 +92,7 @@ def main(out: Path, scenario: Path, solver: str) -> int:
     every = [r for rows in runs.values() for r in rows]
     warm = median["warm"]["solve_time_s"]
     lines = [
-        f"# Cold cache against warm: `qpwash solve {scenario.name} --solver {solver}`, medians of {REPEATS} run(s)",
+        f"# Cold cache against warm: `qpwash solve {scenario.name} --solver {solver}`, medians of {REPEATS}",
         "",
         f"`python experiments/ipm/cold_cache.py {out} {scenario.relative_to(ROOT)} {solver}`; "
         f"N = {runs['warm'][0]['N']}, statuses {sorted({r['status'] for r in every})}, load average "
