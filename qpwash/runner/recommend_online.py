@@ -120,14 +120,9 @@ class OnlineRecommendation:
 
 
 def default_mpc_dirs() -> list[Path]:
-    """The mpc results shipped with qpwash.
-
-    Every ``results/*/`` and every study's ``results/*/*/`` (``results/casadi/mpc``) whose
-    ``grid.json`` says ``kind = "mpc"``.
-    """
+    """The mpc results shipped with qpwash: every ``results/*/`` whose ``grid.json`` says ``kind = "mpc"``."""
     root = Path(__file__).resolve().parents[2] / "results"
-    found = sorted({*root.glob("*/"), *root.glob("*/*/")})
-    return [sub for sub in found if grid_meta(sub).get("kind") == "mpc"]
+    return [sub for sub in sorted(root.glob("*/")) if grid_meta(sub).get("kind") == "mpc"]
 
 
 def _latencies(row: pd.Series) -> np.ndarray:
