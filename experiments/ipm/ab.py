@@ -129,7 +129,8 @@ def main(base: str, out: Path, suites: tuple[str, ...], reuse: bool = False) -> 
     lines = [
         f"# A/B of issue 21: {revisions['old']} (old) against {revisions['new']} (new)",
         "",
-        f"`python experiments/ipm/ab.py {base} {out} {' '.join(suites)}`; one BLAS thread, each tree in",
+        f"`python experiments/ipm/ab.py {base} {out} {' '.join(suites)}{' --reuse' if reuse else ''}`; one BLAS "
+        "thread, each tree in",
         "its own process per suite, the old tree first; load average at the end "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores. Suites not run this time are kept from an",
         "earlier run in this folder (their revisions in the first column; `-`: not recorded).",
