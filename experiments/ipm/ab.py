@@ -126,12 +126,12 @@ def main(base: str, out: Path, suites: tuple[str, ...], reuse: bool = False) -> 
     if "mpc" in suites or not (out / "mpc_steps.csv").is_file():
         changed.to_csv(out / "mpc_steps.csv", index=False)
     table = pd.DataFrame(rows)
+    flag = " --reuse" if reuse else ""
     lines = [
         f"# A/B of issue 21: {revisions['old']} (old) against {revisions['new']} (new)",
         "",
-        f"`python experiments/ipm/ab.py {base} {out} {' '.join(suites)}{' --reuse' if reuse else ''}`; one BLAS "
-        "thread, each tree in",
-        "its own process per suite, the old tree first; load average at the end "
+        f"`python experiments/ipm/ab.py {base} {out} {' '.join(suites)}{flag}`; one BLAS thread, each tree",
+        "in its own process per suite, the old tree first; load average at the end "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores. Suites not run this time are kept from an",
         "earlier run in this folder (their revisions in the first column; `-`: not recorded).",
         "",
