@@ -82,6 +82,7 @@ from .trajectory import Trajectory, evaluate
 
 __all__ = [
     "DENSE_OFFLINE_MAX_N",
+    "MAX_RELINEARISE",
     "OFFLINE_REFERENCE",
     "OPERATOR_WINDOWS",
     "PREVIEWS",
@@ -106,6 +107,9 @@ DENSE_OFFLINE_MAX_N = 2000
 """Longest ride whose offline reference a dense condensed backend solves itself (module docstring)."""
 OFFLINE_REFERENCE = ("piqp", "lifted")
 """Backend and form of the offline reference beyond :data:`DENSE_OFFLINE_MAX_N` for dense backends."""
+
+MAX_RELINEARISE = 10
+"""The most re-linearisations of the legs one control step may make (:attr:`MPCSettings.relinearise`)."""
 
 OPERATOR_WINDOWS = frozenset({"fftcg", "fftcg_stored"})
 """Backends that solve a window (start ``p0``, terminal rows) on the operator form.
@@ -141,12 +145,18 @@ class MPCSettings:
         previous plan's next inputs and counts as a miss. ``None`` (the
         default): the control period ``K dt``; ``math.inf``: none (every step
         waits for its solve, and the misses are only counted).
+    relinearise
+        On a hexapod, how many times a step may linearise the legs again about
+        its own plan and solve the window again while the plan breaks the exact
+        legs (:mod:`qpwash.mpc_coupled`), an integer in 0 .. :data:`MAX_RELINEARISE`
+        (default 0: one linearisation per step, a real-time iteration).
     """
 
     horizon_s: float
     every: int = 1
     preview: str = "perfect"
     deadline_s: float | None = None
+    relinearise: int = 0
 
     def __post_init__(self) -> None:
         h = self.horizon_s
@@ -159,6 +169,9 @@ class MPCSettings:
         d = self.deadline_s
         if d is not None and (isinstance(d, bool) or not isinstance(d, (int, float)) or not d > 0):
             raise InputError(f"deadline must be a number of seconds > 0 (or inf), got {d!r}")
+        r = self.relinearise
+        if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r <= MAX_RELINEARISE:
+            raise InputError(f"relinearise must be an integer in 0..{MAX_RELINEARISE}, got {r!r}")
 
     def deadline(self, dt: float) -> float:
         """The deadline of a step [s]: ``deadline_s``, or the control period ``K dt`` when it is ``None``."""
@@ -253,6 +266,21 @@ class MPCResult:
                 "max": int(max(iters)) if iters else None,
             },
             **({"pairs": self.extras["pairs"]} if "pairs" in self.extras else {}),
+            **self._workspace(),
+        }
+
+    def _workspace(self) -> dict[str, Any]:
+        """The coupled window's entries of :meth:`summary` (none without coupled rows)."""
+        if not self.extras.get("coupled_pairs"):
+            return {}
+        legs = self.extras.get("legs")
+        return {
+            "coupled_pairs": self.extras["coupled_pairs"],
+            "relinearise": self.settings.relinearise,
+            "leg_margin_m": self.extras.get("leg_margin_m"),
+            "legs": legs,
+            "leg_excess_m": legs["worst"] if legs else None,
+            "refused_plan_legs_m": self.extras.get("refused_plan_legs_m"),
         }
 
 
@@ -340,17 +368,24 @@ class _Plant:
             out[:keep] = self.plan[K : K + keep]
         return out
 
-    def excess(self, apply: FloatArray, k0: int) -> float:
-        """Largest relative excess of a limit if ``apply`` is emitted from sample ``k0`` (0: none)."""
+    def quantities(self, apply: FloatArray, k0: int) -> FloatArray:
+        """The limited quantities (rows, 5) if ``apply`` is emitted from sample ``k0``.
+
+        Columns ``theta_dot, a, theta, v, d`` at samples ``k0 .. k0 + m`` (``m`` inputs; the
+        last row is the state the last input produces, input columns 0), cut at the ride's end.
+        """
         n = self.problem.n
         m = len(apply)
         theta, v, d = np.empty(m + 1), np.empty(m + 1), np.empty(m + 1)
         sums, comp = self.sums.copy(), self.comp.copy()
-        # The states at k0 .. k0 + m: the last one is produced by the last input (a row if k0 + m < n).
         extended = np.vstack([apply, np.zeros((1, 2))])
         integrate_from(extended, self.problem.dt, sums, comp, theta, v, d)
         rows = min(m + 1, n - k0)
-        y = np.column_stack([extended[:rows], theta[:rows], v[:rows], d[:rows]])
+        return np.column_stack([extended[:rows], theta[:rows], v[:rows], d[:rows]])
+
+    def excess(self, apply: FloatArray, k0: int) -> float:
+        """Largest relative excess of a limit if ``apply`` is emitted from sample ``k0`` (0: none)."""
+        y = self.quantities(apply, k0)
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.abs(y) / self.lim - 1.0
         return float(max(0.0, np.max(np.where(np.isfinite(self.lim), rel, -np.inf), initial=-np.inf)))
@@ -415,8 +450,9 @@ def run_mpc6(
     Parameters
     ----------
     problem
-        A :class:`~qpwash.sixdof.SixDofProblem` (or a :class:`~qpwash.scenario6.Scenario6`)
-        without coupling rows.
+        A :class:`~qpwash.sixdof.SixDofProblem` (or a :class:`~qpwash.scenario6.Scenario6`); with
+        coupling rows (hexapod legs, cylinder) the pairs they read are one window
+        (:mod:`qpwash.mpc_coupled`).
     solver, form, accuracy, settings, offline, native
         As for :func:`run_mpc`; ``offline`` solves the six-DOF problem whole.
     """
@@ -425,13 +461,12 @@ def run_mpc6(
 
     if isinstance(problem, Scenario6):
         problem = build_problem6(problem)
-    if problem.coupling is not None:
-        raise InputError(
-            "qpwash mpc does not take a coupled workspace (hexapod legs, cylinder): it couples the pairs' "
-            "windows, which are solved apart"
-        )
-    out, plants = _receding_horizon(problem.problems, solver, form, accuracy, settings, native=native)
+    out, plants = _receding_horizon(
+        problem.problems, solver, form, accuracy, settings, native=native, six=problem
+    )
     out.trajectory = evaluate6(problem, problem.join([plant.u_closed for plant in plants]))
+    if problem.coupling is not None:
+        out.emitted_excess_rel = max(out.emitted_excess_rel, _emitted_workspace(problem, out))
     out.extras["pairs"] = {
         pair: {
             "J_mpc": float(evaluate(plant.problem, plant.u_closed).cost),
@@ -443,6 +478,26 @@ def run_mpc6(
     if offline:
         out.J_offline, out.offline_status = _offline(problem, out.solver, out.form, out.accuracy)
     return out
+
+
+def _emitted_workspace(problem: Any, out: MPCResult) -> float:
+    """The closed loop's poses against the true workspace: ``extras["legs"]`` and the cylinder's excess.
+
+    Recomputed from the emitted trajectory (each pair's ``theta`` and ``d``): the exact legs
+    (:func:`qpwash.hexapod.exact_leg_report`; ``legs`` in the summary) and the relative excess of the
+    cylinder's rows (returned, 0 when every pose is inside).
+    """
+    from .hexapod import exact_leg_report
+    from .workspace import coupling_rows, pose_of_pairs
+
+    traj = out.trajectory
+    quantities = [np.column_stack([t.u_s, t.theta, t.v, t.d]) for t in traj.parts]
+    pose = pose_of_pairs(problem.pairs, quantities, len(traj.t))
+    ws = problem.workspace
+    if ws.hexapod is not None:
+        out.extras["legs"] = exact_leg_report(ws.hexapod, pose).as_dict()
+    cylinder = coupling_rows(None, cylinder_radius=ws.cylinder_radius, sides=ws.cylinder_sides)
+    return 0.0 if cylinder is None else cylinder.excess_rel(pose)
 
 
 def _offline(problem: Any, solver: str, kind: str, accuracy: str | AccuracyProfile) -> tuple[float, str]:
@@ -466,6 +521,7 @@ def _receding_horizon(
     settings: MPCSettings | None,
     *,
     native: bool,
+    six: Any = None,
 ) -> tuple[MPCResult, list[_Plant]]:
     """The loop: every K samples, each pair's window from its states now, then the checks, then emit.
 
@@ -476,7 +532,11 @@ def _receding_horizon(
     previous plan's (a fallback). The previous plan is always feasible (its
     terminal row), so what is emitted is within every limit; that is checked
     too, and the largest excess reported (``emitted_excess_rel``, 0).
+
+    ``six``, a six-DOF problem with coupling rows: the pairs they read are one
+    :class:`~qpwash.mpc_coupled.CoupledWindow` (one solve, one fallback for all of them).
     """
+    from .mpc_coupled import CoupledWindow
     from .solvers import preferred_form
 
     if settings is None:
@@ -496,6 +556,14 @@ def _receding_horizon(
     sessions = [make_session(solver, profile) if native else None for _ in plants]
     solve = backend.solve
     assert solve is not None
+    coupled = None
+    if six is not None and six.coupling is not None:
+        coupled = CoupledWindow(
+            six, plants, solve, base, profile, margin, settings.relinearise, warm_start=solver in WARM_START
+        )
+        sessions = [None if i in coupled.index else s for i, s in enumerate(sessions)]
+    members = set(coupled.index) if coupled is not None else set()
+    counted_by = {i: coupled.index[0] for i in members} if coupled is not None else {}
 
     def solve_window(i: int, wp: WashoutProblem, plan: FloatArray | None) -> tuple[Any, Any, bool]:
         qp = build_form(wp, base, dense=dense)
@@ -513,14 +581,21 @@ def _receding_horizon(
     # terminal condition) is compiled or loaded before any step's clock.
     compile_s = 0.0
     if backend.prepare is not None:
-        for plant in plants:
+        for i, plant in enumerate(plants):
+            if i in members:
+                continue
             for k0 in sorted({0, max(n - window, 0)}):
                 edge = _window_problem(
                     plant.window_problem, k0, min(window, n - k0), plant.x_e, plant.p, settings.preview
                 )
                 compile_s += backend.prepare(build_form(edge, base, dense=dense))
     # Warm-up: one window per pair (imports, compiled kernels, caches, sessions), not timed.
+    if coupled is not None:  # not timed either: the coupled window's first step, then forgotten
+        coupled.step(0, min(window, n), K, n, settings.preview)
+        coupled.worst_plan_legs_m = 0.0
     for i, plant in enumerate(plants):
+        if i in members:
+            continue
         warm = _window_problem(plant.window_problem, 0, min(window, n), plant.x_e, plant.p, settings.preview)
         qp_w, res_w, _ = solve_window(i, warm, None)
         if res_w.x is not None:
@@ -537,9 +612,11 @@ def _receding_horizon(
         size = min(window, n - k0)
         m = min(K, n - k0)
         step_solve, step_iter, step_status = 0.0, 0, str(Status.OPTIMAL)
-        plans: list[FloatArray | None] = []
-        why: list[str] = []
+        plans: list[FloatArray | None] = [None] * len(plants)
+        why: list[str] = [""] * len(plants)
         for i, plant in enumerate(plants):
+            if i in members:
+                continue
             wp = _window_problem(plant.window_problem, k0, size, plant.x_e, plant.p, settings.preview)
             qp, result, used = solve_window(i, wp, plant.shifted(K, size))
             warm_started += int(used)
@@ -561,8 +638,19 @@ def _receding_horizon(
                     status, reason = Status.INACCURATE, "the plan exceeds a limit"
             if reason:
                 step_status = str(status) if step_status == str(Status.OPTIMAL) else step_status
-            plans.append(None if reason else u_plan)
-            why.append(reason)
+            plans[i] = None if reason else u_plan
+            why[i] = reason
+        if coupled is not None:
+            answer = coupled.step(k0, size, K, n, settings.preview)
+            step_solve += answer.solve_time_s
+            step_iter += answer.iterations
+            warm_started += answer.warm_started
+            certified += answer.certified
+            worst_window = max(worst_window, answer.window_excess_rel)
+            for i, plan in zip(coupled.index, answer.plans, strict=True):
+                plans[i], why[i] = plan, answer.reason
+            if answer.reason:
+                step_status = answer.status if step_status == str(Status.OPTIMAL) else step_status
         late = time.perf_counter() - t0 > deadline
         misses += int(late)
         for i, plant in enumerate(plants):
@@ -570,7 +658,7 @@ def _receding_horizon(
             fallback = shifted if shifted is not None else np.zeros((size, 2))  # at rest: stays at rest
             plan = plans[i]
             if late or plan is None:
-                if not late:
+                if not late and counted_by.get(i, i) == i:  # a coupled window falls back once
                     fallbacks[i] += 1
                     reasons[why[i]] = reasons.get(why[i], 0) + 1
                 plan = fallback
@@ -604,6 +692,10 @@ def _receding_horizon(
             "max_window_excess_rel": worst_window,
             "fallbacks_by_pair": fallbacks,
             "fallback_reasons": reasons,
+            "coupled_pairs": list(coupled.pairs) if coupled is not None else [],
+            "relinearise": settings.relinearise,
+            "leg_margin_m": coupled.leg_margin_m if coupled is not None else None,
+            "refused_plan_legs_m": coupled.worst_plan_legs_m if coupled is not None else None,
             "window_tightening": {"absolute": margin[0], "relative": margin[1]},
             "session_setups": _total(s.setups if s is not None else None for s in sessions),
             "session_updates": _total(s.updates if s is not None else None for s in sessions),

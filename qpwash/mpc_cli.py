@@ -37,7 +37,11 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
     if out_csv.is_dir():
         raise UsageError(f"-o/--output {str(out_csv)!r} is a directory")
     settings = MPCSettings(
-        horizon_s=args.horizon, every=args.every, preview=args.preview, deadline_s=_deadline(args.deadline)
+        horizon_s=args.horizon,
+        every=args.every,
+        preview=args.preview,
+        deadline_s=_deadline(args.deadline),
+        relinearise=_relinearise(args.relinearise),
     )
     backend = get_backend(args.solver)
     form = resolve_form(backend, preferred_form(backend) if args.form is None else args.form)
@@ -49,11 +53,6 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
         from .sixdof import build_problem6
 
         problem = build_problem6(scenario)
-        if problem.coupling is not None:
-            raise UsageError(
-                f"{args.scenario}: qpwash mpc does not take a coupled workspace (hexapod legs, cylinder); "
-                "drop [simulator.hexapod] / [simulator.cylinder] or use qpwash solve"
-            )
     created = check_output_folder(out_csv.parent, "-o/--output")
     if problem is not None:
         result = run_mpc6(problem, args.solver, form, args.accuracy, settings, offline=not args.no_offline)
@@ -76,17 +75,21 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
         f"{settings.every}, preview {settings.preview}: {result.steps} steps, J_mpc = {traj.cost:.10g}"
         + (f", J_offline = {result.J_offline:.10g} (ratio {ratio:.6g})" if math.isfinite(ratio) else "")
         + f"; step latency median {1e3 * lat['median']:.3g} ms, p99 {1e3 * lat['p99']:.3g} ms, "
-        f"{_misses(summary)}; emitted excess {result.emitted_excess_rel:.1e}, "
-        f"{result.fallbacks} fallback step(s)"
+        f"{_misses(summary)}; emitted excess {result.emitted_excess_rel:.1e}"
+        + (f", exact legs' excess {summary['leg_excess_m']:.1e} m" if summary.get("legs") else "")
+        + f", {result.fallbacks} fallback step(s)"
     )
     print(f"wrote {out_csv} and {out_json}{created_note(out_csv.parent, created)}")
-    if result.fallbacks or result.misses or result.emitted_excess_rel > 0:
+    legs_over = bool(summary.get("leg_excess_m"))
+    if result.fallbacks or result.misses or result.emitted_excess_rel > 0 or legs_over:
         why = ", ".join(f"{k}: {v}" for k, v in summary["fallback_reasons"].items())
         print(
             f"qpwash: warning: {result.fallbacks} step(s) fell back to the previous plan"
             + (f" ({why})" if why else "")
             + f", {result.misses} missed the deadline and applied the previous plan; "
-            f"emitted excess {result.emitted_excess_rel:.1e}; exit status {EXIT_FAILED}",
+            f"emitted excess {result.emitted_excess_rel:.1e}"
+            + (f", exact legs {summary['leg_excess_m']:.1e} m beyond the stroke" if legs_over else "")
+            + f"; exit status {EXIT_FAILED}",
             file=sys.stderr,
         )
         return EXIT_FAILED
@@ -105,6 +108,19 @@ def _deadline(text: str | None) -> float | None:
         raise UsageError(f"--deadline must be a number of seconds > 0 or 'none', got {text!r}") from None
     if not (value > 0 and math.isfinite(value)):
         raise UsageError(f"--deadline must be a number of seconds > 0 or 'none', got {text!r}")
+    return value
+
+
+def _relinearise(text: str) -> int:
+    """``--relinearise``: an integer in 0 .. MAX_RELINEARISE."""
+    from .mpc import MAX_RELINEARISE
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= MAX_RELINEARISE:
+        raise UsageError(f"--relinearise must be an integer in 0..{MAX_RELINEARISE}, got {text!r}")
     return value
 
 
@@ -129,7 +145,9 @@ def register(sub: Any) -> None:
             "last input (so the previous plan shifted is always feasible). Writes the closed-loop "
             "trajectory to OUT.csv (the columns of qpwash solve) and to OUT.json the closed-loop and "
             "offline J, limit excess, per-step latency (median, p95, p99, max), deadline misses, "
-            "iterations and warm starts."
+            "iterations and warm starts. On a hexapod or a cylinder the pairs the coupled rows read are one "
+            "window, the legs linearised about the previous plan shifted, and every emitted pose's exact "
+            "legs are checked against the stroke."
         ),
         epilog=(
             "Exit status: 0 when every step's plan was solved, checked and in time; 1 when a step fell "
@@ -154,6 +172,15 @@ def register(sub: Any) -> None:
         help=(
             "deadline of a step [s] (default: the control period K dt): a step that takes longer applies "
             "the previous plan's next inputs and counts as a miss; 'none' waits for every solve"
+        ),
+    )
+    p.add_argument(
+        "--relinearise",
+        default="0",
+        metavar="K",
+        help=(
+            "on a hexapod: up to K more linearisations of the legs per step, about the step's own plan, "
+            "while it breaks the exact legs (default 0: one per step, about the previous plan shifted)"
         ),
     )
     add_duration_option(p)

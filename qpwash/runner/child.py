@@ -150,6 +150,9 @@ def mpc_row(job: MPCJob) -> dict[str, Any]:
             row[f"{which}_latency_{stat}_s"] = value
     row["iterations_median"] = summary["iterations"]["median"]
     row["iterations_max"] = summary["iterations"]["max"]
+    legs = summary.get("legs") or {}
+    row["leg_excess_m"] = legs.get("worst", math.nan)
+    row["leg_excess_rel"] = legs.get("worst_rel", math.nan)
     clean = result.fallbacks == 0 and result.misses == 0 and result.emitted_excess_rel == 0.0
     row["status"] = "optimal" if clean else "inaccurate"
     row["fallback_reasons"] = _json.dumps(summary["fallback_reasons"])

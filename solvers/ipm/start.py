@@ -57,6 +57,8 @@ braking candidate that stops just short of the travel limit) takes steps of 1e-1
 """
 _START_SCALES = tuple(1.0 - np.geomspace(1e-5, 0.7, 17))
 """Scales of the start hint tried when rest is outside a coupled row (:func:`_scaled`)."""
+_BLENDS = tuple(np.linspace(0.0, 1.0, 21))
+"""Weights of a window's start hint blended with the pairs' own starts (:func:`start`)."""
 
 
 def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[FloatArray | None, str, str]:
@@ -90,6 +92,13 @@ def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[Fl
     u = np.ascontiguousarray(np.concatenate(parts, axis=1))
     if rows.merit(u, zeros, zeros)[1] > 0:
         return u, "", ""
+    if stages.start is not None:
+        # A window's hint (the previous plan shifted: inside the pairs' limits, at rest at its end):
+        # the blend of it and the pairs' starts deepest inside every row, coupled ones included.
+        candidates = [np.ascontiguousarray((1.0 - a) * u + a * stages.start) for a in _BLENDS]
+        best, a = _deepest(rows, candidates, _BLENDS)
+        if best is not None and rows.merit(best, zeros, zeros)[1] > 0:
+            return best, f"started from the pairs' starts blended with the given start ({a:g})", ""
     return None, "", "coupled"
 
 
@@ -169,17 +178,24 @@ def _scaled(rows: Rows, hint: FloatArray) -> tuple[FloatArray | None, float]:
     leaves it strictly inside them; the coupled rows (legs about the current pose, a trust
     region around it) decide ``a``. ``None`` when no scale is strictly inside.
     """
+    return _deepest(rows, [np.ascontiguousarray(scale * hint) for scale in _START_SCALES], _START_SCALES)
+
+
+def _deepest(rows: Rows, candidates: list[FloatArray], labels: Any) -> tuple[FloatArray | None, float]:
+    """The candidate deepest inside every row (relative to each row's width) and its label.
+
+    ``None`` when none is strictly inside.
+    """
     act = rows.active
     lo, hi = rows._bounds()
     width = np.where(act, hi - lo, 1.0)
-    best, best_scale, best_depth = None, math.nan, 0.0
-    for scale in _START_SCALES:
-        u = np.ascontiguousarray(scale * hint)
+    best, best_label, best_depth = None, math.nan, 0.0
+    for u, label in zip(candidates, labels, strict=True):
         y = rows.values(u)
         depth = float(np.min(np.where(act, np.minimum(y - lo, hi - y) / width, np.inf)))
         if depth > best_depth:
-            best, best_scale, best_depth = u, float(scale), depth
-    return best, best_scale
+            best, best_label, best_depth = u, float(label), depth
+    return best, best_label
 
 
 def _lp_rows(op: Any, terminal: bool) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None, float]:

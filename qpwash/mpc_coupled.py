@@ -1,0 +1,278 @@
+r"""The receding horizon's window of coupled pairs: hexapod legs and the cylinder, one joint solve.
+
+Coupled workspace rows (:mod:`qpwash.workspace`) tie the pairs they read
+within every sample, so at every control step those pairs are **one** window,
+a :class:`~qpwash.sixdof.SixDofProblem` of just those pairs
+(:meth:`~qpwash.sixdof.SixDofProblem.window`: each pair's start ``x0, p0``,
+the terminal condition on each pair, the coupled rows at every sample and at
+the state after the last input), solved by one backend call: ``fftcg`` and
+``fftcg_stored`` on the operator form (one interior point over the coupled
+pairs, :mod:`qpwash.solvers.ipm`), PIQP, Clarabel and OSQP on the lifted (or
+condensed) form, which carry the rows after the pairs' (:mod:`qpwash.forms.stacked`).
+Pairs no row reads stay separate 2-DOF windows (:mod:`qpwash.mpc`).
+
+Legs, one linearisation per step
+--------------------------------
+The legs are linearised per sample about the previous plan shifted by ``K``
+(extended by zeros: the platform stays where that plan left it), the pose the
+new plan will be near; at the first step about the current pose held. This
+is one Gauss-Newton step per control step, a real-time iteration.
+``relinearise`` (:attr:`qpwash.mpc.MPCSettings.relinearise`) allows up to
+that many more: while a plan breaks the exact legs, the legs are linearised
+about that plan and the window solved again (stops at the first plan whose
+exact legs hold).
+
+Margins (tighten, never widen)
+------------------------------
+Every coupled row is tightened as the pairs' limits are
+(:func:`qpwash.mpc.tightening`: the backend's tolerance, absolute, and the
+rounding margin relative to the row's half width). The legs' rows are
+tightened further by :data:`LEG_MARGIN_REL` of the stroke: the linearisation
+error of leg ``i`` at a pose ``q`` near the linearisation pose ``q_0`` is at
+most ``1/2 kappa_i |q - q_0|^2`` (``kappa_i`` the norm of the leg's Hessian,
+:meth:`~qpwash.hexapod.HexapodGeometry.leg_hessian`), so the margin holds the
+exact legs inside the stroke for every plan that moves no pose coordinate
+more than ``sqrt(2 margin / kappa)`` from the shifted plan (:func:`leg_margin`
+reports that step). A real-time iteration at 100 Hz moves the plan by much
+less between steps; a plan that moves more is caught by the exact check.
+
+The exact check
+---------------
+Every pose a plan would emit, from the state now to the state after its last
+input, is recomputed from the pairs' exact platform states (the loop's
+compensated sums) and checked against the *true* limits: each pair's box, the
+exact leg lengths (:func:`qpwash.hexapod.exact_leg_report`) within the
+stroke, and the cylinder's rows. A plan that breaks any is not applied: the
+loop falls back to the previous plan, whose poses passed the same check, and
+says why (``fallback_reasons``). The rows of the window's first sample read
+the current pose, a constant that was emitted and checked already: they are
+left out (``F = 0``), never widened.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .certificate import Certificate
+from .forms import build_form
+from .hexapod import HexapodGeometry, exact_leg_report
+from .sixdof import SixDofProblem, certify6
+from .solvers import AccuracyProfile, Status
+from .workspace import CouplingRows, coupling_rows, pose_of_pairs
+
+__all__ = ["LEG_MARGIN_REL", "CoupledWindow", "StepAnswer", "leg_margin"]
+
+FloatArray = NDArray[np.float64]
+
+LEG_MARGIN_REL = 1e-4
+"""The legs' rows of a window are tightened by this fraction of the stroke (module docstring)."""
+
+
+def leg_margin(hexapod: HexapodGeometry, pose: FloatArray | None = None) -> dict[str, float]:
+    """The legs' margin [m] and the pose step [m] up to which it bounds the linearisation error.
+
+    ``kappa`` is the largest norm of a leg's Hessian (:meth:`~qpwash.hexapod.HexapodGeometry.leg_hessian`,
+    one leg weighted 1) at ``pose`` (default: neutral); the margin covers a step of
+    ``sqrt(2 margin / kappa)`` in every pose coordinate together (angles in radians).
+    """
+    q = np.zeros(6) if pose is None else np.asarray(pose, dtype=float)
+    kappa = 0.0
+    for i in range(6):
+        w = np.zeros(6)
+        w[i] = 1.0
+        kappa = max(kappa, float(np.linalg.norm(hexapod.leg_hessian(q, w), 2)))
+    margin = LEG_MARGIN_REL * hexapod.stroke
+    return {"margin_m": margin, "kappa": kappa, "step": math.sqrt(2.0 * margin / kappa)}
+
+
+@dataclasses.dataclass
+class StepAnswer:
+    """What one coupled window gave at one step: a plan per pair (``None``: fall back) and why not."""
+
+    plans: list[FloatArray | None]
+    reason: str
+    solve_time_s: float
+    iterations: int
+    status: str
+    warm_started: int
+    certified: int
+    window_excess_rel: float
+    solves: int
+
+
+class CoupledWindow:
+    """The pairs that coupled rows read, solved as one window at every step (module docstring).
+
+    Parameters
+    ----------
+    problem
+        The six-DOF problem (with its workspace: hexapod and/or cylinder).
+    plants
+        The loop's plants, one per active pair of ``problem`` (:class:`qpwash.mpc._Plant`:
+        states, tightened window problem, plan, exact limit quantities).
+    solve, kind, profile
+        The backend's solve call, the form's kind (``operator``, ``lifted``, ``condensed``),
+        the accuracy profile.
+    margin
+        ``(absolute, relative)`` tightening of every row (:func:`qpwash.mpc.tightening`).
+    relinearise
+        Re-linearisations allowed per step when a plan breaks the exact legs.
+    warm_start
+        Whether the backend takes the shifted plan as an initial point (``initvals``).
+    """
+
+    def __init__(
+        self,
+        problem: SixDofProblem,
+        plants: list[Any],
+        solve: Any,
+        kind: str,
+        profile: AccuracyProfile,
+        margin: tuple[float, float],
+        relinearise: int,
+        *,
+        warm_start: bool = False,
+    ) -> None:
+        assert problem.coupling is not None and problem.workspace is not None
+        ws = problem.workspace
+        self.pairs = problem.coupling.pairs
+        self.index = [problem.pairs.index(p) for p in self.pairs]
+        self.plants = [plants[i] for i in self.index]
+        self.template = SixDofProblem(
+            pairs=self.pairs,
+            problems=tuple(p.window_problem for p in self.plants),
+            u_a=problem.u_a,
+            limits=problem.limits,
+        )
+        self.hexapod = ws.hexapod
+        self.radius, self.sides = ws.cylinder_radius, ws.cylinder_sides
+        self.cylinder = coupling_rows(None, cylinder_radius=self.radius, sides=self.sides)
+        self.solve_call, self.kind, self.profile = solve, kind, profile
+        self.margin, self.relinearise, self.warm_start = margin, int(relinearise), warm_start
+        self.leg_margin_m = 0.0 if self.hexapod is None else LEG_MARGIN_REL * self.hexapod.stroke
+        self.worst_plan_legs_m = 0.0  # the largest exact leg excess of a plan that was refused
+        self.iterate: FloatArray | None = None  # the last plan solved (six-DOF inputs of its window)
+        self.iterate_k0 = 0  # the first sample of its window
+
+    # ------------------------------------------------------------------ rows
+    def rows_about(self, pose0: FloatArray) -> CouplingRows | None:
+        """The window's coupled rows (rows, m, 6): legs linearised about ``pose0`` (rows, 6), tightened.
+
+        ``None`` for a window of one sample without a terminal condition (the ride's last): its
+        only pose is the current one, so no row reads a variable.
+        """
+        if pose0.shape[0] < 2:
+            return None
+        c = coupling_rows(self.hexapod, pose0=pose0, cylinder_radius=self.radius, sides=self.sides)
+        assert c is not None
+        F, lo, hi = (np.array(a, dtype=float) for a in c.at(pose0.shape[0]))
+        absolute, relative = self.margin
+        cut = absolute + relative * 0.5 * (hi - lo)
+        legs = np.array([label.startswith("leg") for label in c.labels])
+        cut[:, legs] += self.leg_margin_m
+        lo, hi = lo + cut, hi - cut
+        # The first sample's pose is the current one (emitted and checked): constant rows, left out.
+        F[0], lo[0], hi[0] = 0.0, -1.0, 1.0
+        return CouplingRows(F=F, lo=lo, hi=hi, labels=c.labels)
+
+    def pose_now(self) -> FloatArray:
+        """The platform pose (6,) now, from the plants' exact states."""
+        quantities = [np.concatenate([[0.0, 0.0], p.p])[None] for p in self.plants]
+        return pose_of_pairs(self.pairs, quantities, 1)[0]
+
+    def exact_pose(self, parts: list[FloatArray], k0: int) -> FloatArray:
+        """The poses (rows, 6) that emitting ``parts`` (one plan per pair) from ``k0`` would produce."""
+        quantities = [p.quantities(u, k0) for p, u in zip(self.plants, parts, strict=True)]
+        return pose_of_pairs(self.pairs, quantities, quantities[0].shape[0])
+
+    def breaks(self, pose: FloatArray) -> tuple[str, float]:
+        """Why ``pose`` (rows, 6) breaks the exact legs or the cylinder (``""``: it does not), and the legs' excess."""
+        legs = 0.0
+        if self.hexapod is not None:
+            legs = exact_leg_report(self.hexapod, pose).worst
+            if legs > 0.0:
+                return f"the plan breaks the exact legs", legs
+        if self.cylinder is not None and self.cylinder.excess_rel(pose) > 0.0:
+            return "the plan leaves the cylinder", legs
+        return "", legs
+
+    def linearisation_pose(self, base: SixDofProblem, k0: int) -> FloatArray:
+        """The poses (rows, 6) the legs are linearised about for the window from ``k0``.
+
+        The pose of the last plan solved (the real-time iteration's iterate, refused or not),
+        shifted to this window (its inputs from ``k0`` on, extended by zeros) and started from
+        the state now; at the first step the current pose held.
+        """
+        if self.iterate is None:
+            return np.tile(self.pose_now(), (base.rows, 1))
+        u = np.zeros((base.n, 6))
+        skip = k0 - self.iterate_k0
+        keep = min(len(self.iterate) - skip, base.n)
+        if keep > 0:
+            u[:keep] = self.iterate[skip : skip + keep]
+        return base.pose(u)
+
+    # ------------------------------------------------------------------ one step
+    def step(self, k0: int, size: int, K: int, n: int, preview: str) -> StepAnswer:
+        """Solve the window of samples ``k0 .. k0 + size - 1`` and check its plan."""
+        u_a = self.template.u_a
+        ride = u_a[k0 : k0 + size] if preview != "hold" else np.repeat(u_a[k0 : k0 + 1], size, axis=0)
+        base = self.template.window(
+            np.ascontiguousarray(ride),
+            x0=[p.x_e for p in self.plants],
+            p0=[p.p for p in self.plants],
+            terminal=k0 + size < n,
+        )
+        shifted = [p.shifted(K, size) for p in self.plants]
+        guess = None if any(s is None for s in shifted) else base.join(shifted)
+        pose0 = self.linearisation_pose(base, k0)
+        out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0, 0.0, 0)
+        for attempt in range(1 + (self.relinearise if self.hexapod is not None else 0)):
+            window = dataclasses.replace(base, coupling=self.rows_about(pose0), start=guess)
+            qp = build_form(window, self.kind)
+            start = qp.from_inputs(guess) if self.warm_start and guess is not None else None
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                t0 = time.perf_counter()
+                result = (
+                    self.solve_call(qp, self.profile, initvals=start)
+                    if start is not None
+                    else self.solve_call(qp, self.profile)
+                )
+            out.solves += 1
+            out.warm_started += int(start is not None)
+            out.solve_time_s += float(result.solve_time_s or (time.perf_counter() - t0))
+            out.iterations += int(result.iterations or 0)
+            if result.x is None:
+                out.status, out.reason = str(result.status), f"no plan ({result.status})"
+                return out
+            u6 = qp.to_inputs(result.x)
+            cert: Certificate = certify6(
+                window, u6, qp.limit_multipliers(result.y, result.z, result.z_box), qp.coupling_multipliers(result.z)
+            )
+            out.certified += int(result.status is Status.OPTIMAL and cert.passes(self.profile.eps_abs))
+            out.window_excess_rel = max(out.window_excess_rel, cert.excess_rel)
+            if result.status is not Status.OPTIMAL:
+                out.status = str(result.status)
+                out.reason = str(result.status) + (f": {result.message.split(':')[0]}" if result.message else "")
+                return out
+            parts = window.split(u6)
+            if any(p.excess(u, k0) > 0 for p, u in zip(self.plants, parts, strict=True)):
+                out.status, out.reason = str(Status.INACCURATE), "the plan exceeds a limit"
+                return out
+            self.iterate, self.iterate_k0 = u6, k0
+            why, legs = self.breaks(self.exact_pose(parts, k0))
+            if not why:
+                out.plans, out.reason = list(parts), ""
+                return out
+            self.worst_plan_legs_m = max(self.worst_plan_legs_m, legs)
+            out.status, out.reason = str(Status.INACCURATE), why
+            pose0 = window.pose(u6)  # linearise about this plan, if another attempt is allowed
+        return out
