@@ -54,8 +54,29 @@ Without a coupled workspace the six-DOF QP is three independent 2-DOF QPs
 receding horizon of each pair and joins them. A control step then solves the
 three pairs' windows, so its latency is the sum of theirs at that step; the
 closed loop is judged on the six-DOF problem (:func:`qpwash.sixdof.evaluate6`)
-and compared with the offline six-DOF solve. A coupled workspace (hexapod
-legs, cylinder) couples the pairs' windows and is refused.
+and compared with the offline six-DOF solve.
+
+Hexapod legs and the cylinder
+-----------------------------
+A coupled workspace (:mod:`qpwash.workspace`) ties the pairs its rows read
+within every sample: at every step those pairs are **one** window, solved
+jointly (:class:`qpwash.mpc_coupled.CoupledWindow`: ``fftcg`` and
+``fftcg_stored`` on the operator form, PIQP, Clarabel and OSQP on the lifted
+or condensed form), while a pair no row reads (yaw-heave beside the cylinder
+alone) stays a 2-DOF window. The legs are linearised per sample about the
+last plan solved, shifted (one linearisation per step, a real-time iteration;
+at the first step about the current pose held), and up to
+:attr:`MPCSettings.relinearise` more times about the step's own plan while
+it breaks the exact legs. The legs' rows are tightened by a margin (a
+fraction of the stroke) and every coupled row by a ramp along the window,
+never widened; every pose a plan would emit is recomputed from the exact
+states and checked with the exact legs (:func:`qpwash.hexapod.exact_leg_report`)
+and the cylinder's rows, and a plan that breaks one falls back to the
+previous plan, which passed the same check. The summary's ``legs`` are the
+exact legs of the emitted closed loop (``leg_excess_m``: 0) and the
+cylinder's excess is part of ``emitted_excess_rel``; :mod:`qpwash.mpc_coupled`
+says how the margins are chosen. The offline reference is the scenario's
+sequential QP (its ``relinearise``).
 """
 
 from __future__ import annotations
@@ -72,6 +93,8 @@ from numpy.typing import NDArray
 from .certificate import certify
 from .errors import InputError
 from .forms import build_form
+from .hexapod import exact_leg_report
+from .mpc_coupled import CoupledWindow
 from .mpc_sessions import make_session
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
@@ -79,6 +102,7 @@ from .simulator import integrate_from
 from .solvers import AccuracyProfile, Status, get_backend, get_profile, resolve_form
 from .solvers.cpu import instruction_set, piqp_build
 from .trajectory import Trajectory, evaluate
+from .workspace import coupling_rows, pose_of_pairs
 
 __all__ = [
     "DENSE_OFFLINE_MAX_N",
@@ -487,10 +511,7 @@ def _emitted_workspace(problem: Any, out: MPCResult) -> float:
     (:func:`qpwash.hexapod.exact_leg_report`; ``legs`` in the summary) and the relative excess of the
     cylinder's rows (returned, 0 when every pose is inside).
     """
-    from .hexapod import exact_leg_report
-    from .workspace import coupling_rows, pose_of_pairs
-
-    traj = out.trajectory
+    traj: Any = out.trajectory  # a Trajectory6
     quantities = [np.column_stack([t.u_s, t.theta, t.v, t.d]) for t in traj.parts]
     pose = pose_of_pairs(problem.pairs, quantities, len(traj.t))
     ws = problem.workspace
@@ -536,7 +557,6 @@ def _receding_horizon(
     ``six``, a six-DOF problem with coupling rows: the pairs they read are one
     :class:`~qpwash.mpc_coupled.CoupledWindow` (one solve, one fallback for all of them).
     """
-    from .mpc_coupled import CoupledWindow
     from .solvers import preferred_form
 
     if settings is None:
@@ -580,6 +600,8 @@ def _receding_horizon(
     # Whatever the windows' solves compile (the first windows' and the last ones', without a
     # terminal condition) is compiled or loaded before any step's clock.
     compile_s = 0.0
+    if backend.prepare is not None and coupled is not None:
+        compile_s += coupled.prepare(backend.prepare, window, n, settings.preview)
     if backend.prepare is not None:
         for i, plant in enumerate(plants):
             if i in members:
@@ -592,7 +614,7 @@ def _receding_horizon(
     # Warm-up: one window per pair (imports, compiled kernels, caches, sessions), not timed.
     if coupled is not None:  # not timed either: the coupled window's first step, then forgotten
         coupled.step(0, min(window, n), K, n, settings.preview)
-        coupled.worst_plan_legs_m = 0.0
+        coupled.reset()
     for i, plant in enumerate(plants):
         if i in members:
             continue

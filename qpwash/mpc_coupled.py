@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 import warnings
 from typing import Any
@@ -67,12 +68,21 @@ from .sixdof import SixDofProblem, certify6
 from .solvers import AccuracyProfile, Status
 from .workspace import CouplingRows, coupling_rows, pose_of_pairs
 
-__all__ = ["LEG_MARGIN_REL", "CoupledWindow", "StepAnswer", "leg_margin"]
+__all__ = ["LEG_MARGIN_REL", "RAMP_REL", "CoupledWindow", "StepAnswer", "leg_margin"]
 
 FloatArray = NDArray[np.float64]
 
 LEG_MARGIN_REL = 1e-4
 """The legs' rows of a window are tightened by this fraction of the stroke (module docstring)."""
+
+
+RAMP_REL = 1e-6
+"""Sample ``j`` of a window has its coupled rows tightened by ``j`` times this fraction of their width more.
+
+The previous plan shifted is then strictly inside the next window's rows (its sample ``j + 1``
+met a tighter row), so an interior point can start from it where a row was active (module
+docstring): 1e-4 of a row's width at the end of a 1 s window at 100 Hz.
+"""
 
 
 def leg_margin(hexapod: HexapodGeometry, pose: FloatArray | None = None) -> dict[str, float]:
@@ -161,6 +171,11 @@ class CoupledWindow:
         self.iterate: FloatArray | None = None  # the last plan solved (six-DOF inputs of its window)
         self.iterate_k0 = 0  # the first sample of its window
 
+    def reset(self) -> None:
+        """Forget the plans solved so far (after the warm-up window): the loop starts afresh."""
+        self.worst_plan_legs_m = 0.0
+        self.iterate, self.iterate_k0 = None, 0
+
     # ------------------------------------------------------------------ rows
     def rows_about(self, pose0: FloatArray) -> CouplingRows | None:
         """The window's coupled rows (rows, m, 6): legs linearised about ``pose0`` (rows, 6), tightened.
@@ -177,6 +192,7 @@ class CoupledWindow:
         cut = absolute + relative * 0.5 * (hi - lo)
         legs = np.array([label.startswith("leg") for label in c.labels])
         cut[:, legs] += self.leg_margin_m
+        cut += RAMP_REL * np.arange(pose0.shape[0])[:, None] * (hi - lo)
         lo, hi = lo + cut, hi - cut
         # The first sample's pose is the current one (emitted and checked): constant rows, left out.
         F[0], lo[0], hi[0] = 0.0, -1.0, 1.0
@@ -193,12 +209,12 @@ class CoupledWindow:
         return pose_of_pairs(self.pairs, quantities, quantities[0].shape[0])
 
     def breaks(self, pose: FloatArray) -> tuple[str, float]:
-        """Why ``pose`` (rows, 6) breaks the exact legs or the cylinder (``""``: it does not), and the legs' excess."""
+        """Why ``pose`` (rows, 6) breaks the exact legs or the cylinder (``""``: not), and the legs' worst."""
         legs = 0.0
         if self.hexapod is not None:
             legs = exact_leg_report(self.hexapod, pose).worst
             if legs > 0.0:
-                return f"the plan breaks the exact legs", legs
+                return "the plan breaks the exact legs", legs
         if self.cylinder is not None and self.cylinder.excess_rel(pose) > 0.0:
             return "the plan leaves the cylinder", legs
         return "", legs
@@ -219,22 +235,35 @@ class CoupledWindow:
             u[:keep] = self.iterate[skip : skip + keep]
         return base.pose(u)
 
-    # ------------------------------------------------------------------ one step
-    def step(self, k0: int, size: int, K: int, n: int, preview: str) -> StepAnswer:
-        """Solve the window of samples ``k0 .. k0 + size - 1`` and check its plan."""
+    def window_at(self, k0: int, size: int, n: int, preview: str) -> SixDofProblem:
+        """The window of samples ``k0 .. k0 + size - 1`` from the states now, without coupled rows yet."""
         u_a = self.template.u_a
         ride = u_a[k0 : k0 + size] if preview != "hold" else np.repeat(u_a[k0 : k0 + 1], size, axis=0)
-        base = self.template.window(
+        return self.template.window(
             np.ascontiguousarray(ride),
             x0=[p.x_e for p in self.plants],
             p0=[p.p for p in self.plants],
             terminal=k0 + size < n,
         )
+
+    def prepare(self, prepare: Any, window: int, n: int, preview: str) -> float:
+        """Compile what the first and the ride's last windows need (``backend.prepare``), before any clock."""
+        seconds = 0.0
+        for k0 in sorted({0, max(n - window, 0), n - 1}):
+            base = self.window_at(k0, min(window, n - k0), n, preview)
+            rows = self.rows_about(np.tile(self.pose_now(), (base.rows, 1)))
+            seconds += prepare(build_form(dataclasses.replace(base, coupling=rows), self.kind))
+        return seconds
+
+    # ------------------------------------------------------------------ one step
+    def step(self, k0: int, size: int, K: int, n: int, preview: str) -> StepAnswer:
+        """Solve the window of samples ``k0 .. k0 + size - 1`` and check its plan."""
+        base = self.window_at(k0, size, n, preview)
         shifted = [p.shifted(K, size) for p in self.plants]
         guess = None if any(s is None for s in shifted) else base.join(shifted)
         pose0 = self.linearisation_pose(base, k0)
         out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0, 0.0, 0)
-        for attempt in range(1 + (self.relinearise if self.hexapod is not None else 0)):
+        for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
             window = dataclasses.replace(base, coupling=self.rows_about(pose0), start=guess)
             qp = build_form(window, self.kind)
             start = qp.from_inputs(guess) if self.warm_start and guess is not None else None
@@ -254,14 +283,13 @@ class CoupledWindow:
                 out.status, out.reason = str(result.status), f"no plan ({result.status})"
                 return out
             u6 = qp.to_inputs(result.x)
-            cert: Certificate = certify6(
-                window, u6, qp.limit_multipliers(result.y, result.z, result.z_box), qp.coupling_multipliers(result.z)
-            )
+            lams = qp.limit_multipliers(result.y, result.z, result.z_box)
+            cert: Certificate = certify6(window, u6, lams, qp.coupling_multipliers(result.z))
             out.certified += int(result.status is Status.OPTIMAL and cert.passes(self.profile.eps_abs))
             out.window_excess_rel = max(out.window_excess_rel, cert.excess_rel)
             if result.status is not Status.OPTIMAL:
                 out.status = str(result.status)
-                out.reason = str(result.status) + (f": {result.message.split(':')[0]}" if result.message else "")
+                out.reason = _reason(str(result.status), result.message)
                 return out
             parts = window.split(u6)
             if any(p.excess(u, k0) > 0 for p, u in zip(self.plants, parts, strict=True)):
@@ -276,3 +304,11 @@ class CoupledWindow:
             out.status, out.reason = str(Status.INACCURATE), why
             pose0 = window.pose(u6)  # linearise about this plan, if another attempt is allowed
         return out
+
+
+def _reason(status: str, message: str | None) -> str:
+    """A fallback reason from a status and the backend's message: its last clause, without its iteration."""
+    if not message:
+        return status
+    last = re.sub(r"^iteration \d+: ", "", message.split("; ")[-1].strip())
+    return f"{status}: {last.split(':')[0].split(';')[0]}"

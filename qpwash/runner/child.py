@@ -118,7 +118,11 @@ def mpc_row(job: MPCJob) -> dict[str, Any]:
 
     scenario = scenario_at_job(job)
     settings = MPCSettings(
-        horizon_s=job.horizon_s, every=job.every, preview=job.preview, deadline_s=job.deadline_s
+        horizon_s=job.horizon_s,
+        every=job.every,
+        preview=job.preview,
+        deadline_s=job.deadline_s,
+        relinearise=job.relinearise,
     )
     run = run_mpc6 if isinstance(scenario, Scenario6) else run_mpc
     result = run(scenario, job.solver, job.form, job.accuracy, settings)
@@ -153,7 +157,12 @@ def mpc_row(job: MPCJob) -> dict[str, Any]:
     legs = summary.get("legs") or {}
     row["leg_excess_m"] = legs.get("worst", math.nan)
     row["leg_excess_rel"] = legs.get("worst_rel", math.nan)
-    clean = result.fallbacks == 0 and result.misses == 0 and result.emitted_excess_rel == 0.0
+    clean = (
+        result.fallbacks == 0
+        and result.misses == 0
+        and result.emitted_excess_rel == 0.0
+        and not legs.get("worst", 0.0) > 0.0
+    )
     row["status"] = "optimal" if clean else "inaccurate"
     row["fallback_reasons"] = _json.dumps(summary["fallback_reasons"])
     row["step_statuses"] = _json.dumps(summary["step_statuses"])

@@ -39,7 +39,8 @@ whose runs are receding-horizon runs, with the extra keys ``horizons_s`` (a
 list of window lengths in seconds), ``every`` (the control period in samples,
 default 1), ``preview`` (``"perfect"``, ``"hold"`` or both in a list) and
 ``deadline_s`` (the deadline of a step in seconds, or ``"none"``; default the
-control period). Each run records the closed-loop and offline costs, the
+control period), ``relinearise`` (on a hexapod, re-linearisations of the legs a
+step may make, default 0). Each run records the closed-loop and offline costs, the
 per-step latencies, the deadline misses and the fallbacks.
 
 ``kind = "table1"`` measures the paper's Table 1 (see :mod:`qpwash.runner.table1`):
@@ -93,7 +94,7 @@ TABLE1_METHODS = ("condensed-dense", "operator")
 
 _LIMIT_KEYS = ("time_limit_s", "memory_limit_gb", "grace_s", "threads")
 _RUN_KEYS = ("scenarios", "durations_s", "N", "solvers", "accuracy", "repeats", *_LIMIT_KEYS)
-_MPC_KEYS = ("horizons_s", "every", "preview", "deadline_s")
+_MPC_KEYS = ("horizons_s", "every", "preview", "deadline_s", "relinearise")
 _TOP_KEYS: dict[str, tuple[str, ...]] = {
     "solvers": ("kind", "name", "description", *_RUN_KEYS, "runs", "excluded"),
     "mpc": ("kind", "name", "description", *_RUN_KEYS, *_MPC_KEYS, "runs", "excluded"),
@@ -207,9 +208,9 @@ def _limits(block: Mapping[str, Any], where: str) -> tuple[float, float, float]:
 
 
 # ----------------------------------------------------------------- kinds
-def _mpc_settings(block: Mapping[str, Any], where: str) -> list[tuple[float, int, str, float | None]]:
-    """``(horizon_s, every, preview, deadline_s)`` of an mpc block, validated."""
-    from ..mpc import PREVIEWS
+def _mpc_settings(block: Mapping[str, Any], where: str) -> list[tuple[float, int, str, float | None, int]]:
+    """``(horizon_s, every, preview, deadline_s, relinearise)`` of an mpc block, validated."""
+    from ..mpc import MAX_RELINEARISE, PREVIEWS
 
     if "horizons_s" not in block:
         raise fail(where, "an mpc grid needs 'horizons_s' (window lengths in s)")
@@ -233,7 +234,10 @@ def _mpc_settings(block: Mapping[str, Any], where: str) -> list[tuple[float, int
             deadline = math.inf
         else:
             deadline = positive(value, f"{where}: deadline_s")
-    return [(h, every, p, deadline) for h in horizons for p in previews]
+    relinearise = integer(block.get("relinearise", 0), f"{where}: relinearise", 0)
+    if relinearise > MAX_RELINEARISE:
+        raise fail(f"{where}: relinearise", f"expected an integer in 0..{MAX_RELINEARISE}, got {relinearise}")
+    return [(h, every, p, deadline, relinearise) for h in horizons for p in previews]
 
 
 def _solver_jobs(
@@ -326,6 +330,7 @@ def _solver_jobs(
                             every=setting[1],
                             preview=setting[2],
                             deadline_s=setting[3],
+                            relinearise=setting[4],
                         )
                         if setting is not None
                         else SolveJob(**fields)

@@ -180,22 +180,29 @@ class MPCJob(SolveJob):
     deadline_s
         Deadline of a step [s] (:class:`qpwash.mpc.MPCSettings`): ``None``, the
         control period; ``inf``, none.
+    relinearise
+        On a hexapod, re-linearisations of the legs a step may make (:class:`qpwash.mpc.MPCSettings`).
     """
 
     horizon_s: float = 1.0
     every: int = 1
     preview: str = "perfect"
     deadline_s: float | None = None
+    relinearise: int = 0
 
     kind: ClassVar[str] = "mpc"
 
     @property
     def key(self) -> str:
-        """``mpc|scenario|N=..|solver|form|accuracy|H=..|K=..|preview|repeat``; ``|D=..`` with a deadline."""
+        """``mpc|scenario|N=..|solver|form|accuracy|H=..|K=..|preview|repeat``; ``|D=..`` with a deadline.
+
+        ``|R=..`` after the preview with re-linearisations (:attr:`relinearise` > 0).
+        """
         deadline = "" if self.deadline_s is None else f"|D={self.deadline_s:g}"
+        relin = f"|R={self.relinearise}" if self.relinearise else ""
         return (
             f"mpc|{self.scenario}|N={self.N}|{self.solver}|{self.form}|{self.accuracy}"
-            f"|H={self.horizon_s:g}|K={self.every}|{self.preview}{deadline}|{self.repeat}"
+            f"|H={self.horizon_s:g}|K={self.every}|{self.preview}{relin}{deadline}|{self.repeat}"
         )
 
     def identity(self) -> dict[str, Any]:
@@ -206,6 +213,7 @@ class MPCJob(SolveJob):
             "every": self.every,
             "preview": self.preview,
             "deadline_set_s": self.deadline_s,
+            "relinearise": self.relinearise,
         }
 
 

@@ -57,8 +57,9 @@ braking candidate that stops just short of the travel limit) takes steps of 1e-1
 """
 _START_SCALES = tuple(1.0 - np.geomspace(1e-5, 0.7, 17))
 """Scales of the start hint tried when rest is outside a coupled row (:func:`_scaled`)."""
-_BLENDS = tuple(np.linspace(0.0, 1.0, 21))
-"""Weights of a window's start hint blended with the pairs' own starts (:func:`start`)."""
+_BLENDS = (1.0, *(1.0 - np.geomspace(1e-8, 1.0, 33)))
+"""Weights of a window's start hint blended with the pairs' own starts (:func:`start`): mostly close to 1
+(the hint is a rounding error inside a row where the pairs' starts are outside one by far more)."""
 
 
 def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[FloatArray | None, str, str]:
@@ -96,8 +97,11 @@ def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[Fl
         # A window's hint (the previous plan shifted: inside the pairs' limits, at rest at its end):
         # the blend of it and the pairs' starts deepest inside every row, coupled ones included.
         candidates = [np.ascontiguousarray((1.0 - a) * u + a * stages.start) for a in _BLENDS]
-        best, a = _deepest(rows, candidates, _BLENDS)
-        if best is not None and rows.merit(best, zeros, zeros)[1] > 0:
+        # Rows no input moves (the state now, at the window's first sample) do not count.
+        probe = np.random.default_rng(0).standard_normal(u.shape)
+        moved = rows.values(probe, np.zeros_like(rows.p0)) != 0.0
+        best, a, depth = _deepest(rows, candidates, _BLENDS, moved)
+        if best is not None and depth > THIN * eps and rows.merit(best, zeros, zeros)[1] > 0:
             return best, f"started from the pairs' starts blended with the given start ({a:g})", ""
     return None, "", "coupled"
 
@@ -178,15 +182,20 @@ def _scaled(rows: Rows, hint: FloatArray) -> tuple[FloatArray | None, float]:
     leaves it strictly inside them; the coupled rows (legs about the current pose, a trust
     region around it) decide ``a``. ``None`` when no scale is strictly inside.
     """
-    return _deepest(rows, [np.ascontiguousarray(scale * hint) for scale in _START_SCALES], _START_SCALES)
+    candidates = [np.ascontiguousarray(scale * hint) for scale in _START_SCALES]
+    best, scale, _ = _deepest(rows, candidates, _START_SCALES)
+    return best, scale
 
 
-def _deepest(rows: Rows, candidates: list[FloatArray], labels: Any) -> tuple[FloatArray | None, float]:
-    """The candidate deepest inside every row (relative to each row's width) and its label.
+def _deepest(
+    rows: Rows, candidates: list[FloatArray], labels: Any, among: NDArray[np.bool_] | None = None
+) -> tuple[FloatArray | None, float, float]:
+    """The candidate deepest inside every row, its label and its depth (relative to each row's width).
 
-    ``None`` when none is strictly inside.
+    ``among`` (the rows' shape) restricts the depth to those entries. ``None`` when none is
+    strictly inside.
     """
-    act = rows.active
+    act = rows.active if among is None else rows.active & among
     lo, hi = rows._bounds()
     width = np.where(act, hi - lo, 1.0)
     best, best_label, best_depth = None, math.nan, 0.0
@@ -195,7 +204,7 @@ def _deepest(rows: Rows, candidates: list[FloatArray], labels: Any) -> tuple[Flo
         depth = float(np.min(np.where(act, np.minimum(y - lo, hi - y) / width, np.inf)))
         if depth > best_depth:
             best, best_label, best_depth = u, float(label), depth
-    return best, best_label
+    return best, best_label, best_depth
 
 
 def _lp_rows(op: Any, terminal: bool) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None, float]:
