@@ -276,17 +276,12 @@ def test_six_dof_mpc_of_a_pitch_surge_ride_is_the_two_dof_mpc() -> None:
     assert b.trajectory.cost == pytest.approx(a.trajectory.cost, rel=1e-9)
 
 
-def test_six_dof_mpc_refuses_a_coupled_workspace_and_writes_six_dof_columns(tmp_path) -> None:
+def test_six_dof_mpc_writes_six_dof_columns(tmp_path) -> None:
+    # A coupled workspace (hexapod, cylinder) is taken too: tests/test_mpc_hexapod.py.
     import json
 
     import pandas as pd
 
-    from qpwash.mpc import run_mpc6
-
-    hexapod = {"preset": "generic", "l_min": 0.285, "l_max": 0.31}
-    coupled = _six(simulator={"preset": "eclipse-ii", "hexapod": hexapod})
-    with pytest.raises(InputError, match="coupled workspace"):
-        run_mpc6(coupled, "piqp", "lifted", "mid", MPCSettings(horizon_s=1.0, deadline_s=math.inf))
     toml = tmp_path / "six.toml"
     toml.write_text(
         'dof = 6\ndt = 0.02\n[trajectory]\nbuiltin = "random6"\nduration = 2.0\nseed = 1\n'

@@ -1,0 +1,177 @@
+"""The receding horizon on a hexapod (issue 22): coupled windows, exact legs, fallbacks, ``--relinearise``."""
+
+from __future__ import annotations
+
+import copy
+import functools
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import qpwash.mpc_coupled as mpc_coupled
+from qpwash.cli import main
+from qpwash.errors import InputError
+from qpwash.hexapod import exact_leg_report
+from qpwash.mpc import MAX_RELINEARISE, MPCSettings, _Plant, run_mpc6
+from qpwash.pipeline import reduce
+from qpwash.scenario import scenario_from_dict
+from qpwash.sixdof import SixDofProblem
+from qpwash.workspace import coupling_rows
+
+from .reference import certified_reference
+
+HEXAPOD = {"preset": "generic", "l_min": 0.288, "l_max": 0.31, "relinearise": 6}  # binds on this ride
+CYLINDER = {"radius": 0.03}
+SIX: dict[str, Any] = {
+    "dof": 6,
+    "dt": 0.02,
+    "trajectory": {"builtin": "random6", "duration": 0.6, "seed": 2, "rate_rms": 0.4, "acc_rms": 1.0},
+    "vestibular": {"preset": "reid-nahon"},
+    "simulator": {
+        "preset": "eclipse-ii",
+        "phi_max": 0.1,
+        "theta_max": 0.1,
+        "psi_max": 0.1,
+        "hexapod": HEXAPOD,
+        "cylinder": CYLINDER,
+    },
+}
+SETTINGS = MPCSettings(horizon_s=0.2, deadline_s=math.inf, relinearise=3)
+
+
+def problem(**simulator: Any) -> SixDofProblem:
+    data = copy.deepcopy(SIX)
+    data["simulator"].update(simulator)
+    out = reduce(scenario_from_dict(data))
+    assert isinstance(out, SixDofProblem)
+    return out
+
+
+@functools.cache
+def reference() -> Any:
+    """The certified offline optimum of the same problem (the sequential QP, PIQP or Clarabel)."""
+    return certified_reference(problem(), "mid")
+
+
+def exact_checks(six: SixDofProblem, u_s: np.ndarray) -> tuple[float, float]:
+    """The closed loop's exact legs' worst excess [m] and the cylinder's relative excess, recomputed."""
+    pose = six.pose(u_s)[: six.n]  # by each pair's kinematics, not the loop's sums
+    ws = six.workspace
+    assert ws is not None and ws.hexapod is not None
+    cylinder = coupling_rows(None, cylinder_radius=ws.cylinder_radius, sides=ws.cylinder_sides)
+    assert cylinder is not None
+    return exact_leg_report(ws.hexapod, pose).worst, cylinder.excess_rel(pose)
+
+
+@pytest.mark.parametrize(("solver", "form"), [("fftcg", "operator"), ("piqp", "lifted")])
+def test_a_hexapod_ride_emits_within_the_exact_legs_and_every_limit(solver: str, form: str) -> None:
+    six = problem()
+    result = run_mpc6(six, solver, form, "mid", SETTINGS, offline=False)
+    summary = result.summary()
+    assert summary["coupled_pairs"] == ["pitch-surge", "roll-sway", "yaw-heave"]  # one joint window
+    traj = result.trajectory
+    legs, cylinder = exact_checks(six, traj.u_s)
+    assert legs == 0.0 and cylinder == 0.0 and traj.max_violation_rel == 0.0
+    assert summary["leg_excess_m"] == 0.0 and summary["emitted_excess_rel"] == 0.0
+    # The legs matter here: some leg comes within 2 % of its stroke's end.
+    assert min(summary["legs"]["margin"]) < 0.02 * (HEXAPOD["l_max"] - HEXAPOD["l_min"])
+    assert result.fallbacks == 0, summary["fallback_reasons"]
+    ref = reference()
+    assert traj.cost >= ref.lower_bound - 1e-9 * max(1.0, abs(traj.cost)), (traj.cost, ref)
+
+
+def test_a_plan_that_breaks_the_exact_legs_falls_back_to_the_previous_plan(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Rows widened by 2 % of the stroke on purpose (a fault injected: never done outside a test):
+    # the window's plans reach beyond the exact legs and must not be applied.
+    monkeypatch.setattr(mpc_coupled, "LEG_MARGIN_REL", -0.02)
+    emitted: list[tuple[int, int, np.ndarray, np.ndarray | None]] = []  # (k0, plant, applied, previous plan)
+    reasons: dict[int, str] = {}
+    emit, step = _Plant.emit, mpc_coupled.CoupledWindow.step
+
+    def spy_emit(self: _Plant, apply: np.ndarray, k0: int, plan: np.ndarray) -> None:
+        emitted.append((k0, id(self), apply.copy(), None if self.plan is None else self.plan.copy()))
+        emit(self, apply, k0, plan)
+
+    def spy_step(self: Any, k0: int, *args: Any) -> Any:
+        answer = step(self, k0, *args)
+        reasons[k0] = answer.reason
+        return answer
+
+    monkeypatch.setattr(_Plant, "emit", spy_emit)
+    monkeypatch.setattr(mpc_coupled.CoupledWindow, "step", spy_step)
+    six = problem()
+    settings = MPCSettings(horizon_s=0.2, deadline_s=math.inf)
+    result = run_mpc6(six, "fftcg", "operator", "mid", settings, offline=False)
+    summary = result.summary()
+    assert summary["fallback_reasons"].get("the plan breaks the exact legs", 0) >= 1
+    assert result.fallbacks == sum(1 for r in reasons.values() if r)  # one fallback per coupled window
+    assert summary["refused_plan_legs_m"] > 0
+    broken = [k0 for k0, r in reasons.items() if r == "the plan breaks the exact legs"]
+    later = [
+        (k0, applied, previous)
+        for k0, _, applied, previous in emitted
+        if k0 in broken and previous is not None
+    ]
+    assert later, "a fallback after the first step"
+    for _, applied, previous in later:  # K = 1: the previous plan's next input, bit for bit
+        np.testing.assert_array_equal(applied, previous[1:2])
+    legs, cylinder = exact_checks(six, result.trajectory.u_s)
+    assert legs == 0.0 and cylinder == 0.0 and summary["leg_excess_m"] == 0.0
+    assert result.emitted_excess_rel == 0.0 and result.trajectory.max_violation_rel == 0.0
+
+
+@pytest.mark.parametrize("value", [-1, True, 1.5, MAX_RELINEARISE + 1, "2"])
+def test_relinearise_is_an_integer_in_range(value: Any) -> None:
+    with pytest.raises(InputError, match="relinearise"):
+        MPCSettings(horizon_s=1.0, relinearise=value)
+
+
+def _toml(tmp_path: Path, hexapod: bool = True) -> Path:
+    text = (
+        'dof = 6\ndt = 0.02\n[trajectory]\nbuiltin = "random6"\nduration = 0.3\nseed = 2\n'
+        "rate_rms = 0.4\nacc_rms = 1.0\n"
+        '[simulator]\npreset = "eclipse-ii"\nphi_max = 0.1\ntheta_max = 0.1\npsi_max = 0.1\n'
+        + ('[simulator.hexapod]\npreset = "generic"\nl_min = 0.288\nl_max = 0.31\n' if hexapod else "")
+        + "[simulator.cylinder]\nradius = 0.03\n"
+    )
+    path = tmp_path / "hexapod.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("text", ["-1", "x", str(MAX_RELINEARISE + 1)])
+def test_the_cli_refuses_a_bad_relinearise_in_one_line(tmp_path: Path, capsys: Any, text: str) -> None:
+    args = ["mpc", str(_toml(tmp_path)), "--solver", "fftcg", "--horizon", "0.2", "--relinearise", text]
+    assert main([*args, "-o", str(tmp_path / "m.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--relinearise" in err[0]
+
+
+@pytest.mark.parametrize("hexapod", [True, False])
+def test_the_cli_takes_a_hexapod_or_cylinder_scenario(tmp_path: Path, hexapod: bool) -> None:
+    out = tmp_path / "m.csv"
+    args = [
+        "mpc",
+        str(_toml(tmp_path, hexapod)),
+        "--solver",
+        "fftcg",
+        "--horizon",
+        "0.2",
+        "--deadline",
+        "none",
+    ]
+    code = main([*args, "--relinearise", "3", "--no-offline", "-o", str(out)])
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert code == (1 if summary["fallbacks"] or summary["deadline_misses"] else 0)
+    assert summary["emitted_excess_rel"] == 0.0 and summary["relinearise"] == 3
+    if hexapod:
+        assert summary["coupled_pairs"] == ["pitch-surge", "roll-sway", "yaw-heave"]
+        assert summary["leg_excess_m"] == 0.0
+    else:  # the cylinder reads x and y only: yaw-heave stays a window of its own
+        assert summary["coupled_pairs"] == ["pitch-surge", "roll-sway"] and summary["legs"] is None
