@@ -35,6 +35,14 @@ exact legs inside the stroke for every plan that moves no pose coordinate
 more than ``sqrt(2 margin / kappa)`` from the shifted plan (:func:`leg_margin`
 reports that step). A real-time iteration at 100 Hz moves the plan by much
 less between steps; a plan that moves more is caught by the exact check.
+Sample ``j`` of a window is tightened by :data:`RAMP_REL` ``j`` of each row's
+width more (the window's tail is speculative), so that the previous plan
+shifted, which met a tighter row one sample later, starts strictly inside.
+No row is tightened by more than half the previous plan's slack in it (its
+exact legs may sit between the linearised margin and the stroke, by its
+linearisation error): the shifted plan stays strictly inside every row, so a
+window always has a start; a smaller margin there is covered by the exact
+check. Every cut is >= 0: a row is never widened.
 
 The exact check
 ---------------
@@ -177,11 +185,14 @@ class CoupledWindow:
         self.iterate, self.iterate_k0 = None, 0
 
     # ------------------------------------------------------------------ rows
-    def rows_about(self, pose0: FloatArray) -> CouplingRows | None:
+    def rows_about(self, pose0: FloatArray, hint: FloatArray | None = None) -> CouplingRows | None:
         """The window's coupled rows (rows, m, 6): legs linearised about ``pose0`` (rows, 6), tightened.
 
-        ``None`` for a window of one sample without a terminal condition (the ride's last): its
-        only pose is the current one, so no row reads a variable.
+        ``hint``, the poses (rows, 6) of the previous plan shifted: no row is tightened by more
+        than half the hint's slack in it, so the hint stays strictly inside every row its exact
+        check left it strictly inside (module docstring). ``None`` for a window of one sample
+        without a terminal condition (the ride's last): its only pose is the current one, so no
+        row reads a variable.
         """
         if pose0.shape[0] < 2:
             return None
@@ -193,7 +204,12 @@ class CoupledWindow:
         legs = np.array([label.startswith("leg") for label in c.labels])
         cut[:, legs] += self.leg_margin_m
         cut += RAMP_REL * np.arange(pose0.shape[0])[:, None] * (hi - lo)
-        lo, hi = lo + cut, hi - cut
+        cut_lo, cut_hi = cut, cut
+        if hint is not None:
+            values = np.einsum("nij,nj->ni", F, hint)
+            cut_lo = np.minimum(cut, np.maximum(0.5 * (values - lo), 0.0))
+            cut_hi = np.minimum(cut, np.maximum(0.5 * (hi - values), 0.0))
+        lo, hi = lo + cut_lo, hi - cut_hi
         # The first sample's pose is the current one (emitted and checked): constant rows, left out.
         F[0], lo[0], hi[0] = 0.0, -1.0, 1.0
         return CouplingRows(F=F, lo=lo, hi=hi, labels=c.labels)
@@ -262,9 +278,10 @@ class CoupledWindow:
         shifted = [p.shifted(K, size) for p in self.plants]
         guess = None if any(s is None for s in shifted) else base.join(shifted)
         pose0 = self.linearisation_pose(base, k0)
+        hint = None if guess is None else base.pose(guess)
         out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0, 0.0, 0)
         for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
-            window = dataclasses.replace(base, coupling=self.rows_about(pose0), start=guess)
+            window = dataclasses.replace(base, coupling=self.rows_about(pose0, hint), start=guess)
             qp = build_form(window, self.kind)
             start = qp.from_inputs(guess) if self.warm_start and guess is not None else None
             with warnings.catch_warnings():

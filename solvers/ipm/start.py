@@ -57,6 +57,12 @@ braking candidate that stops just short of the travel limit) takes steps of 1e-1
 """
 _START_SCALES = tuple(1.0 - np.geomspace(1e-5, 0.7, 17))
 """Scales of the start hint tried when rest is outside a coupled row (:func:`_scaled`)."""
+_HINT_DEPTH = 1e-10
+"""The least depth (relative to each row's width) of a blended window start (:func:`start`).
+
+Below :data:`THIN` ``eps``: the hint is the previous plan shifted, a converged answer whose active
+rows sit a barrier's width inside; far above rounding (1e-16), where an interior point stalls.
+"""
 _BLENDS = (1.0, *(1.0 - np.geomspace(1e-8, 1.0, 33)))
 """Weights of a window's start hint blended with the pairs' own starts (:func:`start`): mostly close to 1
 (the hint is a rounding error inside a row where the pairs' starts are outside one by far more)."""
@@ -101,7 +107,7 @@ def start(stages: Stages, rows: Rows, eps: float, zeros: FloatArray) -> tuple[Fl
         probe = np.random.default_rng(0).standard_normal(u.shape)
         moved = rows.values(probe, np.zeros_like(rows.p0)) != 0.0
         best, a, depth = _deepest(rows, candidates, _BLENDS, moved)
-        if best is not None and depth > THIN * eps and rows.merit(best, zeros, zeros)[1] > 0:
+        if best is not None and depth > _HINT_DEPTH and rows.merit(best, zeros, zeros)[1] > 0:
             return best, f"started from the pairs' starts blended with the given start ({a:g})", ""
     return None, "", "coupled"
 
