@@ -38,11 +38,12 @@ less between steps; a plan that moves more is caught by the exact check.
 Sample ``j`` of a window is tightened by :data:`RAMP_REL` ``j`` of each row's
 width more (the window's tail is speculative), so that the previous plan
 shifted, which met a tighter row one sample later, starts strictly inside.
-No row is tightened by more than half the previous plan's slack in it (its
-exact legs may sit between the linearised margin and the stroke, by its
+For the in-house interior points (the operator form), which start strictly
+inside, no row is tightened by more than half the previous plan's slack in it
+(its exact legs may sit between the linearised margin and the stroke, by its
 linearisation error): the shifted plan stays strictly inside every row, so a
-window always has a start; a smaller margin there is covered by the exact
-check. Every cut is >= 0: a row is never widened.
+window has a start; a smaller margin there is covered by the exact check.
+Every cut is >= 0: a row is never widened.
 
 The exact check
 ---------------
@@ -174,6 +175,7 @@ class CoupledWindow:
         self.cylinder = coupling_rows(None, cylinder_radius=self.radius, sides=self.sides)
         self.solve_call, self.kind, self.profile = solve, kind, profile
         self.margin, self.relinearise, self.warm_start = margin, int(relinearise), warm_start
+        self.interior = kind == "operator"  # the in-house interior points start strictly inside
         self.leg_margin_m = 0.0 if self.hexapod is None else LEG_MARGIN_REL * self.hexapod.stroke
         self.worst_plan_legs_m = 0.0  # the largest exact leg excess of a plan that was refused
         self.iterate: FloatArray | None = None  # the last plan solved (six-DOF inputs of its window)
@@ -278,7 +280,7 @@ class CoupledWindow:
         shifted = [p.shifted(K, size) for p in self.plants]
         guess = None if any(s is None for s in shifted) else base.join(shifted)
         pose0 = self.linearisation_pose(base, k0)
-        hint = None if guess is None else base.pose(guess)
+        hint = None if guess is None or not self.interior else base.pose(guess)
         out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0, 0.0, 0)
         for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
             window = dataclasses.replace(base, coupling=self.rows_about(pose0, hint), start=guess)
