@@ -13,10 +13,15 @@ Pairs no row reads stay separate 2-DOF windows (:mod:`qpwash.mpc`).
 
 Legs, one linearisation per step
 --------------------------------
-The legs are linearised per sample about the previous plan shifted by ``K``
-(extended by zeros: the platform stays where that plan left it), the pose the
-new plan will be near; at the first step about the current pose held. This
-is one Gauss-Newton step per control step, a real-time iteration.
+The legs are linearised per sample about the last plan solved, shifted by
+``K`` (extended by zeros: the platform stays where that plan left it), the
+pose the new plan will be near; at the first step about the current pose
+held. This is one Gauss-Newton step per control step, a real-time iteration.
+For ``fftcg`` and ``fftcg_stored``, once a plan was applied, about the
+previous applied plan shifted: that is the interior point's start, and rows
+linearised about it leave it inside (its exact legs were checked); rows
+linearised about a refused plan may not, and a window without a start falls
+back again.
 ``relinearise`` (:attr:`qpwash.mpc.MPCSettings.relinearise`) allows up to
 that many more: while a plan breaks the exact legs, the legs are linearised
 about that plan and the window solved again (stops at the first plan whose
@@ -242,7 +247,9 @@ class CoupledWindow:
 
         The pose of the last plan solved (the real-time iteration's iterate, refused or not),
         shifted to this window (its inputs from ``k0`` on, extended by zeros) and started from
-        the state now; at the first step the current pose held.
+        the state now; at the first step the current pose held. (The in-house interior points
+        linearise about the previous plan shifted instead, the start they need strictly inside:
+        :meth:`step`.)
         """
         if self.iterate is None:
             return np.tile(self.pose_now(), (base.rows, 1))
@@ -279,8 +286,8 @@ class CoupledWindow:
         base = self.window_at(k0, size, n, preview)
         shifted = [p.shifted(K, size) for p in self.plants]
         guess = None if any(s is None for s in shifted) else base.join(shifted)
-        pose0 = self.linearisation_pose(base, k0)
         hint = None if guess is None or not self.interior else base.pose(guess)
+        pose0 = self.linearisation_pose(base, k0) if hint is None else hint
         out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0, 0.0, 0)
         for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
             window = dataclasses.replace(base, coupling=self.rows_about(pose0, hint), start=guess)
@@ -301,6 +308,8 @@ class CoupledWindow:
             if result.x is None:
                 out.status, out.reason = str(result.status), f"no plan ({result.status})"
                 return out
+            if out.reason and result.status is not Status.OPTIMAL:
+                return out  # a re-linearisation that did not solve: the plan before it broke the legs
             u6 = qp.to_inputs(result.x)
             lams = qp.limit_multipliers(result.y, result.z, result.z_box)
             cert: Certificate = certify6(window, u6, lams, qp.coupling_multipliers(result.z))

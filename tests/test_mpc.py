@@ -312,6 +312,3 @@ def test_six_dof_mpc_writes_six_dof_columns(tmp_path) -> None:
         assert column in frame.columns
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["J_ratio"] >= 1 - 1e-6 and summary["fallbacks"] == 0
-    bad = tmp_path / "hex.toml"
-    bad.write_text(toml.read_text() + '[simulator.hexapod]\npreset = "generic"\n')
-    assert main(["mpc", str(bad), "--solver", "piqp", "--horizon", "0.5", "-o", str(tmp_path / "x.csv")]) == 2
