@@ -17,11 +17,9 @@ The legs are linearised per sample about the last plan solved, shifted by
 ``K`` (extended by zeros: the platform stays where that plan left it), the
 pose the new plan will be near; at the first step about the current pose
 held. This is one Gauss-Newton step per control step, a real-time iteration.
-For ``fftcg`` and ``fftcg_stored``, once a plan was applied, about the
-previous applied plan shifted: that is the interior point's start, and rows
-linearised about it leave it inside (its exact legs were checked); rows
-linearised about a refused plan may not, and a window without a start falls
-back again.
+(Linearising about the previous *applied* plan instead, the interior
+point's start, was tried on the c1722 ride and gave more fallbacks, 340
+against 304 of 1001 steps: ``results/mpc_hexapod/README.md``.)
 ``relinearise`` (:attr:`qpwash.mpc.MPCSettings.relinearise`) allows up to
 that many more: while a plan breaks the exact legs, the legs are linearised
 about that plan and the window solved again (stops at the first plan whose
@@ -247,9 +245,7 @@ class CoupledWindow:
 
         The pose of the last plan solved (the real-time iteration's iterate, refused or not),
         shifted to this window (its inputs from ``k0`` on, extended by zeros) and started from
-        the state now; at the first step the current pose held. (The in-house interior points
-        linearise about the previous plan shifted instead, the start they need strictly inside:
-        :meth:`step`.)
+        the state now; at the first step the current pose held.
         """
         if self.iterate is None:
             return np.tile(self.pose_now(), (base.rows, 1))
@@ -286,8 +282,8 @@ class CoupledWindow:
         base = self.window_at(k0, size, n, preview)
         shifted = [p.shifted(K, size) for p in self.plants]
         guess = None if any(s is None for s in shifted) else base.join(shifted)
+        pose0 = self.linearisation_pose(base, k0)
         hint = None if guess is None or not self.interior else base.pose(guess)
-        pose0 = self.linearisation_pose(base, k0) if hint is None else hint
         out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0, 0.0, 0)
         for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
             window = dataclasses.replace(base, coupling=self.rows_about(pose0, hint), start=guess)
@@ -339,4 +335,4 @@ def _reason(status: str, message: str | None) -> str:
     if not message:
         return status
     last = re.sub(r"^iteration \d+: ", "", message.split("; ")[-1].strip())
-    return f"{status}: {last.split(':')[0].split(';')[0]}"
+    return f"{status}: {last.split(':')[0].split(';')[0].split(' (')[0]}"  # no numbers: a vocabulary
