@@ -276,17 +276,12 @@ def test_six_dof_mpc_of_a_pitch_surge_ride_is_the_two_dof_mpc() -> None:
     assert b.trajectory.cost == pytest.approx(a.trajectory.cost, rel=1e-9)
 
 
-def test_six_dof_mpc_refuses_a_coupled_workspace_and_writes_six_dof_columns(tmp_path) -> None:
+def test_six_dof_mpc_writes_six_dof_columns(tmp_path) -> None:
+    # A coupled workspace (hexapod, cylinder) is taken too: tests/test_mpc_hexapod.py.
     import json
 
     import pandas as pd
 
-    from qpwash.mpc import run_mpc6
-
-    hexapod = {"preset": "generic", "l_min": 0.285, "l_max": 0.31}
-    coupled = _six(simulator={"preset": "eclipse-ii", "hexapod": hexapod})
-    with pytest.raises(InputError, match="coupled workspace"):
-        run_mpc6(coupled, "piqp", "lifted", "mid", MPCSettings(horizon_s=1.0, deadline_s=math.inf))
     toml = tmp_path / "six.toml"
     toml.write_text(
         'dof = 6\ndt = 0.02\n[trajectory]\nbuiltin = "random6"\nduration = 2.0\nseed = 1\n'
@@ -317,6 +312,3 @@ def test_six_dof_mpc_refuses_a_coupled_workspace_and_writes_six_dof_columns(tmp_
         assert column in frame.columns
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["J_ratio"] >= 1 - 1e-6 and summary["fallbacks"] == 0
-    bad = tmp_path / "hex.toml"
-    bad.write_text(toml.read_text() + '[simulator.hexapod]\npreset = "generic"\n')
-    assert main(["mpc", str(bad), "--solver", "piqp", "--horizon", "0.5", "-o", str(tmp_path / "x.csv")]) == 2

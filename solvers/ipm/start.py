@@ -70,6 +70,15 @@ stalled on none.
 """
 """Weights of a braking candidate blended into the shifted plan (:func:`shifted_start`), lightest first."""
 """Scales of the start hint tried when rest is outside a coupled row (:func:`_scaled`)."""
+_HINT_DEPTH = 1e-10
+"""The least depth (relative to each row's width) of a blended window start (:func:`start`).
+
+Below :data:`THIN` ``eps``: the hint is the previous plan shifted, a converged answer whose active
+rows sit a barrier's width inside; far above rounding (1e-16), where an interior point stalls.
+"""
+_BLENDS = (1.0, *(1.0 - np.geomspace(1e-8, 1.0, 33)))
+"""Weights of a window's start hint blended with the pairs' own starts (:func:`start`): mostly close to 1
+(the hint is a rounding error inside a row where the pairs' starts are outside one by far more)."""
 
 
 def start(
@@ -116,6 +125,16 @@ def start(
     u = np.ascontiguousarray(np.concatenate(parts, axis=1))
     if rows.merit(u, zeros, zeros)[1] > 0:
         return u, "", ""
+    if stages.start is not None:
+        # A window's hint (the previous plan shifted: inside the pairs' limits, at rest at its end):
+        # the blend of it and the pairs' starts deepest inside every row, coupled ones included.
+        candidates = [np.ascontiguousarray((1.0 - a) * u + a * stages.start) for a in _BLENDS]
+        # Rows no input moves (the state now, at the window's first sample) do not count.
+        probe = np.random.default_rng(0).standard_normal(u.shape)
+        moved = rows.values(probe, np.zeros_like(rows.p0)) != 0.0
+        best, a, depth = _deepest(rows, candidates, _BLENDS, moved)
+        if best is not None and depth > _HINT_DEPTH and rows.merit(best, zeros, zeros)[1] > 0:
+            return best, f"started from the pairs' starts blended with the given start ({a:g})", ""
     return None, "", "coupled"
 
 
@@ -272,17 +291,29 @@ def _scaled(rows: Rows, hint: FloatArray) -> tuple[FloatArray | None, float]:
     leaves it strictly inside them; the coupled rows (legs about the current pose, a trust
     region around it) decide ``a``. ``None`` when no scale is strictly inside.
     """
-    act = rows.active
+    candidates = [np.ascontiguousarray(scale * hint) for scale in _START_SCALES]
+    best, scale, _ = _deepest(rows, candidates, _START_SCALES)
+    return best, scale
+
+
+def _deepest(
+    rows: Rows, candidates: list[FloatArray], labels: Any, among: NDArray[np.bool_] | None = None
+) -> tuple[FloatArray | None, float, float]:
+    """The candidate deepest inside every row, its label and its depth (relative to each row's width).
+
+    ``among`` (the rows' shape) restricts the depth to those entries. ``None`` when none is
+    strictly inside.
+    """
+    act = rows.active if among is None else rows.active & among
     lo, hi = rows._bounds()
     width = np.where(act, hi - lo, 1.0)
-    best, best_scale, best_depth = None, math.nan, 0.0
-    for scale in _START_SCALES:
-        u = np.ascontiguousarray(scale * hint)
+    best, best_label, best_depth = None, math.nan, 0.0
+    for u, label in zip(candidates, labels, strict=True):
         y = rows.values(u)
         depth = float(np.min(np.where(act, np.minimum(y - lo, hi - y) / width, np.inf)))
         if depth > best_depth:
-            best, best_scale, best_depth = u, float(scale), depth
-    return best, best_scale
+            best, best_label, best_depth = u, float(label), depth
+    return best, best_label, best_depth
 
 
 def _lp_rows(op: Any, terminal: bool) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None, float]:
