@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .certificate import Certificate
+from .forms.standard import Residuals
 from .solvers import Status
 from .solvers.cpu import instruction_set, piqp_build
-from .solvers.quality import Residuals
 
 __all__ = ["SolveOutcome"]
 

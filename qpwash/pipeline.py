@@ -32,6 +32,7 @@ from ._util import peak_rss_mb
 from .certificate import Certificate, certify
 from .forms import build_form
 from .forms.operator import OperatorQP
+from .forms.standard import residuals, standard_form
 from .outcome import SolveOutcome
 from .problem import WashoutProblem, build_problem
 from .scenario import Scenario
@@ -46,7 +47,6 @@ from .solvers import (
     preferred_form,
     resolve_form,
 )
-from .solvers.quality import residuals, standard_form
 from .sqp import LEG_TOLERANCE_M, sequential_qp
 from .trajectory import evaluate
 

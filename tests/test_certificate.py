@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from qpwash.solvers.quality import StandardQP, residuals
 
 from qpwash.certificate import certify, cost_and_gradient, limit_adjoint, limit_quantities
 from qpwash.forms import build_form, condensed_form
 from qpwash.forms.lifted import N_STATES, STAGE_SIZE
+from qpwash.forms.standard import StandardQP, residuals
 from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 from qpwash.simulator import platform_states

@@ -6,10 +6,10 @@ from qpwash.solvers.ipm import gen_rows, loop
 from qpwash.solvers.ipm.loop import Settings
 from qpwash.solvers.ipm.riccati import RiccatiFactor, StageModel, augmented_model
 from qpwash.solvers.ipm.structure import KINEMATIC, Stages
-from qpwash.solvers.quality import residuals, standard_form
 
 from qpwash.forms import condensed_form, operator_form
 from qpwash.forms.condensed import kinematic_L
+from qpwash.forms.standard import residuals, standard_form
 from qpwash.pipeline import solve
 from qpwash.problem import build_problem
 

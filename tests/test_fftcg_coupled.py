@@ -15,10 +15,10 @@ from qpwash.solvers.ipm.loop import Settings, stages_of
 from qpwash.solvers.ipm.riccati import RiccatiFactor, stage_model
 from qpwash.solvers.ipm.rows import Rows
 from qpwash.solvers.ipm.structure import split_coupled
-from qpwash.solvers.quality import residuals, standard_form
 
 from qpwash.forms import build_form
 from qpwash.forms.stacked import coupling_matrix
+from qpwash.forms.standard import residuals, standard_form
 from qpwash.pipeline import reduce, solve
 from qpwash.scenario import scenario_from_dict
 from qpwash.sixdof import SixDofProblem

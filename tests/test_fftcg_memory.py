@@ -8,12 +8,12 @@ import pytest
 from qpwash.solvers import get_backend
 from qpwash.solvers.ipm.loop import Settings, solve
 from qpwash.solvers.ipm.structure import Stages
-from qpwash.solvers.quality import standard_form
 
 import qpwash.pipeline as pipeline
 from qpwash.certificate import cost_and_gradient
 from qpwash.forms import operator_form
 from qpwash.forms.operator import ToeplitzFFT, state_space_gradient, state_space_hessian
+from qpwash.forms.standard import standard_form
 from qpwash.problem import build_problem
 
 from .conftest import make_scenario

@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 import pytest
 from qpwash.solvers import Status, get_backend, get_profile
-from qpwash.solvers.quality import residuals, standard_form
 
 from qpwash.certificate import certify, limit_quantities
 from qpwash.forms import condensed_form, operator_form
+from qpwash.forms.standard import residuals, standard_form
 from qpwash.problem import WashoutProblem, build_problem
 from qpwash.scenario import scenario_from_dict
 

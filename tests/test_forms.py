@@ -118,7 +118,7 @@ def test_infinite_limits_drop_rows() -> None:
 
 def test_operator_standard_form_is_the_limit_rows_of_F() -> None:
     # The residual check's G, G^T and h for the operator form are F's rows 4n: and g's.
-    from qpwash.solvers.quality import standard_form
+    from qpwash.forms.standard import standard_form
 
     op = operator_form(
         build_problem(make_scenario(trajectory={"builtin": "random", "duration": 0.5, "seed": 4}))

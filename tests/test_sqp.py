@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 import pytest
 from qpwash.solvers import Status
-from qpwash.solvers.quality import standard_form
 
 from qpwash.errors import FormError
 from qpwash.forms import build_form
+from qpwash.forms.standard import standard_form
 from qpwash.hexapod import hexapod_preset
 from qpwash.pipeline import _solve_once, reduce, solve
 from qpwash.pose_weight import PoseWeight, leg_curvature

@@ -255,7 +255,7 @@ def write_markdown(path: Path, table: pd.DataFrame, side: pd.DataFrame, limit: f
         "## Residuals where both sides say found",
         "",
         f"{len(both_found)} runs. Largest relative difference between qpbenchmark's residual (qpsolvers'"
-        " `Solution` methods) and qpwash's (`solvers/quality.py`), over those runs:",
+        " `Solution` methods) and qpwash's (`qpwash/forms/standard.py`), over those runs:",
         "",
         "| metric | max relative difference | runs with relative difference > 1e-6"
         " | max absolute difference / eps |",

@@ -14,12 +14,14 @@ Every form maps its solution vector back to the simulator input with
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ..problem import WashoutProblem
 from .condensed import CondensedQP, condensed_form
 from .lifted import LiftedQP, lifted_form
 from .operator import OperatorQP, operator_form
+from .pair import check_form, pair_form
+from .stacked import stacked_form
 
 __all__ = [
     "CondensedQP",
@@ -32,8 +34,7 @@ __all__ = [
     "operator_form",
 ]
 
-if TYPE_CHECKING:
-    from ..sixdof import SixDofProblem
+from ..sixdof import SixDofProblem
 
 QPForm = CondensedQP | LiftedQP | OperatorQP
 
@@ -44,23 +45,7 @@ def build_form(problem: WashoutProblem | SixDofProblem, form: str, *, dense: boo
     A six-DOF problem gives a :class:`~qpwash.forms.stacked.StackedQP` of the
     pairs' forms of that kind.
     """
-    from ..errors import FormError
-    from ..problem import FORMS
-
-    if not isinstance(problem, WashoutProblem):
-        if form not in FORMS:
-            from .._util import did_you_mean
-
-            raise FormError(f"unknown form {form!r}{did_you_mean(form, FORMS)}")
-        from .stacked import stacked_form
-
-        return stacked_form(problem, form, dense=dense)
-    if form == "condensed":
-        return condensed_form(problem, dense=dense)
-    if form == "lifted":
-        return lifted_form(problem)
-    if form == "operator":
-        return operator_form(problem)
-    from .._util import did_you_mean
-
-    raise FormError(f"unknown form {form!r}{did_you_mean(form, FORMS)}")
+    if isinstance(problem, WashoutProblem):
+        return pair_form(problem, form, dense=dense)
+    check_form(form)
+    return stacked_form(problem, form, dense=dense)

@@ -24,7 +24,7 @@ the condensed form, the state columns in the lifted form). The operator form
 takes them as :class:`~qpwash.forms.coupled_rows.CouplingOperator` (attribute
 ``coupling_operator``): the pose from the pairs' kinematic recursions, ``C``
 and ``C^T`` in O(N), no N x N matrix; its standard view
-(:func:`qpwash.solvers.quality.standard_form`) appends ``[C; -C]`` with the
+(:func:`qpwash.forms.standard.standard_form`) appends ``[C; -C]`` with the
 same ``h = [hi; -lo]`` and the same row order, so ``limit_multipliers`` and
 ``coupling_multipliers`` read every form's ``z`` alike.
 """
@@ -43,6 +43,11 @@ from ..errors import FormError
 from ..pose_weight import PoseWeight
 from ..sixdof import SixDofProblem
 from ..workspace import POSE_SOURCE
+from .condensed import kinematic_L, kinematic_M
+from .coupled_rows import CouplingOperator
+from .lifted import STAGE_SIZE
+from .pair import pair_form
+from .standard import standard_form
 
 __all__ = [
     "POSE_WEIGHT_FORMS",
@@ -141,8 +146,6 @@ class StackedQP:
         return [int(p.n_var) for p in self.parts]
 
     def _row_sizes(self, kind: str) -> list[int]:
-        from ..solvers.quality import standard_form
-
         return [_rows(getattr(standard_form(p), kind)) for p in self.parts]
 
     def split_solution(self, x: FloatArray) -> list[FloatArray | None]:
@@ -200,9 +203,7 @@ class StackedQP:
 
 def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> StackedQP:
     """Build the six-DOF QP of kind ``form`` from the pairs' 2-DOF forms."""
-    from . import build_form
-
-    parts = tuple(build_form(p, form, dense=dense) for p in problem.problems)
+    parts = tuple(pair_form(p, form, dense=dense) for p in problem.problems)
     arrays: dict[str, Any] = {}
     if form == "condensed":
         for name in ("H", "G", "A_eq"):
@@ -215,8 +216,6 @@ def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> S
         for name in ("q", "b", "h", "lb", "ub"):
             arrays[name] = _concat([getattr(p, name) for p in parts])
     if form == "operator" and problem.coupling is not None:
-        from .coupled_rows import CouplingOperator
-
         starts = {pair: p.start for pair, p in zip(problem.pairs, problem.problems, strict=True)}
         arrays["coupling_operator"] = CouplingOperator(
             problem.coupling, problem.pairs, problem.n, problem.dt, terminal=problem.terminal, starts=starts
@@ -268,8 +267,6 @@ def _quantity_rows(
     """
     n = part.n_samples
     if part.form == "lifted":
-        from .lifted import STAGE_SIZE
-
         offset = {2: 8, 4: 10}[column]
         cols = np.arange(n) * STAGE_SIZE + offset
         Q = sp.lil_matrix((rows, part.n_var))
@@ -281,8 +278,6 @@ def _quantity_rows(
             else:
                 Q[n, last + 10], Q[n, last + 9], Q[n, last + 12] = 1.0, dt, 0.5 * dt * dt
         return sp.csr_matrix(Q), np.zeros(rows)
-    from .condensed import kinematic_L, kinematic_M
-
     if column == 2:
         Q = sp.kron(kinematic_M(rows, dt)[:, :n], sp.csr_matrix([[1.0, 0.0]]), format="csr")
     else:

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .coupled_rows import RowsWithCoupling
+
 __all__ = ["Residuals", "StandardQP", "residuals", "standard_form"]
 
 FloatArray = NDArray[np.float64]
@@ -165,8 +167,6 @@ def standard_form(form: Any) -> StandardQP:
         rows = getattr(form, "coupling_operator", None)  # coupled workspace rows: [G; C; -C]
         if rows is None:
             return view
-        from qpwash.forms.coupled_rows import RowsWithCoupling
-
         pair_h = view.h
         assert callable(pair_h)
         shift = rows.offset()  # a window's start: the rows' part the variables do not move
