@@ -31,6 +31,8 @@ _NO_G = np.zeros((1, 2))
 _NO_OUT = np.zeros((1, 1))
 _FLOOR_FACTOR = 16.0
 """Safety factor on a row's rounding level for the lowest slack the centring aims at."""
+_KEEP_BOUNDS = 100_000
+"""The most stages whose bounds :meth:`Rows._bounds` keeps (windows; not whole rides)."""
 _KAPPA = 100.0
 """A window's multipliers are kept at ``s z >= mu / kappa`` after each step (:meth:`Rows.safeguard`)."""
 
@@ -115,11 +117,21 @@ class Rows:
         return y - lo, hi - y
 
     def _bounds(self) -> tuple[FloatArray, FloatArray]:
-        """Every entry's lower and upper bound (n + terminal, columns), built once (read only)."""
-        return self._bound_arrays
+        """Every entry's lower and upper bound (n + terminal, columns), read only.
+
+        Kept for a structure of at most :data:`_KEEP_BOUNDS` stages (a window's safeguard reads
+        them after every step); built afresh for a longer one (a whole ride: two arrays the size
+        of the multipliers are not kept alive).
+        """
+        if self.shape[0] <= _KEEP_BOUNDS:
+            return self._bound_arrays
+        return self._build_bounds()
 
     @functools.cached_property
     def _bound_arrays(self) -> tuple[FloatArray, FloatArray]:
+        return self._build_bounds()
+
+    def _build_bounds(self) -> tuple[FloatArray, FloatArray]:
         rows = self.shape[0]
         lo = np.empty(self.shape)
         hi = np.empty(self.shape)
