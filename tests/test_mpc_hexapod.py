@@ -67,7 +67,16 @@ def exact_checks(six: SixDofProblem, u_s: np.ndarray) -> tuple[float, float]:
     return exact_leg_report(ws.hexapod, pose).worst, cylinder.excess_rel(pose)
 
 
-@pytest.mark.parametrize(("solver", "form"), [("fftcg", "operator"), ("piqp", "lifted")])
+@pytest.mark.parametrize(
+    ("solver", "form"),
+    [
+        ("fftcg", "operator"),
+        ("piqp", "lifted"),
+        # The condensed window's terminal row v_n = 0 (its A_eq): the standard-form view once
+        # dropped it, and reading the multipliers failed ("expected 0 entries, got 3").
+        ("piqp", "condensed"),
+    ],
+)
 def test_a_hexapod_ride_emits_within_the_exact_legs_and_every_limit(solver: str, form: str) -> None:
     six = problem()
     result = run_mpc6(six, solver, form, "mid", SETTINGS, offline=False)

@@ -179,7 +179,16 @@ def standard_form(form: Any) -> StandardQP:
         hess, linear = rows.pose_weight_terms(weight)  # the QP's pose weight (a sequential QP's)
         return replace(view, P=_Sum(view.P, hess), q=view.q + linear)
     if kind == "condensed":
-        return StandardQP(P=form.H, q=form.c, G=form.G, h=form.h, lb=form.lb, ub=form.ub)
+        return StandardQP(
+            P=form.H,
+            q=form.c,
+            G=form.G,
+            h=form.h,
+            A=getattr(form, "A_eq", None),  # a window's terminal condition v_n = 0
+            b=getattr(form, "b_eq", None),
+            lb=form.lb,
+            ub=form.ub,
+        )
     if kind == "lifted":
         G = getattr(form, "G", None)  # a window's terminal rows (and a six-DOF form's coupled rows)
         return StandardQP(
