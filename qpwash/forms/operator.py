@@ -41,6 +41,7 @@ from ..problem import WashoutProblem
 from ._rows import from_rows, to_rows
 
 __all__ = [
+    "OperatorData",
     "OperatorQP",
     "ToeplitzFFT",
     "cumsum_operator",
@@ -403,24 +404,26 @@ def displacement_operator(n: int, dt: float) -> LinearOperator:
     return LinearOperator((n, n), matvec=matvec, rmatvec=rmatvec, dtype=np.float64)
 
 
-@dataclass(frozen=True, eq=False)
-class OperatorQP:
-    """The washout QP as operators: ``min 1/2 x'Hx + c'x + constant  s.t.  F x <= g``.
+@dataclass(frozen=True, eq=False, kw_only=True)
+class OperatorData:
+    """What every operator form of the washout QP holds, with or without its operators.
+
+    The base of :class:`OperatorQP` (the operators ``K, H, M, L, F`` and the FFT
+    buffer besides) and of the receding horizon's window form
+    (:class:`qpwash.solvers.ipm.session.WindowForm`, built in O(n) without them).
 
     Attributes
     ----------
-    K, H, M, L, F
-        :class:`~scipy.sparse.linalg.LinearOperator` (``L`` acts on the a_x channel).
-    toeplitz
-        The FFT product object behind ``K``.
     c, constant
         Linear term and constant of the cost.
     lim
         The five limits (theta_dot, a_x, theta, v, d); ``g`` is built from them.
     Q, R
-        The diagonal weights (2,) on the sensation error and the input; the
-        properties ``Qe`` and ``Rs`` tile them to length 2(N+1) on demand
-        (not stored: O(1) memory).
+        The diagonal weights (2,) on the sensation error and the input.
+    u_a
+        The ride's input (N+1, 2).
+    n_samples, dt
+        Samples and sampling interval [s].
     state_space
         The discrete model ``(A, B, C, D)`` whose Markov parameters generate
         ``K`` (structured solvers build exact preconditioners from it).
@@ -434,12 +437,6 @@ class OperatorQP:
         ``c``), or ``None`` from rest.
     """
 
-    K: LinearOperator
-    H: LinearOperator
-    M: LinearOperator
-    L: LinearOperator
-    F: LinearOperator
-    toeplitz: ToeplitzFFT
     c: FloatArray
     constant: float
     lim: FloatArray
@@ -464,6 +461,62 @@ class OperatorQP:
     def start(self) -> FloatArray:
         """The platform state ``(theta, v, d)`` at the first sample (zeros at rest)."""
         return np.zeros(3) if self.p0 is None else np.asarray(self.p0, dtype=float)
+
+    @property
+    def n_var(self) -> int:
+        """Number of decision variables."""
+        return 2 * self.n_samples
+
+    def to_inputs(self, x: FloatArray) -> FloatArray:
+        """Simulator input ``u_s`` (N+1, 2) from the solution vector."""
+        return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
+
+    def limit_multipliers(
+        self, y: FloatArray | None, z: FloatArray | None, z_box: FloatArray | None
+    ) -> FloatArray | None:
+        """Signed multipliers (N+1, 5) on the physical limit rows (``z`` on ``F[4n:]``, ``z_box``).
+
+        With a terminal condition ``z`` has the 4 terminal rows after the 6n
+        rows and ``y`` the multiplier of ``v = 0``; the result then has one
+        more row, the platform state after the last input (as the condensed form's).
+        """
+        if z is None or z_box is None or (self.terminal and y is None):
+            return None
+        n = self.n_samples
+        z = np.asarray(z, dtype=float)
+        lam = from_rows(z[: 6 * n], z_box, n)
+        if not self.terminal:
+            return lam
+        last = np.zeros((1, 5))
+        last[0, 2] = z[6 * n] - z[6 * n + 1]
+        last[0, 3] = float(np.asarray(y)[0])
+        last[0, 4] = z[6 * n + 2] - z[6 * n + 3]
+        return np.vstack([lam, last])
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class OperatorQP(OperatorData):
+    """The washout QP as operators: ``min 1/2 x'Hx + c'x + constant  s.t.  F x <= g``.
+
+    The data of :class:`OperatorData` and:
+
+    Attributes
+    ----------
+    K, H, M, L, F
+        :class:`~scipy.sparse.linalg.LinearOperator` (``L`` acts on the a_x channel).
+    toeplitz
+        The FFT product object behind ``K``.
+
+    The properties ``Qe`` and ``Rs`` tile ``Q`` and ``R`` to length 2(N+1) on
+    demand (not stored: O(1) memory).
+    """
+
+    K: LinearOperator
+    H: LinearOperator
+    M: LinearOperator
+    L: LinearOperator
+    F: LinearOperator
+    toeplitz: ToeplitzFFT
 
     def offsets(self) -> FloatArray:
         """The free motion of ``(theta, v, d)`` from ``p0`` at ``k = 0..n`` (n+1, 3), as the problem's."""
@@ -526,11 +579,6 @@ class OperatorQP:
         return np.tile(self.R, self.n_samples)
 
     @property
-    def n_var(self) -> int:
-        """Number of decision variables."""
-        return 2 * self.n_samples
-
-    @property
     def g(self) -> FloatArray:
         """Right-hand side of ``F x <= g`` (Eq. 15), length 10 (N+1)."""
         n, lim = self.n_samples, self.lim
@@ -549,10 +597,6 @@ class OperatorQP:
         """Upper bounds on x (the ``I`` rows of F)."""
         return np.tile(self.lim[[0, 1]], self.n_samples)
 
-    def to_inputs(self, x: FloatArray) -> FloatArray:
-        """Simulator input ``u_s`` (N+1, 2) from the solution vector."""
-        return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
-
     def from_inputs(self, u: FloatArray) -> FloatArray:
         """Solution vector of a simulator input ``u_s`` (N+1, 2) (the inverse of :meth:`to_inputs`)."""
         return np.ascontiguousarray(u, dtype=float).reshape(-1)
@@ -560,28 +604,6 @@ class OperatorQP:
     def objective(self, x: FloatArray) -> float:
         """QP objective including the constant (equals J)."""
         return float(0.5 * x @ self.H.matvec(x) + self.c @ x + self.constant)
-
-    def limit_multipliers(
-        self, y: FloatArray | None, z: FloatArray | None, z_box: FloatArray | None
-    ) -> FloatArray | None:
-        """Signed multipliers (N+1, 5) on the physical limit rows (``z`` on ``F[4n:]``, ``z_box``).
-
-        With a terminal condition ``z`` has the 4 terminal rows after the 6n
-        rows and ``y`` the multiplier of ``v = 0``; the result then has one
-        more row, the platform state after the last input (as the condensed form's).
-        """
-        if z is None or z_box is None or (self.terminal and y is None):
-            return None
-        n = self.n_samples
-        z = np.asarray(z, dtype=float)
-        lam = from_rows(z[: 6 * n], z_box, n)
-        if not self.terminal:
-            return lam
-        last = np.zeros((1, 5))
-        last[0, 2] = z[6 * n] - z[6 * n + 1]
-        last[0, 3] = float(np.asarray(y)[0])
-        last[0, 4] = z[6 * n + 2] - z[6 * n + 3]
-        return np.vstack([lam, last])
 
     def form_multipliers(self, lam: FloatArray) -> dict[str, FloatArray | None]:
         """The form's ``y, z, z_box`` for signed limit multipliers (the inverse map)."""

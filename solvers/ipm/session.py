@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from qpwash.forms.operator import OperatorQP, sensation_error
+from qpwash.forms.operator import OperatorData, sensation_error
 
 from . import gen_gradient
 from .loop import Result, Settings, solve
@@ -72,42 +72,14 @@ def grade(n: int, terminal: bool, step: float = GRADE_STEP) -> FloatArray:
     return np.minimum(step * np.arange(n + int(terminal), dtype=float), 0.5)
 
 
-@dataclass(frozen=True, eq=False)
-class WindowForm:
+@dataclass(frozen=True, eq=False, kw_only=True)
+class WindowForm(OperatorData):
     """A window's operator form as the interior point reads it, built in O(n) (no FFT buffer).
 
-    The attributes are those of :class:`qpwash.forms.OperatorQP` that the interior point and the
-    receding-horizon loop read: ``c`` and ``constant`` come from the compensated state-space
-    recursion (:func:`window_form`), ``lim`` the window's limits (before grading).
+    The data of :class:`qpwash.forms.operator.OperatorData` without the operators: ``c`` and
+    ``constant`` come from the compensated state-space recursion (:func:`window_form`), ``lim``
+    the window's limits (before grading).
     """
-
-    c: FloatArray
-    constant: float
-    lim: FloatArray
-    Q: FloatArray
-    R: FloatArray
-    u_a: FloatArray
-    n_samples: int
-    dt: float
-    state_space: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
-    p0: FloatArray | None = None
-    terminal: bool = False
-    x0: FloatArray | None = None
-    form: str = "operator"
-
-    # The same as the operator form's (they read only ``p0``, ``terminal`` and ``n_samples``).
-    at_rest = OperatorQP.at_rest
-    start = OperatorQP.start
-    limit_multipliers = OperatorQP.limit_multipliers
-
-    @property
-    def n_var(self) -> int:
-        """Number of decision variables."""
-        return 2 * self.n_samples
-
-    def to_inputs(self, x: FloatArray) -> FloatArray:
-        """Simulator input (n, 2) from the solution vector."""
-        return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
 
 
 def window_form(problem: Any, state_space: tuple[FloatArray, ...] | None = None) -> WindowForm:
