@@ -18,8 +18,8 @@ The legs are linearised per sample about the last plan solved, shifted by
 pose the new plan will be near; at the first step about the current pose
 held. This is one Gauss-Newton step per control step, a real-time iteration.
 (Linearising about the previous *applied* plan instead, the interior
-point's start, was tried on the c1722 ride and gave more fallbacks, 340
-against 304 of 1001 steps: ``results/mpc_hexapod/README.md``.)
+point's start, was tried on the c1722 ride, under the earlier cap below, and
+gave more fallbacks: 340 against 304 of 1001 steps.)
 ``relinearise`` (:attr:`qpwash.mpc.MPCSettings.relinearise`) allows up to
 that many more: while a plan breaks the exact legs, the legs are linearised
 about that plan and the window solved again (stops at the first plan whose
@@ -42,11 +42,15 @@ Sample ``j`` of a window is tightened by :data:`RAMP_REL` ``j`` of each row's
 width more (the window's tail is speculative), so that the previous plan
 shifted, which met a tighter row one sample later, starts strictly inside.
 For the in-house interior points (the operator form), which start strictly
-inside, no row is tightened by more than half the previous plan's slack in it
-(its exact legs may sit between the linearised margin and the stroke, by its
-linearisation error): the shifted plan stays strictly inside every row, so a
-window has a start; a smaller margin there is covered by the exact check.
-Every cut is >= 0: a row is never widened.
+inside, no row is tightened so far that the previous plan shifted (the hint)
+leaves it: each cut is at most the hint's slack less ``min(slack / 2, g)``,
+with ``g`` the ramp's step (the hint met that row one sample later, ``g``
+tighter), so the hint stays strictly inside every row, and a window has a
+start. (A cap at half the hint's slack, tried first, halved the cut at every
+step a row stayed active, down to rounding: on the first 10 s of c1722, H = 1 s,
+304 fallbacks of 1001 for want of a start; with this cap 0,
+``results/mpc_hexapod/README.md``.) A smaller margin where the cap binds is
+covered by the exact check. Every cut is >= 0: a row is never widened.
 
 The exact check
 ---------------
@@ -194,10 +198,10 @@ class CoupledWindow:
         """The window's coupled rows (rows, m, 6): legs linearised about ``pose0`` (rows, 6), tightened.
 
         ``hint``, the poses (rows, 6) of the previous plan shifted: no row is tightened by more
-        than half the hint's slack in it, so the hint stays strictly inside every row its exact
-        check left it strictly inside (module docstring). ``None`` for a window of one sample
-        without a terminal condition (the ride's last): its only pose is the current one, so no
-        row reads a variable.
+        than the hint's slack in it less ``min(slack / 2, g)`` (``g`` the ramp's step), so the hint
+        stays strictly inside every row it was strictly inside (module docstring). ``None`` for a
+        window of one sample without a terminal condition (the ride's last): its only pose is the
+        current one, so no row reads a variable.
         """
         if pose0.shape[0] < 2:
             return None
@@ -208,12 +212,14 @@ class CoupledWindow:
         cut = absolute + relative * 0.5 * (hi - lo)
         legs = np.array([label.startswith("leg") for label in c.labels])
         cut[:, legs] += self.leg_margin_m
-        cut += RAMP_REL * np.arange(pose0.shape[0])[:, None] * (hi - lo)
+        gain = RAMP_REL * (hi - lo)  # how much tighter the same row was one sample later
+        cut += np.arange(pose0.shape[0])[:, None] * gain
         cut_lo, cut_hi = cut, cut
         if hint is not None:
             values = np.einsum("nij,nj->ni", F, hint)
-            cut_lo = np.minimum(cut, np.maximum(0.5 * (values - lo), 0.0))
-            cut_hi = np.minimum(cut, np.maximum(0.5 * (hi - values), 0.0))
+            below, above = values - lo, hi - values
+            cut_lo = np.minimum(cut, np.maximum(below - np.minimum(0.5 * below, gain), 0.0))
+            cut_hi = np.minimum(cut, np.maximum(above - np.minimum(0.5 * above, gain), 0.0))
         lo, hi = lo + cut_lo, hi - cut_hi
         # The first sample's pose is the current one (emitted and checked): constant rows, left out.
         F[0], lo[0], hi[0] = 0.0, -1.0, 1.0

@@ -134,6 +134,21 @@ def test_thin_windows_emit_nothing_beyond_a_limit(solver: str) -> None:
     assert binds[0] > 1 - 1e-5 and binds[1] > 1 - 1e-5 and binds[4] > 1 - 1e-3, binds
 
 
+@pytest.mark.parametrize("solver", ["fftcg", "fftcg_stored"])
+def test_a_shifted_plan_too_thin_to_start_from_goes_to_the_graded_phase_one(solver: str) -> None:
+    # The random-attitude ride (d_max = 3.7 cm, theta at its limit) at H = 0.5 s: the shifted
+    # plan's terminal rows sit a rounding error inside (1e-9 to 1e-12 of a limit), no braking
+    # start is inside, and the window is feasible by a margin (1.6e-6) smaller than the grade
+    # takes at its end (5.2e-6). The session used to return "no strictly feasible start" (7
+    # fallbacks in these 13 s) without the phase-one LP, whose rows were not graded either.
+    scenario = short("random-attitude", 13.0)
+    result = run_mpc(
+        scenario, solver, None, "mid", MPCSettings(horizon_s=0.5, deadline_s=math.inf), offline=False
+    )
+    assert result.fallbacks == 0, result.summary()["fallback_reasons"]
+    assert result.emitted_excess_rel == 0.0
+
+
 def test_the_session_closed_loop_equals_the_stateless_one() -> None:
     # The same short ride with the session (graded windows, warm starts) and stateless (each
     # window from its own start, the limits as they are): the same closed loop to the tolerance.

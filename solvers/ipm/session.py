@@ -177,14 +177,19 @@ class WindowSession:
         if shifted is None:
             return solve(stages, self.settings, model=model, phase_one=False)
         warm = solve(stages, self._warm_settings, initial=shifted, model=model, phase_one=False)
-        if warm.status == "optimal" or not warm.warm_start:
+        if warm.status == "optimal" or (not warm.warm_start and warm.status != "error"):
             return warm
         # The warm start stalled or cycled: again from a braking start, and where there is none
         # (the braking inputs are outside the window's rows) from the phase-one LP's, O(n^2): the
         # pitch-surge ride at H = 1 s (4 s, mid) had one such window of 401, the 60 s random ride
-        # at H = 2 s none.
+        # at H = 2 s none. A shifted plan too thin to start from (its terminal row a rounding error
+        # inside: the random-attitude ride, d_max = 3.7 cm) with no braking start either went
+        # through the braking starts already: straight to the phase-one LP (94 windows of 2501
+        # there at H = 0.5 s fell back before).
         self.retries += 1
-        tries = [warm, solve(stages, self.settings, model=model, phase_one=False)]
+        tries = [warm]
+        if warm.warm_start:
+            tries.append(solve(stages, self.settings, model=model, phase_one=False))
         if tries[-1].status == "error":
             self.phase_one += 1
             tries.append(solve(stages, self.settings, model=model, phase_one=True))

@@ -254,9 +254,10 @@ def pair_start(op: Any, rows: Rows, eps: float, phase_one: bool = True) -> tuple
             best, best_margin = u, margin
             if margin >= _GOOD_MARGIN:
                 return u, ""
-    margin, a = _phase_one(op, bool(op.terminal)) if phase_one else (0.0, None)
+    grade = rows.stages.grade
+    margin, a = _phase_one(op, bool(op.terminal), grade) if phase_one else (0.0, None)
     if a is not None and margin > max(best_margin, min_margin):
-        u = np.column_stack([td, _centre(op, bool(op.terminal), a)])
+        u = np.column_stack([td, _centre(op, bool(op.terminal), a, grade)])
         if _strictly_feasible(u, op, rows):
             return u, ""
     if best is not None and best_margin > min_margin:
@@ -316,11 +317,15 @@ def _deepest(
     return best, best_label, best_depth
 
 
-def _lp_rows(op: Any, terminal: bool) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None, float]:
+def _lp_rows(
+    op: Any, terminal: bool, grade: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None, float]:
     """The window's rows on ``a_x``: ``G a <= h``, the limit ``lim`` of each row, ``v_n = 0`` as ``e a = b``.
 
     The rows are ``+-v_k``, ``+-d_k`` for ``k = 1 .. n-1`` (with a terminal condition also
     ``+-d_n``) and ``+-a_k``, from the platform state ``p0`` (dense: O(n^2), windows are short).
+    ``grade`` (n + terminal,): row sample ``k``'s limits are ``lim (1 - grade[k])``, as the
+    interior point solves them (:attr:`.structure.Stages.grade`); ``None``: the limits themselves.
     Returns ``(G, h, lim, e, b)``; ``e`` is ``None`` without a terminal condition.
     """
     n, dt = op.n_samples, float(op.dt)
@@ -331,6 +336,7 @@ def _lp_rows(op: Any, terminal: bool) -> tuple[FloatArray, FloatArray, FloatArra
     Mv = np.where(j < k, dt, 0.0)  # v_k - v0, k = 0..n
     Md = np.where(j < k, 0.5 * dt * dt * (2 * (k - j) - 1), 0.0)  # d_k - d0 - k dt v0
     last = n + 1 if terminal else n
+    keep = np.ones(n + 1) if grade is None else np.append(1.0 - grade, 1.0)[: n + 1]
     blocks, rhs, lims = [], [], []
     for M, off, lim, rows in (
         (Mv, v0 + 0.0 * k[:, 0], v_max, slice(1, n)),
@@ -341,24 +347,27 @@ def _lp_rows(op: Any, terminal: bool) -> tuple[FloatArray, FloatArray, FloatArra
             continue
         for sign in (1.0, -1.0):
             blocks.append(sign * M[rows])
-            rhs.append(lim - sign * off[rows])
-            lims.append(np.full(M[rows].shape[0], lim))
+            rhs.append(lim * keep[rows] - sign * off[rows])
+            lims.append(lim * keep[rows])
     e = np.ascontiguousarray(Mv[n]) if terminal else None
     return np.vstack(blocks), np.concatenate(rhs), np.concatenate(lims), e, -v0
 
 
-def _phase_one(op: Any, terminal: bool) -> tuple[float, FloatArray | None]:
+def _phase_one(op: Any, terminal: bool, grade: FloatArray | None = None) -> tuple[float, FloatArray | None]:
     """``max t`` over ``a_x`` such that every ``v``, ``d`` and ``a_x`` row keeps ``t`` times its limit free.
 
     Returns ``(t, a)`` (``t`` capped at 1/2; ``-inf`` and ``None`` if the LP fails). The rows are
-    those of :func:`_lp_rows`. The LP's answer is a vertex: besides the rows that fix ``t`` it
-    may leave many others exactly ``t`` from their limits (:func:`_centre` moves it inside).
+    those of :func:`_lp_rows` (``grade``: graded as the interior point's: the LP on the limits
+    themselves found a margin of 1.6e-6 on a random-attitude window whose graded rows leave
+    5.2e-6 less, and its start was outside them). The LP's answer is a vertex: besides the rows
+    that fix ``t`` it may leave many others exactly ``t`` from their limits (:func:`_centre`
+    moves it inside).
     """
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
     n = op.n_samples
-    G, h, lim, e, b = _lp_rows(op, terminal)
+    G, h, lim, e, b = _lp_rows(op, terminal, grade)
     A_eq = b_eq = None
     if e is not None:
         A_eq = sp.csr_matrix(np.append(e, 0.0)[None, :])
@@ -383,7 +392,7 @@ def _phase_one(op: Any, terminal: bool) -> tuple[float, FloatArray | None]:
     return float(res.x[-1]), np.ascontiguousarray(res.x[:n])
 
 
-def _centre(op: Any, terminal: bool, a: FloatArray) -> FloatArray:
+def _centre(op: Any, terminal: bool, a: FloatArray, grade: FloatArray | None = None) -> FloatArray:
     """The analytic centre of the window's rows on ``a_x`` (:func:`_lp_rows`), from a strictly feasible ``a``.
 
     Damped Newton steps on ``-sum log s`` (slacks relative to their limits) with ``v_n = 0``
@@ -394,7 +403,7 @@ def _centre(op: Any, terminal: bool, a: FloatArray) -> FloatArray:
     interior-point method from there stalled with a dual residual of 30. The centre keeps
     only the rows the geometry pins near their limits. ``a`` is returned if no step helps.
     """
-    G, h, lim, e, b = _lp_rows(op, terminal)
+    G, h, lim, e, b = _lp_rows(op, terminal, grade)
     x = np.array(a, dtype=float)
     s = (h - G @ x) / lim
     if not np.all(s > 0):
