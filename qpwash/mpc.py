@@ -578,7 +578,7 @@ def _receding_horizon(
     dense = kind == "condensed-dense"
     margin = tightening(solver, profile)
     plants = [_Plant(p, margin) for p in problems]
-    sessions = [make_session(solver, profile) if native else None for _ in plants]
+    sessions = [make_session(solver, profile, K) if native else None for _ in plants]
     solve = backend.solve
     assert solve is not None
     coupled = None

@@ -256,14 +256,14 @@ class FftcgSession:
 
     takes_initial = True
 
-    def __init__(self, solver: str, profile: AccuracyProfile) -> None:
+    def __init__(self, solver: str, profile: AccuracyProfile, every: int = 1) -> None:
         from .solvers.ipm import backend, session
 
         self.solver = solver
         self.profile = profile
         self._backend = backend
         segment = backend.SEGMENT if solver == "fftcg" else None
-        self._engine = session.WindowSession(backend.settings(profile, segment))
+        self._engine = session.WindowSession(backend.settings(profile, segment), every=every)
 
     @property
     def setups(self) -> int:
@@ -334,8 +334,11 @@ class Session:
         return result, warm
 
 
-def make_session(solver: str, profile: AccuracyProfile) -> Session | FftcgSession | None:
-    """A :class:`Session` (:class:`FftcgSession` for fftcg) for ``solver`` if it has one, else ``None``."""
+def make_session(solver: str, profile: AccuracyProfile, every: int = 1) -> Session | FftcgSession | None:
+    """A :class:`Session` (:class:`FftcgSession` for fftcg) for ``solver`` if it has one, else ``None``.
+
+    ``every``: the inputs applied per control step (fftcg's windows leave those rows ungraded).
+    """
     if solver in FFTCG_SESSIONS:
-        return FftcgSession(solver, profile)
+        return FftcgSession(solver, profile, every)
     return Session(solver, profile) if solver in NATIVE_SESSIONS else None

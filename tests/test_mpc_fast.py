@@ -163,3 +163,47 @@ def test_the_session_closed_loop_equals_the_stateless_one() -> None:
     lim = build_problem(scenario).limit_vector()[:2]
     du = np.abs(np.asarray(kept.trajectory.u_s) - np.asarray(cold.trajectory.u_s)) / lim
     assert np.max(du) < 1e-3
+
+
+BUILTINS = ("doublet-pitch", "surge-ramp", "pitch-surge")
+"""The committed builtin scenarios (4 s at 100 Hz; the random rides are in results/mpc_rides)."""
+
+
+def _emitted_within_limits(scenario: Any, result: Any) -> None:
+    u = np.asarray(result.trajectory.u_s)
+    theta, v, d = platform_states(u, scenario.dt)
+    lim = build_problem(scenario).limit_vector()
+    assert np.all(np.abs(np.column_stack([u, theta, v, d])) <= lim)
+    assert result.emitted_excess_rel == 0.0
+
+
+@pytest.mark.parametrize("horizon", [0.5, 1.0, 2.0, 4.0])
+@pytest.mark.parametrize("ride", BUILTINS)
+def test_every_builtin_at_every_horizon_has_no_fallback(ride: str, horizon: float) -> None:
+    # Issue 22: 0 fallbacks and 0 excess on every builtin at H = 0.5 .. 4 s, every sample a step.
+    scenario = load_scenario(SCENARIOS / f"{ride}.toml")
+    result = run_mpc(
+        scenario,
+        "fftcg_stored",
+        None,
+        "mid",
+        MPCSettings(horizon_s=horizon, deadline_s=math.inf),
+        offline=False,
+    )
+    assert result.fallbacks == 0, result.summary()["fallback_reasons"]
+    _emitted_within_limits(scenario, result)
+
+
+@pytest.mark.parametrize("solver", ["fftcg", "fftcg_stored"])
+@pytest.mark.parametrize("ride", BUILTINS)
+def test_a_window_longer_than_each_builtin_is_its_offline_optimum(ride: str, solver: str) -> None:
+    # Every window is the tail of the offline problem from the state now (the principle of
+    # optimality), so the closed loop's cost is the offline optimum: to 1e-6, never below it.
+    scenario = load_scenario(SCENARIOS / f"{ride}.toml")
+    settings = MPCSettings(horizon_s=100.0, every=10, deadline_s=math.inf)
+    result = run_mpc(scenario, solver, None, "mid", settings)
+    assert result.fallbacks == 0, result.summary()["fallback_reasons"]
+    _emitted_within_limits(scenario, result)
+    assert result.offline_status == "optimal"
+    assert result.trajectory.cost == pytest.approx(result.J_offline, rel=1e-6)
+    assert result.trajectory.cost >= result.J_offline * (1 - 1e-9)

@@ -14,7 +14,9 @@ Graded limits (no widening)
 Row sample ``k`` of a window (``k = 0`` the input applied now) is solved within
 ``lim (1 - g k)`` (:attr:`.structure.Stages.grade`, :data:`GRADE_STEP`): the
 limits grow tighter along the window and are never wider than the window's
-own. The previous window's plan satisfied its row ``k + 1`` within
+own (with ``K`` inputs applied per step, ``lim (1 - g max(k - K + 1, 0))``: the
+rows applied before the next window are held to the limits themselves,
+:func:`grade`). The previous window's plan satisfied its row ``k + 1`` within
 ``lim (1 - g (k + 1))``; shifted, that row is row ``k`` of the next window, so
 the shifted plan is inside every row by ``g lim`` (the zeros appended after a
 terminal condition leave the platform at rest where the plan left it, inside
@@ -67,9 +69,18 @@ stalls or cycles (2 of 301 windows of the pitch-surge ride at H = 1 s ran to 200
 """
 
 
-def grade(n: int, terminal: bool, step: float = GRADE_STEP) -> FloatArray:
-    """The graded tightening ``g k`` of the row samples ``k = 0 .. n - 1 (+ terminal)``, capped below 1/2."""
-    return np.minimum(step * np.arange(n + int(terminal), dtype=float), 0.5)
+def grade(n: int, terminal: bool, step: float = GRADE_STEP, every: int = 1) -> FloatArray:
+    """The graded tightening ``g max(k - K + 1, 0)`` of the row samples ``k = 0 .. n - 1 (+ terminal)``.
+
+    ``K = every``, the inputs applied per step: rows ``0 .. K - 1`` (applied before the next
+    window) are solved within the limits themselves, so that what is emitted is not held tighter
+    than the offline problem (with a grade ``g k`` a window longer than a 4 s builtin at K = 10
+    gave J_mpc 6.6e-6 above the offline optimum, at K = 1 1.8e-7); the later rows grow ``g``
+    tighter per sample. The previous plan shifted by ``K`` is inside every row by at least ``g``.
+    Capped below 1/2.
+    """
+    k = np.arange(n + int(terminal), dtype=float)
+    return np.minimum(step * np.maximum(k - (every - 1), 0.0), 0.5)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -132,11 +143,16 @@ class WindowSession:
         The interior point's settings (tolerance, time limit, Riccati segment).
     step
         The graded tightening per row sample (:data:`GRADE_STEP`).
+    every
+        The inputs applied per control step (``K``): the rows left ungraded (:func:`grade`).
     """
 
-    def __init__(self, settings: Settings, step: float = GRADE_STEP) -> None:
+    def __init__(self, settings: Settings, step: float = GRADE_STEP, every: int = 1) -> None:
         if not (0.0 <= step < 1e-3 and math.isfinite(step)):
             raise ValueError(f"step must be in [0, 1e-3), got {step}")
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        self.every = every
         self.settings = settings
         self._warm_settings = dataclasses.replace(settings, max_iter=min(settings.max_iter, WARM_MAX_ITER))
         self.step = step
@@ -161,7 +177,7 @@ class WindowSession:
         key = (int(form.n_samples), bool(form.terminal))
         g = self._grades.get(key)
         if g is None:
-            g = self._grades[key] = grade(*key, self.step)
+            g = self._grades[key] = grade(*key, self.step, self.every)
         return Stages.of_pair(form, g)
 
     def solve(self, form: Any, shifted: FloatArray | None = None) -> Result:
