@@ -13,17 +13,22 @@ Pairs no row reads stay separate 2-DOF windows (:mod:`qpwash.mpc`).
 
 Legs, one linearisation per step
 --------------------------------
-The legs are linearised per sample about the last plan solved, shifted by
-``K`` (extended by zeros: the platform stays where that plan left it), the
-pose the new plan will be near; at the first step about the current pose
-held. This is one Gauss-Newton step per control step, a real-time iteration.
-(Linearising about the previous *applied* plan instead, the interior
-point's start, was tried on the c1722 ride, under the earlier cap below, and
-gave more fallbacks: 340 against 304 of 1001 steps.)
-``relinearise`` (:attr:`qpwash.mpc.MPCSettings.relinearise`) allows up to
-that many more: while a plan breaks the exact legs, the legs are linearised
-about that plan and the window solved again (stops at the first plan whose
-exact legs hold).
+The legs are linearised per sample about the plan the platform follows (the
+last plan accepted, shifted by the samples applied since and extended by
+zeros: the platform stays where that plan left it), the pose the new plan
+will be near; at the first step about the current pose held. This is one
+Gauss-Newton step per control step, a real-time iteration. A refused plan is
+not linearised about at the next step: the platform follows the previous
+plan (the fallback), and rows linearised about the refused one could leave
+it outside (on the first 60 s of c1722, H = 1 s, that cascaded from one
+refused plan into 250 fallbacks). ``relinearise``
+(:attr:`qpwash.mpc.MPCSettings.relinearise`) allows up to that many more
+solves within a step: while a plan breaks the exact legs, the legs are
+linearised about that plan and the window solved again (stops at the first
+plan whose exact legs hold); a leg row at a sample where that linearisation
+leaves the followed plan (the start) with less than half the slack of its own
+linearisation is linearised about the followed plan instead
+(:meth:`CoupledWindow._keep_hint_inside`), so the start stays inside.
 
 Margins (tighten, never widen)
 ------------------------------
@@ -185,7 +190,7 @@ class CoupledWindow:
         self.interior = kind == "operator"  # the in-house interior points start strictly inside
         self.leg_margin_m = 0.0 if self.hexapod is None else LEG_MARGIN_REL * self.hexapod.stroke
         self.worst_plan_legs_m = 0.0  # the largest exact leg excess of a plan that was refused
-        self.iterate: FloatArray | None = None  # the last plan solved (six-DOF inputs of its window)
+        self.iterate: FloatArray | None = None  # the last plan accepted (six-DOF inputs of its window)
         self.iterate_k0 = 0  # the first sample of its window
 
     def reset(self) -> None:
@@ -208,6 +213,8 @@ class CoupledWindow:
         c = coupling_rows(self.hexapod, pose0=pose0, cylinder_radius=self.radius, sides=self.sides)
         assert c is not None
         F, lo, hi = (np.array(a, dtype=float) for a in c.at(pose0.shape[0]))
+        if hint is not None and self.hexapod is not None and not np.array_equal(pose0, hint):
+            self._keep_hint_inside(F, lo, hi, c.labels, hint)
         absolute, relative = self.margin
         cut = absolute + relative * 0.5 * (hi - lo)
         legs = np.array([label.startswith("leg") for label in c.labels])
@@ -224,6 +231,32 @@ class CoupledWindow:
         # The first sample's pose is the current one (emitted and checked): constant rows, left out.
         F[0], lo[0], hi[0] = 0.0, -1.0, 1.0
         return CouplingRows(F=F, lo=lo, hi=hi, labels=c.labels)
+
+    def _keep_hint_inside(
+        self, F: FloatArray, lo: FloatArray, hi: FloatArray, labels: tuple[str, ...], hint: FloatArray
+    ) -> None:
+        """Where the legs linearised about another pose pinch ``hint``, linearise them about it (in place).
+
+        A leg's row at one sample may be linearised about any pose: about ``hint`` (the previous
+        plan shifted, whose exact legs passed the check) it reads the hint's exact leg length, so
+        the hint is inside it. Each leg row at each sample that leaves the hint less than half
+        the slack its own linearisation does (outside it, about a plan refused) is replaced by the
+        hint's; the others keep the given linearisation (module docstring).
+        """
+        legs = np.flatnonzero([label.startswith("leg") for label in labels])
+        own = coupling_rows(self.hexapod, pose0=hint)
+        assert own is not None
+        F_h, lo_h, hi_h = (np.asarray(a) for a in own.at(hint.shape[0]))
+        F_h, lo_h, hi_h = F_h[:, :6], lo_h[:, :6], hi_h[:, :6]  # the legs' rows come first
+        v = np.einsum("nij,nj->ni", F[:, legs], hint)
+        v_h = np.einsum("nij,nj->ni", F_h, hint)
+        slack = np.minimum(v - lo[:, legs], hi[:, legs] - v)
+        slack_h = np.minimum(v_h - lo_h, hi_h - v_h)
+        swap = slack < 0.5 * slack_h
+        if not np.any(swap):
+            return
+        k, i = np.nonzero(swap)
+        F[k, legs[i]], lo[k, legs[i]], hi[k, legs[i]] = F_h[k, i], lo_h[k, i], hi_h[k, i]
 
     def pose_now(self) -> FloatArray:
         """The platform pose (6,) now, from the plants' exact states."""
@@ -249,9 +282,9 @@ class CoupledWindow:
     def linearisation_pose(self, base: SixDofProblem, k0: int) -> FloatArray:
         """The poses (rows, 6) the legs are linearised about for the window from ``k0``.
 
-        The pose of the last plan solved (the real-time iteration's iterate, refused or not),
-        shifted to this window (its inputs from ``k0`` on, extended by zeros) and started from
-        the state now; at the first step the current pose held.
+        The pose of the last plan accepted (the plan the platform follows), shifted to this window
+        (its inputs from ``k0`` on, extended by zeros) and started from the state now; at the
+        first step the current pose held.
         """
         if self.iterate is None:
             return np.tile(self.pose_now(), (base.rows, 1))
@@ -325,9 +358,9 @@ class CoupledWindow:
             if any(p.excess(u, k0) > 0 for p, u in zip(self.plants, parts, strict=True)):
                 out.status, out.reason = str(Status.INACCURATE), "the plan exceeds a limit"
                 return out
-            self.iterate, self.iterate_k0 = u6, k0
             why, legs = self.breaks(self.exact_pose(parts, k0))
             if not why:
+                self.iterate, self.iterate_k0 = u6, k0
                 out.plans, out.reason = list(parts), ""
                 return out
             self.worst_plan_legs_m = max(self.worst_plan_legs_m, legs)
