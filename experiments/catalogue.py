@@ -112,6 +112,7 @@ def _own_files(folder: Path, others: set[Path]) -> list[Path]:
 
 def provenance(folder: Path, others: set[Path]) -> Provenance:
     """Read the revisions, CPUs and dates recorded in the folder's tables and JSON summaries."""
+    csv.field_size_limit(2**31 - 1)  # an mpc row keeps every step's latency: 19 901 on c1722
     revisions: Counter[tuple[str, str]] = Counter()
     cpus: Counter[str] = Counter()
     isas: Counter[str] = Counter()
