@@ -28,7 +28,7 @@ from ..pipeline import solve
 from ..simulator import LIMIT_NAMES
 from ..solvers import get_backend, get_profile
 from ..solvers.cpu import instruction_set, piqp_build
-from .env import cpu_model, lifetime_peak_rss, process_memory, versions
+from .env import cpu_model, git_revision, lifetime_peak_rss, process_memory, versions
 from .gridscenario import ScenarioRef, scenario_at
 from .jobs import Job, MPCJob, SolveJob, Table1Job, job_from_dict
 from .plugins import load_plugins
@@ -245,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     parent = int(os.environ.get(PARENT_ENV, os.getppid()))
     threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
     load_plugins()
+    revision = git_revision()  # the code this process imported (a grid may span commits)
     _warm_up(job)
     start = process_memory()
     _limit_memory(job, start["vsize"])
@@ -262,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         "n_cpus": os.cpu_count() or 1,
         "host": socket.gethostname(),
         "versions": versions(),
+        "git_revision": revision,
     }
     for row in rows:
         for key, value in common.items():

@@ -239,7 +239,8 @@ def run_grid(
     def finish(record: dict[str, Any]) -> None:
         nonlocal last_write
         for row in record["rows"]:
-            row.update(context)
+            for key, value in context.items():
+                row.setdefault(key, value)  # a row's own git_revision (its process's) wins
         journal.append(record)
         summary.ran += 1
         summary.statuses.update(str(row.get("status")) for row in record["rows"][:1])
