@@ -89,7 +89,7 @@ from .sixdof import SixDofProblem, certify6
 from .solvers import AccuracyProfile, Status
 from .workspace import CouplingRows, coupling_rows, pose_of_pairs
 
-__all__ = ["LEG_MARGIN_REL", "RAMP_REL", "CoupledWindow", "StepAnswer", "leg_margin"]
+__all__ = ["HINT_KEEP_REL", "LEG_MARGIN_REL", "RAMP_REL", "CoupledWindow", "StepAnswer", "leg_margin"]
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +103,17 @@ RAMP_REL = 1e-6
 The previous plan shifted is then strictly inside the next window's rows (its sample ``j + 1``
 met a tighter row), so an interior point can start from it where a row was active (module
 docstring): 1e-4 of a row's width at the end of a 1 s window at 100 Hz.
+"""
+
+
+HINT_KEEP_REL = 1e-8
+"""The previous plan shifted is kept this fraction of a row's width inside it (at most half its slack).
+
+Not the ramp's step: at the samples the shifted plan holds its last pose (zeros appended) the same
+row met the same cut one step before, so a keep of the ramp's step took that much of the cut away
+at every step (the whole c1722 ride at H = 1 s: from 63.5 s on, a leg row at the window's end was
+cut down to 3e-12 m and every window after fell back, 13 547 in a row). 100 times the depth an
+interior point starts from (:mod:`qpwash.solvers.ipm.start`).
 """
 
 
@@ -225,8 +236,9 @@ class CoupledWindow:
         if hint is not None:
             values = np.einsum("nij,nj->ni", F, hint)
             below, above = values - lo, hi - values
-            cut_lo = np.minimum(cut, np.maximum(below - np.minimum(0.5 * below, gain), 0.0))
-            cut_hi = np.minimum(cut, np.maximum(above - np.minimum(0.5 * above, gain), 0.0))
+            keep = np.minimum(gain, HINT_KEEP_REL * (hi - lo))
+            cut_lo = np.minimum(cut, np.maximum(below - np.minimum(0.5 * below, keep), 0.0))
+            cut_hi = np.minimum(cut, np.maximum(above - np.minimum(0.5 * above, keep), 0.0))
         lo, hi = lo + cut_lo, hi - cut_hi
         # The first sample's pose is the current one (emitted and checked): constant rows, left out.
         F[0], lo[0], hi[0] = 0.0, -1.0, 1.0
