@@ -48,14 +48,14 @@ width more (the window's tail is speculative), so that the previous plan
 shifted, which met a tighter row one sample later, starts strictly inside.
 For the in-house interior points (the operator form), which start strictly
 inside, no row is tightened so far that the previous plan shifted (the hint)
-leaves it: each cut is at most the hint's slack less ``min(slack / 2, g)``,
-with ``g`` the ramp's step (the hint met that row one sample later, ``g``
-tighter), so the hint stays strictly inside every row, and a window has a
-start. (A cap at half the hint's slack, tried first, halved the cut at every
-step a row stayed active, down to rounding: on the first 10 s of c1722, H = 1 s,
-304 fallbacks of 1001 for want of a start; with this cap 0,
-``results/mpc_hexapod/README.md``.) A smaller margin where the cap binds is
-covered by the exact check. Every cut is >= 0: a row is never widened.
+leaves it: each cut is at most the hint's slack less
+``min(slack / 2, g, HINT_KEEP_REL width)``, with ``g`` the ramp's step, so the
+hint stays strictly inside every row, and a window has a start. (A cap at
+half the hint's slack halved the cut at every step a row stayed active, down
+to rounding: 304 fallbacks of 1001 for want of a start on the first 10 s of
+c1722 at H = 1 s; one of ``g`` did the same at the window's last samples,
+where the hint holds its last pose: ``results/mpc_hexapod/README.md``.) A
+smaller margin where the cap binds is covered by the exact check. Every cut is >= 0: a row is never widened.
 
 The exact check
 ---------------
@@ -214,8 +214,9 @@ class CoupledWindow:
         """The window's coupled rows (rows, m, 6): legs linearised about ``pose0`` (rows, 6), tightened.
 
         ``hint``, the poses (rows, 6) of the previous plan shifted: no row is tightened by more
-        than the hint's slack in it less ``min(slack / 2, g)`` (``g`` the ramp's step), so the hint
-        stays strictly inside every row it was strictly inside (module docstring). ``None`` for a
+        than the hint's slack in it less ``min(slack / 2, g, HINT_KEEP_REL width)`` (``g`` the
+        ramp's step), so the hint stays strictly inside every row it was strictly inside (module
+        docstring). ``None`` for a
         window of one sample without a terminal condition (the ride's last): its only pose is the
         current one, so no row reads a variable.
         """
