@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["from_rows", "to_rows"]
+__all__ = ["from_rows", "from_terminal_rows", "to_rows"]
 
 FloatArray = NDArray[np.float64]
 
@@ -27,6 +27,20 @@ def from_rows(z6: FloatArray, z_box: FloatArray, n: int) -> FloatArray:
     lam[:, 2:4] = hi - lo
     lam[:, 4] = z6[4 * n : 5 * n] - z6[5 * n :]
     return lam
+
+
+def from_terminal_rows(z: FloatArray, z_box: FloatArray, y: FloatArray, n: int) -> FloatArray:
+    """Signed multipliers (n + 1, 5) of a window with a terminal condition.
+
+    ``z`` holds the 6n rows of ``G`` and then the 4 terminal rows (``+-theta``, ``+-d`` after the
+    last input), ``y`` the multiplier of ``v = 0`` there; the last row of the result is that state's.
+    """
+    z = np.asarray(z, dtype=float)
+    last = np.zeros((1, 5))
+    last[0, 2] = z[6 * n] - z[6 * n + 1]
+    last[0, 3] = float(np.asarray(y)[0])
+    last[0, 4] = z[6 * n + 2] - z[6 * n + 3]
+    return np.vstack([from_rows(z[: 6 * n], z_box, n), last])
 
 
 def to_rows(lam: FloatArray) -> tuple[FloatArray, FloatArray]:

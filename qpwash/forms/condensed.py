@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ..problem import WashoutProblem
-from ._rows import from_rows, to_rows
+from ._rows import from_rows, from_terminal_rows, to_rows
 
 __all__ = ["CondensedQP", "condensed_form", "kinematic_L", "kinematic_M", "toeplitz_K"]
 
@@ -134,14 +134,10 @@ class CondensedQP:
         zall = np.zeros(6 * n + (4 if terminal else 0))
         if z is not None:
             zall[self.g_rows] = z
-        lam = from_rows(zall[: 6 * n], z_box, n)
         if not terminal:
-            return lam
-        last = np.zeros((1, 5))
-        last[0, 2] = zall[6 * n] - zall[6 * n + 1]
-        last[0, 3] = float(np.asarray(y)[0])
-        last[0, 4] = zall[6 * n + 2] - zall[6 * n + 3]
-        return np.vstack([lam, last])
+            return from_rows(zall[: 6 * n], z_box, n)
+        assert y is not None
+        return from_terminal_rows(zall, z_box, y, n)
 
     def form_multipliers(self, lam: NDArray[np.float64]) -> dict[str, NDArray[np.float64] | None]:
         """The form's ``y, z, z_box`` for signed limit multipliers (the inverse map)."""

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator
 
 from ..problem import WashoutProblem
-from ._rows import from_rows, to_rows
+from ._rows import from_rows, from_terminal_rows, to_rows
 
 __all__ = [
     "OperatorData",
@@ -484,14 +484,10 @@ class OperatorData:
             return None
         n = self.n_samples
         z = np.asarray(z, dtype=float)
-        lam = from_rows(z[: 6 * n], z_box, n)
         if not self.terminal:
-            return lam
-        last = np.zeros((1, 5))
-        last[0, 2] = z[6 * n] - z[6 * n + 1]
-        last[0, 3] = float(np.asarray(y)[0])
-        last[0, 4] = z[6 * n + 2] - z[6 * n + 3]
-        return np.vstack([lam, last])
+            return from_rows(z[: 6 * n], z_box, n)
+        assert y is not None
+        return from_terminal_rows(z, z_box, y, n)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
