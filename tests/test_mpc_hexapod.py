@@ -184,3 +184,52 @@ def test_the_cli_takes_a_hexapod_or_cylinder_scenario(tmp_path: Path, hexapod: b
         assert summary["leg_excess_m"] == 0.0
     else:  # the cylinder reads x and y only: yaw-heave stays a window of its own
         assert summary["coupled_pairs"] == ["pitch-surge", "roll-sway"] and summary["legs"] is None
+
+
+def test_a_pose_held_at_the_windows_end_keeps_its_leg_cut() -> None:
+    # The whole c1722 ride (H = 1 s): the followed plan holds its last pose at the window's end,
+    # where it met the same cut one step before. Kept inside by the ramp's step, that row lost a
+    # ramp's step of its cut at every step, down to 3e-12 m, and from 63.5 s on every window had
+    # no start (13547 fallbacks in a row). The cut must survive a hint a hair inside it.
+    from qpwash.solvers import get_profile
+
+    six = problem()
+    margin = (1e-9, 1e-9)
+    plants = [_Plant(p, margin) for p in six.problems]
+    window = mpc_coupled.CoupledWindow(six, plants, None, "operator", get_profile("mid"), margin, 0)
+    hexapod = six.workspace.hexapod  # type: ignore[union-attr]
+    rows = 11
+
+    def true_rows(z: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        q = np.tile([0.0, 0.0, z, 0.0, 0.0, 0.0], (rows, 1))
+        c = coupling_rows(hexapod, pose0=q)
+        assert c is not None
+        F, lo, hi = (np.asarray(a) for a in c.at(rows))
+        return q, F[:, :6], lo[:, :6], hi[:, :6]
+
+    def slack(z: float) -> float:
+        q, F, lo, hi = true_rows(z)
+        v = F[-1] @ q[-1]
+        return float(np.min(np.minimum(hi[-1] - v, v - lo[-1])))
+
+    _, _, lo, hi = true_rows(0.0)
+    width = float(hi[-1, 0] - lo[-1, 0])
+    full = (
+        margin[0] + margin[1] * 0.5 * width + window.leg_margin_m + (rows - 1) * mpc_coupled.RAMP_REL * width
+    )
+    target = full + 1e-9  # the previous plan converged a barrier's width inside its cut
+    a, b = 0.0, 0.05  # heaves [m] whose tightest leg's slack is above / below the target
+    assert slack(a) > target > slack(b)
+    for _ in range(200):
+        mid = 0.5 * (a + b)
+        a, b = (mid, b) if slack(mid) > target else (a, mid)
+    q, F, lo_true, hi_true = true_rows(a)
+    cut_rows = window.rows_about(q, q)
+    assert cut_rows is not None
+    v = F[-1] @ q[-1]
+    upper = np.min(hi_true[-1] - v) < np.min(v - lo_true[-1])
+    leg = int(np.argmin(hi_true[-1] - v if upper else v - lo_true[-1]))
+    cut = hi_true[-1, leg] - cut_rows.hi[-1, leg] if upper else cut_rows.lo[-1, leg] - lo_true[-1, leg]
+    assert cut == pytest.approx(full, rel=1e-9, abs=1e-15)  # a ramp's step (2.2e-8 m) less before
+    inside = cut_rows.hi[-1, leg] - v[leg] if upper else v[leg] - cut_rows.lo[-1, leg]
+    assert inside > 0.0  # and the hint is still strictly inside
