@@ -99,6 +99,13 @@ FloatArray = NDArray[np.float64]
 
 _STALL = 5
 """Iterations without progress (see :class:`_Progress`) before giving up (rounding)."""
+_STALL_WINDOW = 10
+"""The same for a window (a start state or a terminal condition: short, its iterations cheap).
+
+A coupled window of the whole c1722 ride (SIMONA legs, cylinder, H = 1 s) that made no progress
+for 5 iterations went on to converge: with 5, 17 of 19 901 windows fell back
+(``results/mpc_hexapod``), 4 of them in the first 35 s; with 10, none in those 35 s.
+"""
 _FLOOR = "s'z = {:.3g} ({:.3g} of max(1, |J|)): stopped at the rounding floor of the recomputed slacks"
 _PROGRESS = 0.9
 """A scaled measure that falls below this fraction of its value at the last progress is progress."""
@@ -324,7 +331,7 @@ def solve(
     status, message = "max_iter", ""
     iteration = 0
     dual_res = compl = math.inf
-    progress = _Progress()
+    progress = _Progress(_STALL_WINDOW if window else _STALL)
     rounded = False  # the last step was cut because rounding left a slack <= 0
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
@@ -370,7 +377,10 @@ def solve(
             message = (
                 _FLOOR.format(compl, compl / max(1.0, abs(cost)))
                 if floor_ok
-                else (f"no progress in {_STALL} iterations (dual residual {dual_res:.3g}, s'z {compl:.3g})")
+                else (
+                    f"no progress in {progress.stall} iterations "
+                    f"(dual residual {dual_res:.3g}, s'z {compl:.3g})"
+                )
             )
             break
         if time.perf_counter() - t_start - compile_time > settings.time_limit_s:
@@ -440,16 +450,17 @@ class _Progress:
     as a stall although the method is converging.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, stall: int = _STALL) -> None:
         self.ref = (math.inf, math.inf)
         self.iteration = 0
+        self.stall = stall
 
     def stalled(self, iteration: int, rel_dual: float, rel_compl: float) -> bool:
-        """Record the scaled measures of ``iteration``; ``True`` once ``_STALL`` passed without progress."""
+        """Record the scaled measures of ``iteration``; ``True`` once ``stall`` passed without progress."""
         now = (max(rel_dual, 1.0), max(rel_compl, 1.0))
         if any(x < _PROGRESS * ref and ref > 1.0 for x, ref in zip(now, self.ref, strict=True)):
             self.ref, self.iteration = now, iteration
-        return iteration - self.iteration >= _STALL
+        return iteration - self.iteration >= self.stall
 
 
 _WHY = {
