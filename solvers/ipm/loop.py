@@ -104,7 +104,7 @@ _STALL_WINDOW = 10
 
 A coupled window of the whole c1722 ride (SIMONA legs, cylinder, H = 1 s) that made no progress
 for 5 iterations went on to converge: with 5, 17 of 19 901 windows fell back
-(``results/mpc_hexapod``), 4 of them in the first 35 s; with 10, none in those 35 s.
+(``results/mpc_hexapod``), 4 of them in the first 35 s; with 10, none in those 35 s and 3 on the ride.
 """
 _FLOOR = "s'z = {:.3g} ({:.3g} of max(1, |J|)): stopped at the rounding floor of the recomputed slacks"
 _PROGRESS = 0.9
