@@ -55,7 +55,8 @@ half the hint's slack halved the cut at every step a row stayed active, down
 to rounding: 304 fallbacks of 1001 for want of a start on the first 10 s of
 c1722 at H = 1 s; one of ``g`` did the same at the window's last samples,
 where the hint holds its last pose: ``results/mpc_hexapod/README.md``.) A
-smaller margin where the cap binds is covered by the exact check. Every cut is >= 0: a row is never widened.
+smaller margin where the cap binds is covered by the exact check. Every cut
+is >= 0: a row is never widened.
 
 The exact check
 ---------------
@@ -216,9 +217,8 @@ class CoupledWindow:
         ``hint``, the poses (rows, 6) of the previous plan shifted: no row is tightened by more
         than the hint's slack in it less ``min(slack / 2, g, HINT_KEEP_REL width)`` (``g`` the
         ramp's step), so the hint stays strictly inside every row it was strictly inside (module
-        docstring). ``None`` for a
-        window of one sample without a terminal condition (the ride's last): its only pose is the
-        current one, so no row reads a variable.
+        docstring). ``None`` for a window of one sample without a terminal condition (the ride's
+        last): its only pose is the current one, so no row reads a variable.
         """
         if pose0.shape[0] < 2:
             return None
