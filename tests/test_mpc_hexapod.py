@@ -6,20 +6,23 @@ import copy
 import functools
 import json
 import math
+import pickle
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from qpwash.solvers import Status, get_backend, get_profile
 
 import qpwash.mpc_coupled as mpc_coupled
 from qpwash.cli import main
 from qpwash.errors import InputError
+from qpwash.forms import build_form
 from qpwash.hexapod import exact_leg_report
 from qpwash.mpc import MAX_RELINEARISE, MPCSettings, _Plant, run_mpc6
 from qpwash.pipeline import reduce
 from qpwash.scenario import scenario_from_dict
-from qpwash.sixdof import SixDofProblem
+from qpwash.sixdof import SixDofProblem, certify6
 from qpwash.workspace import coupling_rows
 
 from .reference import certified_reference
@@ -233,3 +236,33 @@ def test_a_pose_held_at_the_windows_end_keeps_its_leg_cut() -> None:
     assert cut == pytest.approx(full, rel=1e-9, abs=1e-15)  # a ramp's step (2.2e-8 m) less before
     inside = cut_rows.hi[-1, leg] - v[leg] if upper else v[leg] - cut_rows.lo[-1, leg]
     assert inside > 0.0  # and the hint is still strictly inside
+
+
+WINDOWS = sorted((Path(__file__).parent / "data" / "coupled_windows").glob("window-*.pkl"))
+
+
+@pytest.mark.piqp
+@pytest.mark.parametrize("path", WINDOWS, ids=[p.stem for p in WINDOWS])
+def test_a_coupled_window_that_cycled_is_solved_and_certified(path: Path) -> None:
+    """Three c1722 windows on which the interior point cycled (tests/data/coupled_windows/README.md).
+
+    Fails without plain centring after a stall (``solvers/ipm/loop.py: _PLAIN_AFTER``) and with
+    the stall rule that read alternating measures as progress (``_Progress``). The reference is
+    the certificate; PIQP on the lifted form must agree where it is certified too.
+    """
+    window = pickle.loads(path.read_bytes())
+    profile = get_profile("mid")
+    costs = {}
+    for name, kind in (("fftcg", "operator"), ("piqp", "lifted")):
+        qp = build_form(window, kind)
+        result = get_backend(name).solve(qp, profile)
+        u6 = qp.to_inputs(result.x)
+        lams = qp.limit_multipliers(result.y, result.z, result.z_box)
+        cert = certify6(window, u6, lams, qp.coupling_multipliers(result.z))
+        if name == "fftcg":
+            assert result.status is Status.OPTIMAL, result.message
+            assert cert.passes(profile.eps_abs), cert
+        if result.status is Status.OPTIMAL and cert.passes(profile.eps_abs):
+            costs[name] = cert.cost
+    if "piqp" in costs:
+        assert costs["fftcg"] == pytest.approx(costs["piqp"], rel=1e-6, abs=1e-9)

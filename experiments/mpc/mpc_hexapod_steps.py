@@ -1,11 +1,14 @@
 """Which steps of a receding horizon on a hexapod fall back, and why (issue 22, diagnostics).
 
     python experiments/mpc/mpc_hexapod_steps.py SCENARIO [SECONDS] [--horizon H] [--relinearise K]
+        [--save DIR]
 
 Runs fftcg's receding horizon (operator form, mid, K = 1, perfect preview, no deadline) on the
 scenario's ride (its first SECONDS if given) and prints the fallbacks, the first 15 fallback
 steps (step, reason, interior-point iterations, solves), the fallbacks per 5 s of ride and the
-longest run of consecutive fallbacks.
+longest run of consecutive fallbacks. ``--save DIR`` pickles each fallback step's last window
+(the :class:`~qpwash.sixdof.SixDofProblem` with its coupled rows, ``DIR/window-STEP.pkl``) to
+replay it alone.
 """
 
 from __future__ import annotations
@@ -13,7 +16,10 @@ from __future__ import annotations
 import argparse
 import collections
 import math
+import pathlib
+import pickle
 import time
+from typing import Any
 
 import qpwash.mpc as mpc
 import qpwash.mpc_coupled as coupled
@@ -27,11 +33,22 @@ def main() -> None:
     parser.add_argument("seconds", nargs="?", type=float)
     parser.add_argument("--horizon", type=float, default=1.0)
     parser.add_argument("--relinearise", type=int, default=2)
+    parser.add_argument("--save", type=pathlib.Path)
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
     if args.seconds is not None:
         scenario = scenario.shortened(args.seconds)
     step = coupled.CoupledWindow.step
+    build = coupled.build_form
+    last: list[Any] = [None]
+
+    def kept(window: Any, kind: str) -> Any:
+        last[0] = window
+        return build(window, kind)
+
+    coupled.build_form = kept  # type: ignore[assignment]
+    if args.save is not None:
+        args.save.mkdir(parents=True, exist_ok=True)
     log: list[tuple[int, str, int, int]] = []
 
     def logged(
@@ -40,6 +57,8 @@ def main() -> None:
         answer = step(self, k0, size, K, n, preview)
         if answer.reason:
             log.append((k0, answer.reason[:100], answer.iterations, answer.solves))
+            if args.save is not None:
+                (args.save / f"window-{k0}.pkl").write_bytes(pickle.dumps(last[0]))
         return answer
 
     coupled.CoupledWindow.step = logged  # type: ignore[method-assign]

@@ -118,6 +118,18 @@ for ever while the dual residual fell (3 of 601 windows of the 6 s random ride a
 0.01 still cycled on one of them; 0.02 solved all, at a median of 9 iterations against 8
 (0.05: 10, 0.1: 12). A whole ride keeps the plain rule.
 """
+_PLAIN_AFTER = 5
+"""Iterations without progress after which a window's corrector drops Mehrotra's second-order term.
+
+Three coupled windows of the whole c1722 ride (SIMONA legs, cylinder, H = 1 s: steps 6710, 18458
+and 19899) cycled with the dual residual at 1e-15 (or oscillating) and ``s'z`` alternating between
+two or four values: one pair's input at a window's last sample, where the cost is nearly flat,
+swung from one limit to the other every iteration (``s z`` of the far row 1000 times ``mu``), as
+the rudder-kick windows did before the safeguard (:meth:`.rows.Rows.safeguard`). Plain centring
+steps (the corrector without ``ds dz``) left the cycle in every case: ``optimal`` after 51, 45
+and 28 iterations (more centring alone, ``sigma >= 0.1`` from the stall on, did not: the cycle
+went on). Windows that make progress never reach it, so their path is unchanged.
+"""
 
 
 @dataclass(frozen=True)
@@ -372,6 +384,8 @@ def solve(
             if rel_compl > 1.0:
                 message = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
             break
+        if window and iteration - progress.iteration >= _PLAIN_AFTER:
+            newton.second_order = False  # a stalled window: plain centring steps (_PLAIN_AFTER)
         if progress.stalled(iteration, rel_dual, rel_compl):
             status = "optimal" if floor_ok else "inaccurate"
             message = (
@@ -442,24 +456,29 @@ def _cost(stages: Stages, u: FloatArray, g: FloatArray) -> float:
 
 
 class _Progress:
-    """The stall rule: progress is a 10 % fall of either scaled measure (above 1) since the last progress.
+    """The stall rule: progress is a 10 % fall of either scaled measure (above 1) below its own reference.
 
     The dual residual and the complementarity are judged apart: early on the
     complementarity often grows while the dual residual falls by decades (a
     start far from the central path), and one merit ``max(...)`` then reads
-    as a stall although the method is converging.
+    as a stall although the method is converging. Each measure keeps its own
+    reference, its value at its own last progress: with one pair of
+    references, replaced by both values whenever either fell, a cycle in which
+    the two measures rise and fall in turn read as progress at every iteration
+    (the last window of the c1722 ride: 199 iterations, ``max_iter``).
     """
 
     def __init__(self, stall: int = _STALL) -> None:
-        self.ref = (math.inf, math.inf)
+        self.ref = [math.inf, math.inf]
         self.iteration = 0
         self.stall = stall
 
     def stalled(self, iteration: int, rel_dual: float, rel_compl: float) -> bool:
         """Record the scaled measures of ``iteration``; ``True`` once ``stall`` passed without progress."""
         now = (max(rel_dual, 1.0), max(rel_compl, 1.0))
-        if any(x < _PROGRESS * ref and ref > 1.0 for x, ref in zip(now, self.ref, strict=True)):
-            self.ref, self.iteration = now, iteration
+        for i, (x, ref) in enumerate(zip(now, self.ref, strict=True)):
+            if x < _PROGRESS * ref and ref > 1.0:
+                self.ref[i], self.iteration = x, iteration
         return iteration - self.iteration >= self.stall
 
 

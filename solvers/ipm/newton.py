@@ -125,6 +125,8 @@ class Newton:
     cg_rtol: float = 1e-14
     pose: PoseCost | None = None
     """The pose weight (a stage cost on the pose, :mod:`.pose_cost`), or ``None``."""
+    second_order: bool = True
+    """Whether the corrector carries Mehrotra's second-order term (``False``: a plain centring step)."""
 
 
 def step(
@@ -177,6 +179,8 @@ def step(
         smu = max(smu, newton.sigma_min * mu)  # Mehrotra's rule cycled on tight windows
 
         # Corrector: rhs = -(H u + c) + C'[(ds_h dz_h - sigma mu)/s_h - (ds_l dz_l - sigma mu)/s_l].
+        if not newton.second_order:
+            du_aff[:] = 0.0
         rows.corrector_rhs(du_aff, smu, u, z_l, z_h, g)
         dy = None
         du = _solve(newton, factor, g, cg_counts, state)
