@@ -177,10 +177,10 @@ def _mpc_row(solver: str, latencies_ms: list[float], **kw: Any) -> dict[str, Any
     return {**row, **kw}
 
 
-def _mpc_results(tmp_path: Path, rows: list[dict[str, Any]]) -> Path:
+def _mpc_results(tmp_path: Path, rows: list[dict[str, Any]], name: str = "mpcres") -> Path:
     from qpwash.runner.results import assemble, write_results
 
-    folder = tmp_path / "mpcres"
+    folder = tmp_path / name
     folder.mkdir()
     write_results(assemble(rows, "mpc"), folder)
     (folder / "grid.json").write_text(json.dumps({"name": "g", "kind": "mpc"}))
@@ -205,6 +205,47 @@ def test_recommend_online_names_the_backend_whose_every_step_met_the_deadline(
     assert main([*args[:-4], "--deadline", "0.005", "--results", str(folder)]) == 1  # nobody meets 5 ms
     assert "No backend met a 5 ms deadline" in capsys.readouterr().out
     assert main(["recommend", "--online", "--horizon", "1", "--results", str(folder)]) == 2
+
+
+def test_recommend_online_sets_aside_runs_without_the_exact_check_or_on_another_machine(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = [
+        _mpc_row("steady", [4.0] * 100, started_at="2026-12-25T01:00:00+00:00"),
+        _mpc_row("old", [0.5] * 100, emitted_excess_rel=None),  # before the exact check: not evidence
+        _mpc_row("elsewhere", [0.5] * 100, cpu="other CPU", started_at="2026-12-01T00:00:00+00:00"),
+    ]
+    folder = _mpc_results(tmp_path, rows)
+    args = ["recommend", "--online", "--horizon", "1", "--deadline", "0.01", "--results", str(folder)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("Meets a 10 ms deadline at H = 1 s: steady")
+    assert (
+        "1 run(s) that predate the exact check" in text and "1 run(s) on another machine (other CPU" in text
+    )
+    assert "old (" not in text and "elsewhere (" not in text  # set aside, neither ranked nor rejected
+
+
+def test_recommend_online_judges_on_a_ride_asked_and_says_when_no_ride_is_common(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = [
+        _mpc_row("a", [4.0] * 100, scenario="ride-1"),
+        _mpc_row("b", [2.0] * 100, scenario="ride-2"),
+        _mpc_row("a", [3.0] * 100, scenario="ride-2"),
+    ]
+    folder = _mpc_results(tmp_path, rows)
+    base = ["recommend", "--online", "--horizon", "1", "--deadline", "0.01", "--results", str(folder)]
+    assert main(base) == 0  # ride-2 is the ride both ran
+    assert capsys.readouterr().out.startswith("Meets a 10 ms deadline at H = 1 s: b")
+    assert main([*base, "--ride", "ride-1"]) == 0  # only a ran it
+    assert capsys.readouterr().out.startswith("Meets a 10 ms deadline at H = 1 s: a")
+    assert main([*base, "--ride", "ride-3"]) == 2
+    assert "no mpc run at H = 1 s on ride-3" in capsys.readouterr().err
+    only = _mpc_results(tmp_path, rows[:2], "disjoint")
+    assert main([*base[:-1], str(only)]) == 2
+    err = capsys.readouterr().err
+    assert "no ride at H = 1 s was run by every backend; choose with --ride" in err and "ride-1: a" in err
 
 
 def test_the_mpc_report_has_a_table_per_ride_and_horizon(tmp_path: Path) -> None:

@@ -102,7 +102,9 @@ def _recommend_online(args: argparse.Namespace) -> int:
     if args.horizon is None or args.deadline is None:
         raise UsageError("--online needs --horizon H and --deadline S (seconds)")
     dirs = _results_dirs(args.results) or default_mpc_dirs()
-    choice = recommend_online(dirs, horizon_s=args.horizon, deadline_s=args.deadline, accuracy=args.accuracy)
+    choice = recommend_online(
+        dirs, horizon_s=args.horizon, deadline_s=args.deadline, accuracy=args.accuracy, rides=args.ride
+    )
     print(json_text(choice.as_dict()) if args.json else choice.text())
     return 0 if choice.best is not None and choice.best.meets else 1
 
@@ -186,6 +188,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--deadline", type=float, default=None, metavar="S", help="with --online: step deadline [s]"
+    )
+    p.add_argument(
+        "--ride",
+        action="append",
+        metavar="NAME",
+        help="with --online: judge on this ride (repeatable; default: the rides every backend ran)",
     )
     p.add_argument(
         "--results",

@@ -12,7 +12,9 @@ step's latency is recorded); the others are ranked by the share of steps over
 ``S``, then by their 99th percentile. The answer gives each one's step latency
 (median, p99, max over the rides), the share of steps over ``S`` and ``J_mpc /
 J_offline``, with the machine the runs were made on: latencies are the
-machine's, not the backend's.
+machine's, not the backend's: only the runs on the machine of the newest run
+count, and runs that predate the exact check of what is emitted are set aside
+(both said in the answer).
 """
 
 from __future__ import annotations
@@ -164,15 +166,60 @@ def _judge(key: tuple[str, str, str], group: pd.DataFrame, deadline_s: float) ->
     )
 
 
+def _comparable(data: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """The runs that can be compared: with the exact check, on the machine of the newest run.
+
+    Runs without ``emitted_excess_rel`` predate the exact check of what is emitted: they prove
+    nothing about limits, so they are set aside rather than held against the backend (a run that
+    ended in error is kept: it is evidence at any revision). Latencies are
+    the machine's: of several machines (CPU model and instruction set), only the newest run's counts
+    (and any run that ended in error).
+    Returns the runs kept and one line per group set aside.
+    """
+    aside = []
+    checked = data["emitted_excess_rel"].notna() if "emitted_excess_rel" in data else False
+    old = ~(checked | (data["status"] == "error"))  # a run that crashed is evidence at any revision
+    if old.any():
+        aside.append(f"{int(old.sum())} run(s) that predate the exact check of what is emitted")
+        data = data[~old]
+    if data.empty or "cpu" not in data:
+        return data, aside
+    isa = data["cpu_isa"] if "cpu_isa" in data else pd.Series("", index=data.index)
+    machine = data["cpu"].fillna("unknown").astype(str) + " (" + isa.fillna("unknown").astype(str) + ")"
+    started = pd.to_datetime(
+        data["started_at"] if "started_at" in data else pd.Series(None, index=data.index, dtype=object),
+        errors="coerce",
+        utc=True,
+    )
+    when = started.to_numpy(dtype="datetime64[ns]")
+    dated = np.flatnonzero(~np.isnat(when))
+    newest = str(machine.iloc[int(dated[np.argmax(when[dated])]) if dated.size else len(machine) - 1])
+    other = (machine != newest) & (data["status"] != "error")
+    if other.any():
+        names = ", ".join(sorted(set(machine[other])))
+        aside.append(f"{int(other.sum())} run(s) on another machine ({names}): latencies are the machine's")
+        data = data[~other]
+    return data, aside
+
+
 def recommend_online(
-    directories: list[Path], *, horizon_s: float, deadline_s: float, accuracy: str | None = None
+    directories: list[Path],
+    *,
+    horizon_s: float,
+    deadline_s: float,
+    accuracy: str | None = None,
+    rides: list[str] | None = None,
 ) -> OnlineRecommendation:
     """The backend that meets ``deadline_s`` at horizon ``horizon_s`` in the recorded mpc runs.
+
+    ``rides`` (scenario names) judges on those rides only, among the backends that ran all of
+    them; by default every ride that all backends at the horizon ran.
 
     Raises
     ------
     InputError
-        For a bad horizon or deadline, or when the directories hold no mpc run at that horizon.
+        For a bad horizon or deadline, when the directories hold no mpc run at that horizon (or on
+        a ride asked), or when no ride was run by every backend (the answer names the rides).
     """
     if not (horizon_s > 0 and math.isfinite(horizon_s)):
         raise InputError(f"--horizon must be a number of seconds > 0, got {horizon_s}")
@@ -195,9 +242,30 @@ def recommend_online(
         raise InputError(
             f"the mpc results hold no run at H = {horizon_s:g} s" + (f", {accuracy}" if accuracy else "")
         )
+    data, aside = _comparable(data)
+    if data.empty:
+        raise InputError(
+            f"the mpc results at H = {horizon_s:g} s all predate the exact check of what is emitted"
+        )
     keys = ["solver", "form", "accuracy"]
-    rides = data.groupby(keys)["scenario"].apply(set)
-    common = set.intersection(*rides.tolist())  # equal terms: the rides every backend ran
+    if rides:
+        unknown = sorted(set(rides) - set(data["scenario"]))
+        if unknown:
+            known = ", ".join(sorted(set(data["scenario"])))
+            raise InputError(
+                f"no mpc run at H = {horizon_s:g} s on {', '.join(unknown)}; rides there: {known}"
+            )
+        ran = data.groupby(keys)["scenario"].apply(set)
+        everywhere = [k for k, r in ran.items() if set(rides) <= r]
+        data = data[data["scenario"].isin(rides) & data.set_index(keys).index.isin(everywhere)]
+    ran = data.groupby(keys)["scenario"].apply(set)
+    common = set.intersection(*ran.tolist())  # equal terms: the rides every backend ran
+    if not common:
+        by_ride = data.groupby("scenario")["solver"].apply(lambda s: "/".join(sorted(set(s))))
+        listed = "; ".join(f"{ride}: {who}" for ride, who in by_ride.items())
+        raise InputError(
+            f"no ride at H = {horizon_s:g} s was run by every backend; choose with --ride ({listed})"
+        )
     data = data[data["scenario"].isin(common)]
     judged = [_judge((str(k[0]), str(k[1]), str(k[2])), g, deadline_s) for k, g in data.groupby(keys)]
     good = sorted((c for c in judged if not c.reason), key=lambda c: (c.over / max(c.steps, 1), c.p99_s))
@@ -205,6 +273,8 @@ def recommend_online(
     context = {"rides": ", ".join(sorted(map(str, common))), "measured on": unique_text(data["cpu"])}
     if "cpu_isa" in data:
         context["instruction set"] = unique_text(data["cpu_isa"])
+    if aside:
+        context["set aside"] = "; ".join(aside)
     return OnlineRecommendation(
         horizon_s=horizon_s,
         deadline_s=deadline_s,
