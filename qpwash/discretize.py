@@ -11,6 +11,8 @@ and the response from rest is the block lower-triangular Toeplitz product
 
 from __future__ import annotations
 
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +32,17 @@ CHANNEL_STATES: dict[tuple[int, int], slice] = {
 """States of each (output, input) channel; q_hat does not depend on a_x."""
 
 _CHUNK = 2048
+_KEEP = 4096
+"""Markov parameters and free-response maps of at most this many samples are kept on the model.
+
+A receding horizon builds a window of the same length at every step (a coupled window's three pairs
+at 100 Hz, H = 1 s: 0.7 ms of Markov parameters and 0.6 ms of free response per pair and step, a
+quarter of the step); a whole ride's (N up to 1e8) are computed once and not kept.
+"""
+_KEPT: weakref.WeakKeyDictionary[DiscreteModel, dict[tuple[str, int], NDArray[np.float64]]] = (
+    weakref.WeakKeyDictionary()
+)
+"""What each model keeps (by identity: the model is ``eq=False``), released with the model."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,10 +59,36 @@ class DiscreteModel:
         """Return ``h_0 .. h_{n-1}`` as an array of shape (n, 2, 2).
 
         Computed in chunks, ``[A^j B]_{j<m}`` advanced by ``A^m``, so that time
-        is O(n) with vectorised work and the temporary memory is O(m).
+        is O(n) with vectorised work and the temporary memory is O(m). Up to
+        :data:`_KEEP` samples the (read-only) answer is kept on the model.
         """
+        return self._keep("markov", n, self._markov)
+
+    def observability(self, n: int) -> NDArray[np.float64]:
+        """Return ``C A^k`` for ``k < n``, read-only, shape (n, 2, n_x) (kept up to :data:`_KEEP` samples)."""
+        return self._keep("observability", n, self._observability)
+
+    def _keep(self, what: str, n: int, compute: Callable[[int], NDArray[np.float64]]) -> NDArray[np.float64]:
         if n < 1:
-            raise ModelError(f"need n >= 1 Markov parameters, got {n}")
+            raise ModelError(f"need n >= 1 samples, got {n}")
+        kept = _KEPT.setdefault(self, {})
+        hit = kept.get((what, n))
+        if hit is not None:
+            return hit
+        out = compute(n)
+        if n <= _KEEP:
+            out.setflags(write=False)
+            kept[(what, n)] = out
+        return out
+
+    def _observability(self, n: int) -> NDArray[np.float64]:
+        out = np.empty((n, 2, self.A.shape[0]))
+        out[0] = self.C
+        for k in range(1, n):
+            out[k] = out[k - 1] @ self.A
+        return out
+
+    def _markov(self, n: int) -> NDArray[np.float64]:
         h = np.empty((n, 2, 2))
         h[0] = self.D
         m = min(_CHUNK, max(n - 1, 1))

@@ -105,15 +105,9 @@ class WashoutProblem:
 
     def free_response(self) -> NDArray[np.float64]:
         """Sensed outputs of the initial vestibular error state alone, ``C A^k x0`` (n, 2)."""
-        out = np.zeros((self.n, 2))
         if self.x0 is None:
-            return out
-        A, C = self.model.A, self.model.C
-        x = self.x0.copy()
-        for k in range(self.n):
-            out[k] = C @ x
-            x = A @ x
-        return out
+            return np.zeros((self.n, 2))
+        return np.einsum("kij,j->ki", self.model.observability(self.n), self.x0)
 
     @property
     def dt(self) -> float:
