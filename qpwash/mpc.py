@@ -672,8 +672,6 @@ def _receding_horizon(
             step_solve += answer.solve_time_s
             step_iter += answer.iterations
             warm_started += answer.warm_started
-            certified += answer.certified
-            worst_window = max(worst_window, answer.window_excess_rel)
             for i, plan in zip(coupled.index, answer.plans, strict=True):
                 plans[i], why[i] = plan, answer.reason
             if answer.reason:
@@ -698,6 +696,10 @@ def _receding_horizon(
             cert = certify(wp, u_plan, qp.limit_multipliers(result.y, result.z, result.z_box))
             certified += int(status is Status.OPTIMAL and cert.passes(profile.eps_abs))
             worst_window = max(worst_window, cert.excess_rel)
+        if coupled is not None:
+            passed, worst = coupled.certified(answer)
+            certified += passed
+            worst_window = max(worst_window, worst)
         solve_times.append(step_solve)
         iterations.append(step_iter)
         statuses.append("deadline" if late else step_status)

@@ -137,7 +137,11 @@ def leg_margin(hexapod: HexapodGeometry, pose: FloatArray | None = None) -> dict
 
 @dataclasses.dataclass
 class StepAnswer:
-    """What one coupled window gave at one step: a plan per pair (``None``: fall back) and why not."""
+    """What one coupled window gave at one step: a plan per pair (``None``: fall back) and why not.
+
+    ``audit`` holds each solve's window, answer and status, for the certificate the loop computes
+    after the step's clock (:meth:`CoupledWindow.certified`): what is emitted does not depend on it.
+    """
 
     plans: list[FloatArray | None]
     reason: str
@@ -145,9 +149,8 @@ class StepAnswer:
     iterations: int
     status: str
     warm_started: int
-    certified: int
-    window_excess_rel: float
     solves: int
+    audit: list[tuple[SixDofProblem, Any, Any]] = dataclasses.field(default_factory=list)
 
 
 class CoupledWindow:
@@ -336,7 +339,7 @@ class CoupledWindow:
         guess = None if any(s is None for s in shifted) else base.join(shifted)
         pose0 = self.linearisation_pose(base, k0)
         hint = None if guess is None or not self.interior else base.pose(guess)
-        out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0, 0.0, 0)
+        out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0)
         for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
             window = dataclasses.replace(base, coupling=self.rows_about(pose0, hint), start=guess)
             qp = build_form(window, self.kind)
@@ -359,10 +362,7 @@ class CoupledWindow:
             if out.reason and result.status is not Status.OPTIMAL:
                 return out  # a re-linearisation that did not solve: the plan before it broke the legs
             u6 = qp.to_inputs(result.x)
-            lams = qp.limit_multipliers(result.y, result.z, result.z_box)
-            cert: Certificate = certify6(window, u6, lams, qp.coupling_multipliers(result.z))
-            out.certified += int(result.status is Status.OPTIMAL and cert.passes(self.profile.eps_abs))
-            out.window_excess_rel = max(out.window_excess_rel, cert.excess_rel)
+            out.audit.append((window, qp, result))
             if result.status is not Status.OPTIMAL:
                 out.status = str(result.status)
                 out.reason = _reason(str(result.status), result.message)
@@ -380,6 +380,21 @@ class CoupledWindow:
             out.status, out.reason = str(Status.INACCURATE), why
             pose0 = window.pose(u6)  # linearise about this plan, if another attempt is allowed
         return out
+
+    def certified(self, answer: StepAnswer) -> tuple[int, float]:
+        """A step's audit: its solves that ended ``optimal`` with a passing certificate, and the worst excess.
+
+        Each window's own certificate (:func:`qpwash.sixdof.certify6`, with the coupled rows'
+        multipliers), computed after the step's clock by the loop.
+        """
+        passed, worst = 0, 0.0
+        for window, qp, result in answer.audit:
+            u6 = qp.to_inputs(result.x)
+            lams = qp.limit_multipliers(result.y, result.z, result.z_box)
+            cert: Certificate = certify6(window, u6, lams, qp.coupling_multipliers(result.z))
+            passed += int(result.status is Status.OPTIMAL and cert.passes(self.profile.eps_abs))
+            worst = max(worst, cert.excess_rel)
+        return passed, worst
 
 
 def _reason(status: str, message: str | None) -> str:

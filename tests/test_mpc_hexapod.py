@@ -92,6 +92,8 @@ def test_a_hexapod_ride_emits_within_the_exact_legs_and_every_limit(solver: str,
     # The legs matter here: some leg comes within 2 % of its stroke's end.
     assert min(summary["legs"]["margin"]) < 0.02 * (HEXAPOD["l_max"] - HEXAPOD["l_min"])
     assert result.fallbacks == 0, summary["fallback_reasons"]
+    # Every plan applied was audited by its window's certificate, after the step's clock.
+    assert summary["certified_steps"] >= result.steps, summary["certified_steps"]
     ref = reference()
     assert traj.cost >= ref.lower_bound - 1e-9 * max(1.0, abs(traj.cost)), (traj.cost, ref)
 
