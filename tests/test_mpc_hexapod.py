@@ -268,3 +268,50 @@ def test_a_coupled_window_that_cycled_is_solved_and_certified(path: Path) -> Non
             costs[name] = cert.cost
     if "piqp" in costs:
         assert costs["fftcg"] == pytest.approx(costs["piqp"], rel=1e-6, abs=1e-9)
+
+
+@pytest.mark.piqp
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_seeded_hexapod_rides_every_fftcg_window_is_piqps(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Seeded random rides on binding legs: the windows fftcg solved, solved again by PIQP.
+
+    The two backends' closed loops differ by design (fftcg's cuts keep the followed plan
+    inside, `HINT_KEEP_REL`; PIQP's rows are cut in full, so their legs are linearised about
+    different plans): the comparison is window by window, on the windows fftcg's loop met. Every
+    fourth window with coupled rows is solved by PIQP on the lifted form; where both certificates
+    pass, the costs agree. fftcg's loop has no fallback and emits nothing beyond a limit.
+    """
+    data = copy.deepcopy(SIX)
+    data["trajectory"].update(seed=seed, duration=0.5)
+    six = reduce(scenario_from_dict(data))
+    assert isinstance(six, SixDofProblem)
+    windows: list[SixDofProblem] = []
+    build = mpc_coupled.build_form
+
+    def kept(window: SixDofProblem, kind: str) -> Any:
+        if window.coupling is not None:
+            windows.append(window)
+        return build(window, kind)
+
+    monkeypatch.setattr(mpc_coupled, "build_form", kept)
+    result = run_mpc6(six, "fftcg", "operator", "mid", SETTINGS, offline=False)
+    legs, cylinder = exact_checks(six, result.trajectory.u_s)
+    assert legs == 0.0 and cylinder == 0.0 and result.emitted_excess_rel == 0.0
+    assert result.fallbacks == 0, result.summary()["fallback_reasons"]
+    profile = get_profile("mid")
+    compared = 0
+    for window in windows[::4]:
+        costs = {}
+        for name, kind in (("fftcg", "operator"), ("piqp", "lifted")):
+            qp = build(window, kind)
+            answer = get_backend(name).solve(qp, profile)
+            u6 = qp.to_inputs(answer.x)
+            lams = qp.limit_multipliers(answer.y, answer.z, answer.z_box)
+            cert = certify6(window, u6, lams, qp.coupling_multipliers(answer.z))
+            if answer.status is Status.OPTIMAL and cert.passes(profile.eps_abs):
+                costs[name] = cert.cost
+        assert "fftcg" in costs
+        if "piqp" in costs:
+            compared += 1
+            assert costs["fftcg"] == pytest.approx(costs["piqp"], rel=1e-6, abs=1e-9)
+    assert compared >= len(windows[::4]) // 2, (compared, len(windows[::4]))
