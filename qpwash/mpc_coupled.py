@@ -14,8 +14,9 @@ Pairs no row reads stay separate 2-DOF windows (:mod:`qpwash.mpc`).
 Legs, one linearisation per step
 --------------------------------
 The legs are linearised per sample about the plan the platform follows (the
-last plan accepted, shifted by the samples applied since and extended by
-zeros: the platform stays where that plan left it), the pose the new plan
+last plan applied, or after a fallback or a deadline miss the plan before it,
+shifted by the samples applied since and extended by zeros: the platform
+stays where that plan left it; :meth:`CoupledWindow.followed_pose`), the pose the new plan
 will be near; at the first step about the current pose held. This is one
 Gauss-Newton step per control step, a real-time iteration. A refused plan is
 not linearised about at the next step: the platform follows the previous
@@ -205,13 +206,10 @@ class CoupledWindow:
         self.interior = kind == "operator"  # the in-house interior points start strictly inside
         self.leg_margin_m = 0.0 if self.hexapod is None else LEG_MARGIN_REL * self.hexapod.stroke
         self.worst_plan_legs_m = 0.0  # the largest exact leg excess of a plan that was refused
-        self.iterate: FloatArray | None = None  # the last plan accepted (six-DOF inputs of its window)
-        self.iterate_k0 = 0  # the first sample of its window
 
     def reset(self) -> None:
         """Forget the plans solved so far (after the warm-up window): the loop starts afresh."""
         self.worst_plan_legs_m = 0.0
-        self.iterate, self.iterate_k0 = None, 0
 
     # ------------------------------------------------------------------ rows
     def rows_about(self, pose0: FloatArray, hint: FloatArray | None = None) -> CouplingRows | None:
@@ -295,21 +293,15 @@ class CoupledWindow:
             return "the plan leaves the cylinder", legs
         return "", legs
 
-    def linearisation_pose(self, base: SixDofProblem, k0: int) -> FloatArray:
-        """The poses (rows, 6) the legs are linearised about for the window from ``k0``.
+    def followed_pose(self, base: SixDofProblem, guess: FloatArray | None) -> FloatArray | None:
+        """The poses (rows, 6) of the plan the platform follows, shifted here (``None``: the first step).
 
-        The pose of the last plan accepted (the plan the platform follows), shifted to this window
-        (its inputs from ``k0`` on, extended by zeros) and started from the state now; at the
-        first step the current pose held.
+        ``guess`` is the plants' plans shifted (:meth:`qpwash.mpc._Plant.shifted`), joined: the
+        last plan applied, or after a fallback or a deadline miss the plan before it, extended by
+        zeros (the platform stays where it leaves it), started from the state now. The legs are
+        linearised about it, and the in-house interior points start from it.
         """
-        if self.iterate is None:
-            return np.tile(self.pose_now(), (base.rows, 1))
-        u = np.zeros((base.n, 6))
-        skip = k0 - self.iterate_k0
-        keep = min(len(self.iterate) - skip, base.n)
-        if keep > 0:
-            u[:keep] = self.iterate[skip : skip + keep]
-        return base.pose(u)
+        return None if guess is None else base.pose(guess)
 
     def window_at(self, k0: int, size: int, n: int, preview: str) -> SixDofProblem:
         """The window of samples ``k0 .. k0 + size - 1`` from the states now, without coupled rows yet."""
@@ -337,8 +329,9 @@ class CoupledWindow:
         base = self.window_at(k0, size, n, preview)
         shifted = [p.shifted(K, size) for p in self.plants]
         guess = None if any(s is None for s in shifted) else base.join(shifted)
-        pose0 = self.linearisation_pose(base, k0)
-        hint = None if guess is None or not self.interior else base.pose(guess)
+        followed = self.followed_pose(base, guess)
+        pose0 = np.tile(self.pose_now(), (base.rows, 1)) if followed is None else followed
+        hint = followed if self.interior else None
         out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0)
         for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
             window = dataclasses.replace(base, coupling=self.rows_about(pose0, hint), start=guess)
@@ -373,7 +366,6 @@ class CoupledWindow:
                 return out
             why, legs = self.breaks(self.exact_pose(parts, k0))
             if not why:
-                self.iterate, self.iterate_k0 = u6, k0
                 out.plans, out.reason = list(parts), ""
                 return out
             self.worst_plan_legs_m = max(self.worst_plan_legs_m, legs)
