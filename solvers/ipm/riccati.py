@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -173,12 +174,41 @@ class StageModel:
         return cls.build([model], [np.asarray(w_out, dtype=float)], weights)
 
 
+_MODELS: dict[tuple[Any, ...], StageModel] = {}
+"""The stage models built in this process, by what they are built from (:func:`stage_model`)."""
+
+
 def stage_model(stages: Stages) -> StageModel:
     """The :class:`StageModel` of a stage structure: each pair with its kept platform states.
 
     The stage state weight's entries follow :attr:`~.structure.Stages.weight_columns`: each
-    state row's diagonal entry, then the pose block of the coupled rows.
+    state row's diagonal entry, then the pose block of the coupled rows. A model is built once
+    per process for what it depends on (each pair's model and weight ``Q``, its kept states, the
+    pose rows, ``dt``): a receding horizon's windows share it (0.4 ms a coupled window).
     """
+    key = (
+        stages.dt,
+        stages.kept,
+        stages.weight_columns,
+        stages.rows.pose,
+        tuple(
+            (
+                *(np.asarray(M, dtype=float).tobytes() for M in op.state_space),
+                np.asarray(op.Q, float).tobytes(),
+            )
+            for op in stages.pairs
+        ),
+    )
+    hit = _MODELS.get(key)
+    if hit is None:
+        hit = _build_stage_model(stages)
+        if len(_MODELS) >= 64:
+            _MODELS.clear()
+        _MODELS[key] = hit
+    return hit
+
+
+def _build_stage_model(stages: Stages) -> StageModel:
     blocks = []
     for op, kept in zip(stages.pairs, stages.kept, strict=True):
         A, B, C, D = op.state_space

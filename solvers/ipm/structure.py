@@ -134,12 +134,12 @@ class Stages:
         """Coupled rows per stage."""
         return int(self.F.shape[1])
 
-    @property
+    @functools.cached_property
     def columns(self) -> tuple[tuple[int, int], ...]:
         """``(pair, quantity)`` of each pair row's column, in column order (the coupled rows follow)."""
         return tuple((p, q) for p, chan in enumerate(self.channels) for q in chan)
 
-    @property
+    @functools.cached_property
     def weight_columns(self) -> tuple[tuple[int, int], ...]:
         """The stage state weight's columns, as entries for :func:`.riccati.stage_model`.
 
