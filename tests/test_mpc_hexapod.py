@@ -243,6 +243,21 @@ def test_a_pose_held_at_the_windows_end_keeps_its_leg_cut() -> None:
 WINDOWS = sorted((Path(__file__).parent / "data" / "coupled_windows").glob("window-*.pkl"))
 
 
+def fftcg_and_piqp(window: SixDofProblem) -> dict[str, float]:
+    """The cost of fftcg (operator) and of PIQP (lifted) on a coupled window, each if certified (mid)."""
+    profile = get_profile("mid")
+    costs = {}
+    for name, kind in (("fftcg", "operator"), ("piqp", "lifted")):
+        qp = build_form(window, kind)
+        result = get_backend(name).solve(qp, profile)
+        u6 = qp.to_inputs(result.x)
+        lams = qp.limit_multipliers(result.y, result.z, result.z_box)
+        cert = certify6(window, u6, lams, qp.coupling_multipliers(result.z))
+        if result.status is Status.OPTIMAL and cert.passes(profile.eps_abs):
+            costs[name] = cert.cost
+    return costs
+
+
 @pytest.mark.piqp
 @pytest.mark.parametrize("path", WINDOWS, ids=[p.stem for p in WINDOWS])
 def test_a_coupled_window_that_cycled_is_solved_and_certified(path: Path) -> None:
@@ -252,20 +267,8 @@ def test_a_coupled_window_that_cycled_is_solved_and_certified(path: Path) -> Non
     the stall rule that read alternating measures as progress (``_Progress``). The reference is
     the certificate; PIQP on the lifted form must agree where it is certified too.
     """
-    window = pickle.loads(path.read_bytes())
-    profile = get_profile("mid")
-    costs = {}
-    for name, kind in (("fftcg", "operator"), ("piqp", "lifted")):
-        qp = build_form(window, kind)
-        result = get_backend(name).solve(qp, profile)
-        u6 = qp.to_inputs(result.x)
-        lams = qp.limit_multipliers(result.y, result.z, result.z_box)
-        cert = certify6(window, u6, lams, qp.coupling_multipliers(result.z))
-        if name == "fftcg":
-            assert result.status is Status.OPTIMAL, result.message
-            assert cert.passes(profile.eps_abs), cert
-        if result.status is Status.OPTIMAL and cert.passes(profile.eps_abs):
-            costs[name] = cert.cost
+    costs = fftcg_and_piqp(pickle.loads(path.read_bytes()))
+    assert "fftcg" in costs  # optimal, and its certificate passes
     if "piqp" in costs:
         assert costs["fftcg"] == pytest.approx(costs["piqp"], rel=1e-6, abs=1e-9)
 
@@ -298,18 +301,9 @@ def test_seeded_hexapod_rides_every_fftcg_window_is_piqps(seed: int, monkeypatch
     legs, cylinder = exact_checks(six, result.trajectory.u_s)
     assert legs == 0.0 and cylinder == 0.0 and result.emitted_excess_rel == 0.0
     assert result.fallbacks == 0, result.summary()["fallback_reasons"]
-    profile = get_profile("mid")
     compared = 0
     for window in windows[::4]:
-        costs = {}
-        for name, kind in (("fftcg", "operator"), ("piqp", "lifted")):
-            qp = build(window, kind)
-            answer = get_backend(name).solve(qp, profile)
-            u6 = qp.to_inputs(answer.x)
-            lams = qp.limit_multipliers(answer.y, answer.z, answer.z_box)
-            cert = certify6(window, u6, lams, qp.coupling_multipliers(answer.z))
-            if answer.status is Status.OPTIMAL and cert.passes(profile.eps_abs):
-                costs[name] = cert.cost
+        costs = fftcg_and_piqp(window)
         assert "fftcg" in costs
         if "piqp" in costs:
             compared += 1
