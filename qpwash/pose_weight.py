@@ -73,12 +73,20 @@ class PoseWeight:
     convex
         Whether ``W`` is positive semidefinite at every sample (checked); false
         for the exact, unconvexified curvature (``W`` symmetric only).
+    metric
+        The diagonal (6,) of the pose's step units, positive: ``W`` measured in
+        them is ``W_k / sqrt(metric_i metric_j)``, and a backend that regularises
+        a nonconvex weight adds ``delta * diag(metric)`` (``delta`` times the
+        identity in those units). :func:`leg_curvature`'s joint-radius units:
+        1 on the translations, ``r_p^2`` [m^2/rad^2] on the angles. ``None``
+        (the default): all ones.
     """
 
     W: FloatArray
     centre: FloatArray
     clipped: float = 0.0
     convex: bool = True
+    metric: FloatArray | None = None
 
     def __post_init__(self) -> None:
         W = np.ascontiguousarray(self.W, dtype=float)
@@ -94,10 +102,15 @@ class PoseWeight:
         scale = float(np.max(np.abs(W), initial=0.0))
         if self.convex and scale > 0.0 and float(np.min(np.linalg.eigvalsh(W))) < -1e-12 * scale:
             raise ValueError("a pose weight must be positive semidefinite at every sample")
+        metric = np.ones(6) if self.metric is None else np.array(self.metric, dtype=float)
+        if metric.shape != (6,) or not np.all(np.isfinite(metric) & (metric > 0.0)):
+            raise ValueError(f"a pose weight's metric must be 6 positive numbers, got {metric}")
         W.setflags(write=False)
         centre.setflags(write=False)
+        metric.setflags(write=False)
         object.__setattr__(self, "W", W)
         object.__setattr__(self, "centre", centre)
+        object.__setattr__(self, "metric", metric)
 
     @property
     def n(self) -> int:
@@ -113,6 +126,13 @@ class PoseWeight:
         """``W_k (q_k - centre_k)`` (n, 6): the term's gradient with respect to the pose."""
         d = np.asarray(pose, dtype=float) - self.centre
         return np.einsum("nij,nj->ni", self.W, d)
+
+
+def _joint_radius_scale(hexapod: HexapodGeometry) -> FloatArray:
+    """The pose's coordinates in joint-radius units: 1 on the translations, ``1 / r_p`` on the angles."""
+    scale = np.ones(6)
+    scale[3:] = 1.0 / hexapod.platform_radius  # an angle as the arc a joint moves through [m]
+    return scale
 
 
 def leg_curvature(
@@ -137,15 +157,14 @@ def leg_curvature(
     -------
     PoseWeight
         ``W_k``: the positive semidefinite part of ``sum_i lam_{k,i} Hess l_i(q_k)``
-        in joint-radius units (module docstring), or all of it.
+        in joint-radius units (module docstring), or all of it; its ``metric`` those units.
     """
     pose = np.asarray(pose, dtype=float)
     lam = np.asarray(lam, dtype=float)
     if lam.shape != pose.shape:
         raise ValueError(f"the legs' multipliers must have the pose's shape {pose.shape}, got {lam.shape}")
     H = hexapod.leg_hessian(pose, lam)
-    scale = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
-    scale[3:] = 1.0 / hexapod.platform_radius  # an angle as the arc a joint moves through [m]
+    scale = _joint_radius_scale(hexapod)
     Hs = H * scale[:, None] * scale[None, :]
     values, vectors = np.linalg.eigh(Hs)
     top = float(np.max(np.abs(values), initial=0.0))
@@ -155,4 +174,6 @@ def leg_curvature(
     W = Ws / scale[:, None] / scale[None, :]
     W = 0.5 * (W + np.transpose(W, (0, 2, 1)))
     clipped = -low / top if top > 0.0 else 0.0
-    return PoseWeight(W=W, centre=pose.copy(), clipped=float(clipped), convex=convexify)
+    return PoseWeight(
+        W=W, centre=pose.copy(), clipped=float(clipped), convex=convexify, metric=1.0 / scale**2
+    )

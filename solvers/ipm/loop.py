@@ -106,6 +106,14 @@ A coupled window of the whole c1722 ride (SIMONA legs, cylinder, H = 1 s) that m
 for 5 iterations went on to converge: with 5, 17 of 19 901 windows fell back
 (``results/mpc_hexapod``), 4 of them in the first 35 s; with 10, none in those 35 s and 3 on the ride.
 """
+_STALL_NONCONVEX = 20
+"""The same for a QP whose pose weight is not positive semidefinite (the exact legs' curvature).
+
+Its first steps are short (the exact curvature of the random ride at N = 3e4, ``clipped = 1``:
+steps of 5e-4 to 1e-2 for 9 iterations, the dual residual falling by 8 %, then by decades) and
+its inertia correction slows it where it acts: with 5 that QP ended "no progress" and with 30 it
+ended ``optimal`` in 44 iterations; a 50-sample QP with 30 times the exact curvature needed 20.
+"""
 _FLOOR = "s'z = {:.3g} ({:.3g} of max(1, |J|)): stopped at the rounding floor of the recomputed slacks"
 _PROGRESS = 0.9
 """A scaled measure that falls below this fraction of its value at the last progress is progress."""
@@ -331,7 +339,10 @@ def solve(
     status, message = "max_iter", ""
     iteration = 0
     dual_res = compl = math.inf
-    progress = _Progress(_STALL_WINDOW if window else _STALL)
+    stall = _STALL_WINDOW if window else _STALL
+    if pose is not None and not pose.convex:
+        stall = max(stall, _STALL_NONCONVEX)
+    progress = _Progress(stall)
     rounded = False  # the last step was cut because rounding left a slack <= 0
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
@@ -395,6 +406,8 @@ def solve(
                 message += "; " + _FLOOR.format(compl, compl / max(1.0, abs(cost)))
             break
         history[-1]["alpha"] = alpha
+        if pose is not None:  # the inertia correction of this step's Newton matrix (0: none needed)
+            history[-1]["delta"] = newton.inertia.delta
         if window:  # keep a window's s z near the central path (Rows.safeguard)
             rows.safeguard(u, z_l, z_h)
         del g

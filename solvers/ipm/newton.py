@@ -22,12 +22,29 @@ The current ``y`` is in the right-hand side so that ``x`` is of the size of the
 step: solving for ``y + Delta y`` instead leaves ``Delta u`` as the difference
 of two vectors of the size of ``W y`` (measured: 1e-15 of 0.5), and the
 rounding of that difference grows the dual residual once slacks are small.
+
+**Inertia correction** (IPOPT's, Wächter and Biegler 2006, Sec. 3.1), for a
+nonconvex pose weight (the exact legs' curvature of a sequential QP): when the
+Riccati recursion finds the Newton matrix not positive definite
+(:class:`.riccati.Indefinite`), the step is computed with ``delta M`` added to
+every stage's pose weight in the Newton matrix only (:meth:`.pose_cost.PoseCost.weighted`;
+the gradient, the right-hand sides and the residuals keep the QP's own
+weight, so a KKT point of the QP is still the only fixed point) and
+refactorised (:class:`Inertia`): each step tries ``delta = 0`` first, then
+``DELTA_0`` times the weight's scale (or a third of the last ``delta`` that
+worked), growing by ``GROW`` until the recursion succeeds. It does by the
+``delta`` that makes every ``W_k + delta M`` positive semidefinite
+(:attr:`.pose_cost.PoseCost.spectrum`), where the rest of the Newton matrix
+(``H + C' Sigma C`` with ``2 R > 0``) is positive definite; beyond it the step
+breaks down. A convex weight never meets it (its first try succeeds), and a
+structure without a pose weight never runs it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,16 +53,25 @@ from scipy.sparse.linalg import LinearOperator, cg
 
 from .gen_rows import MODE_MAX_STEP, MODE_MU, MODE_UPDATE
 from .pose_cost import PoseCost
-from .riccati import RiccatiFactor, StageModel
+from .riccati import Indefinite, RiccatiFactor, StageModel, Weights
 from .rows import Rows
 from .structure import Stages
 
-__all__ = ["Breakdown", "Equality", "Newton", "step"]
+__all__ = ["DELTA_0", "DELTA_MIN", "GROW", "SHRINK", "Breakdown", "Equality", "Inertia", "Newton", "step"]
 
 FloatArray = NDArray[np.float64]
 
 _BACKTRACK = 8
 """Halvings of a step whose recomputed slacks are not all positive before giving up."""
+
+DELTA_0 = 1e-4
+"""The inertia correction's first ``delta``, relative to the pose weight's scale (IPOPT's ``delta_w^0``)."""
+DELTA_MIN = 1e-20
+"""The smallest ``delta`` tried, relative to the pose weight's scale (IPOPT's ``delta_w^min``)."""
+GROW = 8.0
+"""Factor by which ``delta`` grows until the Newton matrix is positive definite (IPOPT's ``kappa_w^+``)."""
+SHRINK = 1.0 / 3.0
+"""Fraction of the last ``delta`` that worked tried first at the next step (IPOPT's ``kappa_w^-``)."""
 
 
 class Breakdown(ArithmeticError):
@@ -109,6 +135,77 @@ class Equality:
         return x, np.atleast_1d(dy)
 
 
+class Inertia:
+    """IPOPT's inertia correction: the ``delta`` a step tries in turn, and the one that worked last.
+
+    ``delta`` is in units of the pose weight's scale (``top`` of :attr:`.pose_cost.PoseCost.spectrum`)
+    and is added as ``delta M`` to every stage's pose weight in the Newton matrix (module docstring).
+
+    Attributes
+    ----------
+    last
+        The last ``delta > 0`` that gave a positive definite Newton matrix (0: none yet).
+    delta
+        The ``delta`` of the last step (0: its Newton matrix was positive definite as it is).
+    failed
+        Factorisations that found the Newton matrix not positive definite, over the solve.
+    """
+
+    def __init__(self) -> None:
+        self.last = 0.0
+        self.delta = 0.0
+        self.failed = 0
+
+    def trials(self, pose: PoseCost) -> Iterator[float]:
+        """The ``delta`` to try for one step: 0, then from ``DELTA_0`` (or ``SHRINK * last``) up by ``GROW``.
+
+        The ladder ends at the first ``delta`` at or above the one that makes every stage's
+        weight positive semidefinite (none when every weight is).
+        """
+        yield 0.0
+        top, need = pose.spectrum
+        if need <= 0.0:
+            return
+        delta = DELTA_0 * top if self.last == 0.0 else max(DELTA_MIN * top, SHRINK * self.last)
+        while True:
+            yield delta
+            if delta >= need:
+                return
+            delta *= GROW
+
+    def factor(
+        self, newton: Newton, n: int, weights: Weights, rhs: FloatArray, terminal: FloatArray | None
+    ) -> RiccatiFactor:
+        """The Riccati factor of the Newton matrix, corrected until positive definite (a pose weight)."""
+        pose = newton.pose
+        if pose is None:  # no pose weight: S = H + C' Sigma C is positive definite
+            return RiccatiFactor.from_weights(
+                newton.model, n, weights, segment=newton.segment, rhs=rhs, terminal=terminal
+            )
+        stage = -1
+        for delta in self.trials(pose):
+            try:
+                factor = RiccatiFactor.from_weights(
+                    newton.model,
+                    n,
+                    pose.weighted(weights, delta),
+                    segment=newton.segment,
+                    rhs=rhs,
+                    terminal=terminal,
+                )
+            except Indefinite as exc:
+                self.failed += 1
+                stage = exc.stage
+                continue
+            self.delta = delta
+            if delta > 0.0:
+                self.last = delta
+            return factor
+        raise Breakdown(
+            f"the Newton matrix is not positive definite at any inertia correction (stage {stage})"
+        )
+
+
 @dataclass
 class Newton:
     """What a step needs besides the iterate: the structure, its rows and model, the settings."""
@@ -125,6 +222,8 @@ class Newton:
     cg_rtol: float = 1e-14
     pose: PoseCost | None = None
     """The pose weight (a stage cost on the pose, :mod:`.pose_cost`), or ``None``."""
+    inertia: Inertia = field(default_factory=Inertia)
+    """The inertia correction's state over the solve (:class:`Inertia`)."""
 
 
 def step(
@@ -148,22 +247,15 @@ def step(
     rows.set_floor(u)
     state = (u, z_l, z_h)
     try:
-        # Newton matrix S = H + C' Sigma C (+ S_q' W S_q, a pose weight), factorised exactly by the
-        # Riccati recursion; the predictor's right-hand side -(H u + c) rides along with the factor pass.
+        # Newton matrix S = H + C' Sigma C (+ S_q' (W + delta M) S_q, a pose weight, corrected until
+        # positive definite), factorised exactly by the Riccati recursion; the predictor's right-hand
+        # side -(H u + c) rides along with the factor pass.
         np.negative(g, out=g)
         if eq is not None:
             eq.rhs_start(g)  # - A y: the bordered system is solved for the step dy
         weights = rows.barrier_weights(u, z_l, z_h, newton.two_r, newton.segment)
-        if newton.pose is not None:  # the pose weight: a stage state weight beside the barrier's
-            weights = newton.pose.weighted(weights)
-        factor = RiccatiFactor.from_weights(
-            newton.model,
-            u.shape[0],
-            weights,
-            segment=newton.segment,
-            rhs=g,
-            terminal=rows.terminal_weights(u, z_l, z_h),
-        )
+        terminal = rows.terminal_weights(u, z_l, z_h)
+        factor = newton.inertia.factor(newton, u.shape[0], weights, g, terminal)
         border = eq.border(factor) if eq is not None else None
 
         # Predictor (affine) direction: S du = -(H u + c).
@@ -247,8 +339,8 @@ def _solve(
                 op.H.matvec(np.ascontiguousarray(v[:, 2 * p : 2 * p + 2]).reshape(-1))
             ).reshape(n, 2)
         rows.adjoint_add(sig * rows.values(v, zero), None, out)
-        if newton.pose is not None:
-            newton.pose.add_hessian(v, out)
+        if newton.pose is not None:  # the matrix the factor is of: with the inertia correction
+            newton.pose.add_hessian(v, out, newton.inertia.delta)
         return out.reshape(-1)
 
     def precondition(r: FloatArray) -> FloatArray:

@@ -17,9 +17,23 @@ no copy of them.
 
 ``W_0`` meets no variable (the pose at the first stage is the start): it is
 left out of the Newton matrix and the gradient, and counted in the value.
+
+**Inertia correction.** A nonconvex weight (the exact legs' curvature,
+``PoseWeight.convex`` false) can make the Newton matrix indefinite; the
+Riccati recursion then meets a pivot that is not positive definite
+(:class:`.riccati.Indefinite`). The interior point (:mod:`.newton`) then adds
+``delta M`` to every ``W_k`` in the Newton matrix only, ``M`` the weight's
+metric (:attr:`.structure.Stages.pose_metric`: ``delta`` times the identity
+in joint-radius units), never to the gradient or the value: the step changes,
+the QP and its KKT points do not. :attr:`PoseCost.spectrum` gives the scale
+``delta`` is measured in and the ``delta`` that makes every ``W_k + delta M``
+positive semidefinite (enough: the rest of the Newton matrix is positive
+definite).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,6 +78,29 @@ class PoseCost:
         self.first = len(stages.weight_columns) - len(block)
         self.block = np.array(block, dtype=np.int64).reshape(-1, 2)
         self.signs = np.array([pose[a][3] * pose[b][3] for a, b in block])
+        metric = stages.pose_metric
+        self.metric = np.ones(n_pose) if metric is None else np.asarray(metric, dtype=float)
+        # The diagonal entries of the pose block (a == b: sign^2 = 1), for delta * M.
+        self.diagonal = np.array([i for i, (a, b) in enumerate(block) if a == b], dtype=np.int64)
+
+    @property
+    def convex(self) -> bool:
+        """Whether every ``W_k`` (``k >= 1``) is positive semidefinite, to ``1e-12`` of the largest eigenvalue."""
+        top, need = self.spectrum
+        return need <= 1e-12 * top
+
+    @functools.cached_property
+    def spectrum(self) -> tuple[float, float]:
+        """``(top, need)`` of ``W_1 .. W_{n-1}`` in the metric's units (``M^{-1/2} W_k M^{-1/2}``).
+
+        ``top``: the largest eigenvalue in magnitude (the unit of the inertia correction's
+        ``delta``); ``need``: the most negative eigenvalue, negated (0 when every ``W_k`` is
+        positive semidefinite), the ``delta`` at which every ``W_k + delta M`` is.
+        """
+        root = 1.0 / np.sqrt(self.metric)
+        values = np.linalg.eigvalsh(self.W[1:] * root[:, None] * root[None, :])
+        top = float(np.max(np.abs(values), initial=0.0))
+        return top, max(0.0, -float(np.min(values, initial=0.0)))
 
     def pose(self, u: FloatArray, direction: bool = False) -> FloatArray:
         """The pose (n, n_pose) at ``u`` (``direction``: of a direction, from a zero start)."""
@@ -83,21 +120,31 @@ class PoseCost:
         self.k.adjoint_add(w, w, False, self.stages.dt, self.span, self.cols, self.F, g)
         return value
 
-    def add_hessian(self, v: FloatArray, out: FloatArray) -> None:
-        """``out += S^T W S v`` for a direction ``v`` (n, m), in place."""
-        w = np.einsum("nij,nj->ni", self.W, self.pose(v, direction=True))
+    def add_hessian(self, v: FloatArray, out: FloatArray, delta: float = 0.0) -> None:
+        """``out += S^T (W + delta M) S v`` for a direction ``v`` (n, m), in place."""
+        q = self.pose(v, direction=True)
+        w = np.einsum("nij,nj->ni", self.W, q)
+        if delta:
+            w += delta * self.metric * q
         w[0] = 0.0
         self.k.adjoint_add(w, w, False, self.stages.dt, self.span, self.cols, self.F, out)
 
-    def weighted(self, weights: Weights) -> Weights:
-        """``weights(k0, k1)`` of the Newton matrix with ``W_k`` added to the stage state weights."""
+    def weighted(self, weights: Weights, delta: float = 0.0) -> Weights:
+        """``weights(k0, k1)`` of the Newton matrix with ``W_k + delta M`` added to the stage state weights.
+
+        ``delta > 0``: the inertia correction (module docstring), in the Newton matrix only.
+        """
         a, b = self.block[:, 0], self.block[:, 1]
+        diagonal = self.first + self.diagonal
+        shift = delta * self.metric
 
         def with_pose(k0: int, k1: int) -> tuple[FloatArray, FloatArray]:
             d_in, w_state = weights(k0, k1)
             lo = max(k0, 1)  # W_0 meets no variable
             if lo < k1:
                 w_state[lo - k0 :, self.first :] += self.signs * self.W[lo:k1, a, b]
+                if delta:
+                    w_state[lo - k0 :, diagonal] += shift
             return d_in, w_state
 
         return with_pose

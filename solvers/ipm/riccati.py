@@ -39,13 +39,27 @@ from numpy.typing import NDArray
 from .gen_riccati import Pattern, kernels, n_gmats
 from .structure import KINEMATIC, Stages
 
-__all__ = ["RiccatiFactor", "StageModel", "Weights", "augmented_model", "prepare", "stage_model"]
+__all__ = ["Indefinite", "RiccatiFactor", "StageModel", "Weights", "augmented_model", "prepare", "stage_model"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 Weights = Callable[[int, int], tuple[FloatArray, FloatArray]]
 """``weights(k0, k1) -> (d_in, w_state)`` for the stages ``k0 .. k1 - 1``."""
+
+
+class Indefinite(ArithmeticError):
+    """The Newton matrix is not positive definite: a Riccati pivot ``G_k`` is not (its Cholesky factor failed).
+
+    Attributes
+    ----------
+    stage
+        The stage ``k`` whose pivot failed (the backward pass found it first).
+    """
+
+    def __init__(self, stage: int) -> None:
+        super().__init__(f"the Riccati pivot of stage {stage} is not positive definite")
+        self.stage = stage
 
 
 def augmented_model(
@@ -234,6 +248,10 @@ class RiccatiFactor:
 
     :meth:`from_weights` takes the weights as a function of the stages instead of arrays, so
     that a segmented factor stores no per-stage number at all.
+
+    Raises :class:`Indefinite` when ``S`` is not positive definite (a pivot ``G_k`` of the
+    rows-shaped recursion is not; :mod:`.gen_riccati`): the recursion's pivots are all positive
+    definite exactly when ``S`` is.
     """
 
     def __init__(
@@ -337,7 +355,9 @@ class RiccatiFactor:
         r, out, p = (self._rhs, self._first, self._p) if fused else (_DUMMY, _DUMMY, _DUMMY[0])
         model = self.model
         weights = (model.Qy, model.Sy, model.Ry, w_state, d_in)
-        self._kern.factor(model.a, model.b, *weights, k0, k1, P, gains, gmats, keep, fused, r, out, p)
+        bad = self._kern.factor(model.a, model.b, *weights, k0, k1, P, gains, gmats, keep, fused, r, out, p)
+        if bad is not None and bad >= 0:  # the rows shape checks its pivots; the scalar one returns None
+            raise Indefinite(int(bad))
 
     def _segment_gains(self, j: int) -> tuple[FloatArray, FloatArray]:
         """The gains of segment ``j``: kept (``j = 0``), still in the buffer, or recomputed into it.

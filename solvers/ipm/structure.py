@@ -74,6 +74,10 @@ class Stages:
         A stage cost ``1/2 (q_k - c_k)^T W_k (q_k - c_k)`` on the pose coordinates the coupled
         rows read (a sequential QP's legs' curvature, :mod:`.pose_cost`): ``W`` (n, n_pose,
         n_pose) and ``c`` (n, n_pose) in :attr:`rows`' ``pose`` order, or ``None``.
+    pose_metric
+        The pose weight's step units (n_pose,) in that order
+        (:attr:`qpwash.pose_weight.PoseWeight.metric`: what the interior point's inertia
+        correction adds, :mod:`.pose_cost`), or ``None`` (ones).
     grade
         A window's relative tightening of each pair row at each row sample, (n + terminal,),
         growing along the window (:attr:`bounds`), or ``None`` (the limits as they are).
@@ -92,6 +96,7 @@ class Stages:
     pose_W: FloatArray | None = None
     pose_centre: FloatArray | None = None
     grade: FloatArray | None = None
+    pose_metric: FloatArray | None = None
 
     @functools.cached_property
     def bounds(self) -> FloatArray:
@@ -224,14 +229,16 @@ class Stages:
         hint = (
             None if start is None else np.ascontiguousarray(np.concatenate(list(start), axis=1), dtype=float)
         )
-        W, centre = _pose_weight(pose_weight, pose, ops[0].n_samples)
+        W, centre, metric = _pose_weight(pose_weight, pose, ops[0].n_samples)
         if grade is not None:
             grade = np.ascontiguousarray(grade, dtype=float)
             if grade.shape != (ops[0].n_samples + int(terminal),) or not (
                 np.all(grade >= 0.0) and np.all(grade < 1.0)
             ):
                 raise ValueError("grade must have n + terminal entries in [0, 1)")
-        return cls(tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint, W, centre, grade)
+        return cls(
+            tuple(ops), channels, rows, lim, F, lo, hi, p0, tuple(kept), hint, W, centre, grade, metric
+        )
 
     def state_index(self, p: int, quantity: int, sizes: list[int]) -> int:
         """The Riccati state of pair ``p``'s platform quantity (2, 3, 4), given each pair's state count."""
@@ -290,21 +297,24 @@ class Stages:
 
 def _pose_weight(
     weight: Any, pose: tuple[tuple[int, int, int, float], ...], n: int
-) -> tuple[FloatArray | None, FloatArray | None]:
-    """``(W, centre)`` of a pose weight on the coordinates ``pose`` reads (no copy when it reads all six)."""
+) -> tuple[FloatArray | None, FloatArray | None, FloatArray | None]:
+    """``(W, centre, metric)`` of a pose weight on the coordinates ``pose`` reads (no copy when it reads all six)."""
     if weight is None:
-        return None, None
+        return None, None, None
     if weight.n != n:
         raise ValueError(f"a pose weight must have {n} samples, got {weight.n}")
     idx = [j for j, _, _, _ in pose]
     other = [j for j in range(6) if j not in idx]
     if other and (np.any(weight.W[:, other, :] != 0.0) or np.any(weight.W[:, :, other] != 0.0)):
         raise ValueError("a pose weight on a coordinate no coupled row reads is no stage cost here")
+    metric = getattr(weight, "metric", None)
+    metric = None if metric is None else np.ascontiguousarray(np.asarray(metric, dtype=float)[idx])
     if idx == list(range(6)):
-        return weight.W, weight.centre
+        return weight.W, weight.centre, metric
     return (
         np.ascontiguousarray(weight.W[:, idx][:, :, idx]),
         np.ascontiguousarray(weight.centre[:, idx]),
+        metric,
     )
 
 
