@@ -299,3 +299,81 @@ def test_auto_falls_back_to_the_psd_part_when_the_exact_curvature_fails() -> Non
     assert kinds[0] is None and kinds[1:] == ["exact", "psd"] * out.extras["sqp_fallbacks"]
     assert out.extras["sqp_iterations"] == len(kinds) - 1 and out.extras["pose_weight"] == "psd"
     assert "positive semidefinite part" in out.extras["qp_minimised"]
+
+
+def test_the_riccati_factor_flags_a_pivot_that_is_not_positive_definite() -> None:
+    # The rows-shaped Riccati recursion (coupled pairs) stops at the first pivot G_k that is not
+    # positive definite, from the back, and says which stage; the Newton matrix with positive input
+    # weights is positive definite and factors as before.
+    from qpwash.solvers.ipm.loop import stages_of
+    from qpwash.solvers.ipm.riccati import Indefinite, RiccatiFactor, stage_model
+
+    stages = stages_of(build_form(small(0.5), "operator"))
+    model = stage_model(stages)
+    assert not model.pattern.scalar
+    n, m, nw = stages.n, stages.m, len(model.pattern.w)
+    d_in, w_state = np.ones((n, m)), np.zeros((n, nw))
+    r = np.random.default_rng(0).normal(size=(n, m))
+    x = RiccatiFactor(model, d_in, w_state).solve(r)
+    assert np.all(np.isfinite(x))
+    for stage, value in ((7, -1e12), (n - 1, np.nan), (2, -np.inf)):
+        bad = d_in.copy()
+        bad[stage, 3] = value
+        if value == -1e12:
+            bad[stage + 5, 0] = -1e12  # a later stage fails first: the backward pass meets it first
+            stage += 5
+        with pytest.raises(Indefinite, match=f"stage {stage} ") as caught:
+            RiccatiFactor(model, bad, w_state)
+        assert caught.value.stage == stage
+        with pytest.raises(Indefinite):
+            RiccatiFactor(model, bad, w_state, segment=4, rhs=r)
+
+
+def test_the_inertia_correction_follows_ipopts_rule() -> None:
+    # delta = 0 first; then DELTA_0 times the weight's scale, grown by GROW until it reaches the delta
+    # that makes every stage's weight PSD; after a success, SHRINK times the last delta first.
+    from qpwash.solvers.ipm.newton import DELTA_0, GROW, SHRINK, Inertia
+
+    class Weight:
+        spectrum = (10.0, 0.5)  # (top, need)
+
+    inertia = Inertia()
+    ladder = list(inertia.trials(Weight()))  # type: ignore[arg-type]
+    assert ladder[0] == 0.0 and ladder[1] == DELTA_0 * 10.0
+    np.testing.assert_allclose(np.diff(np.log(ladder[1:])), np.log(GROW))
+    assert ladder[-2] < 0.5 <= ladder[-1]
+    inertia.last = 0.3
+    assert list(inertia.trials(Weight()))[:2] == [0.0, SHRINK * 0.3]
+
+    class Convex:
+        spectrum = (10.0, 0.0)
+
+    assert list(inertia.trials(Convex())) == [0.0]  # type: ignore[arg-type]
+
+
+def test_fftcg_solves_a_nonconvex_pose_weight_to_a_kkt_point() -> None:
+    # 30 times the exact legs' curvature at a Clarabel answer: a QP so nonconvex that its Newton matrix
+    # is indefinite on the way. Without the inertia correction the Riccati pivots' square roots went
+    # NaN (the step broke down); with it fftcg ends at a point the judge certifies as a KKT point of
+    # the QP with its weight (stationarity, complementarity, no excess), with no lower bound.
+    problem, _ = weighted(small(1.0), convexify=False)
+    weight = problem.pose_weight
+    assert weight is not None and not weight.convex
+    problem = dataclasses.replace(problem, pose_weight=dataclasses.replace(weight, W=30.0 * weight.W))
+    out = _solve_once(problem, "fftcg", "operator", "high")
+    assert out.status == "optimal", out.message
+    assert "KKT point of a nonconvex QP" in out.message
+    inertia = out.extras["inertia"]
+    assert inertia["indefinite"] > 0 and inertia["steps"] > 0 and inertia["convex"] == 0.0
+    cert = out.certificate
+    assert cert is not None and cert.passes(1e-8), cert
+    assert cert.lower_bound == -np.inf
+    # delta is measured in joint-radius units: the weight's metric reaches the stage structure
+    from qpwash.solvers.ipm.loop import stages_of
+
+    assert problem.hexapod is not None
+    r2 = problem.hexapod.platform_radius**2
+    np.testing.assert_array_equal(weight.metric, [1.0, 1.0, 1.0, r2, r2, r2])
+    stages = stages_of(build_form(problem, "operator"))
+    read = [j for j, _, _, _ in stages.rows.pose]
+    np.testing.assert_array_equal(stages.pose_metric, weight.metric[read])

@@ -15,7 +15,7 @@ the legs' curvature, the trust region, the step test) with at most K
 re-solves, each trial printed (status, J, exact legs, its step from the
 linearisation point, accepted or not, trust region, the QP's pose weight
 (``exact``, ``psd`` or ``no``), the exact-leg KKT residual, time; a backend's
-message when not ``optimal``), then the summary. ``SOLVER``
+message when not ``optimal``; fftcg's inertia correction where it acted), then the summary. ``SOLVER``
 defaults to ``fftcg`` (operator form; others lifted), mid; ``CURVATURE``
 (``psd``, ``exact``, ``off``) overrides the scenario's. An argument
 ``time_limit=SECONDS`` (anywhere) sets each solve's wall-clock limit (mid's
@@ -110,6 +110,13 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
         )
         if out.status != "optimal":
             print(f"      {out.message[:300]}", flush=True)
+        inertia = out.extras.get("inertia")
+        if inertia and inertia["indefinite"]:  # fftcg's inertia correction acted on this QP
+            print(
+                f"      inertia correction: {inertia['steps']:.0f} steps with delta > 0, "
+                f"{inertia['indefinite']:.0f} factorisations not positive definite",
+                flush=True,
+            )
 
     t0 = time.perf_counter()
     start = once(first)

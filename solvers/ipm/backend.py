@@ -122,6 +122,7 @@ def backend_result(result: Result, **extras: Any) -> BackendResult:
             "dual_residual_internal": result.dual_residual,
             "complementarity": result.complementarity,
             "compile_time_s": result.compile_time_s,
+            **({} if result.inertia is None else {"inertia": result.inertia}),
         },
     )
 

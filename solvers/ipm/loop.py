@@ -209,6 +209,10 @@ class Result:
     y: FloatArray | None = None
     warm_start: bool = False
     """Whether the start was a window's shifted previous plan (:func:`.start.shifted_start`)."""
+    inertia: dict[str, float] | None = None
+    """With a pose weight: the inertia correction's ``steps`` (steps whose Newton matrix needed
+    ``delta > 0``), ``indefinite`` (factorisations found not positive definite), ``last_delta``
+    (:class:`.newton.Inertia`) and ``convex`` (1 when the weight is positive semidefinite); else ``None``."""
 
 
 _PREPARED: set[Any] = set()
@@ -414,6 +418,16 @@ def solve(
     solve_time = time.perf_counter() - t_solve
     g = np.empty((0, m))  # noqa: F841 - frees the last residual before the multipliers (memory at large N)
 
+    inertia = None
+    if pose is not None:
+        inertia = {
+            "steps": float(sum(1 for h in history if h.get("delta", 0.0) > 0.0)),
+            "indefinite": float(newton.inertia.failed),
+            "last_delta": newton.inertia.last,
+            "convex": float(pose.convex),
+        }
+        if status == "optimal" and not pose.convex:  # no weak duality: a KKT point, not a certified optimum
+            message = "; ".join(p for p in (message, "a KKT point of a nonconvex QP (pose weight)") if p)
     x, z, z_box, y = stages.form_answer(u, z_l, z_h, None if eq is None else eq.y.copy())
     return Result(
         x=x,
@@ -431,6 +445,7 @@ def solve(
         message="; ".join(part for part in (note, message) if part),
         y=y,
         warm_start=warm,
+        inertia=inertia,
     )
 
 

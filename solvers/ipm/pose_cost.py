@@ -85,7 +85,7 @@ class PoseCost:
 
     @property
     def convex(self) -> bool:
-        """Whether every ``W_k`` (``k >= 1``) is positive semidefinite, to ``1e-12`` of the largest eigenvalue."""
+        """Whether every ``W_k`` (``k >= 1``) is positive semidefinite, to 1e-12 of the top eigenvalue."""
         top, need = self.spectrum
         return need <= 1e-12 * top
 

@@ -39,7 +39,15 @@ from numpy.typing import NDArray
 from .gen_riccati import Pattern, kernels, n_gmats
 from .structure import KINEMATIC, Stages
 
-__all__ = ["Indefinite", "RiccatiFactor", "StageModel", "Weights", "augmented_model", "prepare", "stage_model"]
+__all__ = [
+    "Indefinite",
+    "RiccatiFactor",
+    "StageModel",
+    "Weights",
+    "augmented_model",
+    "prepare",
+    "stage_model",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -49,7 +57,7 @@ Weights = Callable[[int, int], tuple[FloatArray, FloatArray]]
 
 
 class Indefinite(ArithmeticError):
-    """The Newton matrix is not positive definite: a Riccati pivot ``G_k`` is not (its Cholesky factor failed).
+    """The Newton matrix is not positive definite: a Riccati pivot ``G_k`` is not (its Cholesky failed).
 
     Attributes
     ----------

@@ -298,7 +298,7 @@ class Stages:
 def _pose_weight(
     weight: Any, pose: tuple[tuple[int, int, int, float], ...], n: int
 ) -> tuple[FloatArray | None, FloatArray | None, FloatArray | None]:
-    """``(W, centre, metric)`` of a pose weight on the coordinates ``pose`` reads (no copy when it reads all six)."""
+    """``(W, centre, metric)`` of a pose weight on the coordinates ``pose`` reads (no copy when all six)."""
     if weight is None:
         return None, None, None
     if weight.n != n:
