@@ -136,6 +136,10 @@ _ATTEMPTS: dict[str, tuple[bool | None, ...]] = {
 }
 """Per ``curvature``, the weights a re-solve tries in turn (``convexify`` False: exact, True: PSD)."""
 
+SECOND_ORDER = False
+"""Experimental (off): while the legs are over, also accept an optimal trial that lowers J and whose
+excess is at most twice the legs' second-order Taylor term along its step (the Maratos effect)."""
+
 STOPS = ("step test", "no progress", "not optimal", "region floor", "no move", "budget", "failed")
 """Why a sequential QP ended (``extras["sqp_stop"]``); only ``step test`` is convergence."""
 
@@ -262,6 +266,11 @@ def sequential_qp(
                 )
             else:
                 accept = t_legs.worst <= max(LEG_TOLERANCE_M, ACCEPT * legs.worst)
+                if not accept and SECOND_ORDER and trial.status is Status.OPTIMAL:
+                    # the excess of the linearisation's own second-order term (Maratos): taken when J falls
+                    accept = trial.trajectory.cost < best.trajectory.cost and t_legs.worst <= 2.0 * (
+                        _second_order(problem, pose, t_pose)
+                    )
             if callback is not None:
                 callback(Trial(solves, trial_problem, trial, step, t_legs.worst, accept))
             if accept:
@@ -391,6 +400,17 @@ def _leg_multipliers(outcome: SolveOutcome, legs_at: list[int]) -> np.ndarray | 
     if outcome.coupling_lam is None:
         return None
     return np.ascontiguousarray(np.asarray(outcome.coupling_lam, dtype=float)[:, legs_at])
+
+
+def _second_order(problem: SixDofProblem, pose: np.ndarray, t_pose: np.ndarray) -> float:
+    """The legs' largest second-order Taylor term ``1/2 |d^T Hess l_i(qbar) d|`` along a step ``d`` [m]."""
+    assert problem.hexapod is not None
+    d = t_pose - pose
+    worst = 0.0
+    for leg in range(6):
+        H = problem.hexapod.leg_hessian(pose, np.eye(6)[leg])
+        worst = max(worst, 0.5 * float(np.max(np.abs(np.einsum("ni,nij,nj->n", d, H, d)), initial=0.0)))
+    return worst
 
 
 def _times(outcome: SolveOutcome) -> list[float]:
