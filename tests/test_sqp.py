@@ -377,3 +377,17 @@ def test_fftcg_solves_a_nonconvex_pose_weight_to_a_kkt_point() -> None:
     stages = stages_of(build_form(problem, "operator"))
     read = [j for j, _, _, _ in stages.rows.pose]
     np.testing.assert_array_equal(stages.pose_metric, weight.metric[read])
+
+
+def test_the_legs_second_order_term_is_their_linearisation_error() -> None:
+    # qpwash.sqp.SECOND_ORDER's yardstick: 1/2 |d' Hess l_i d| is what the linearised legs miss.
+    from qpwash.sqp import _second_order
+
+    problem = small(0.5)
+    assert problem.hexapod is not None
+    pose = random_poses(20)
+    d = 1e-3 * np.random.default_rng(7).normal(size=pose.shape)
+    geometry = problem.hexapod
+    error = geometry.leg_lengths(pose + d) - geometry.leg_lengths(pose)
+    error -= np.einsum("nij,nj->ni", geometry.jacobian(pose), d)
+    assert _second_order(problem, pose, pose + d) == pytest.approx(float(np.max(np.abs(error))), rel=1e-2)
