@@ -136,6 +136,10 @@ _ATTEMPTS: dict[str, tuple[bool | None, ...]] = {
 }
 """Per ``curvature``, the weights a re-solve tries in turn (``convexify`` False: exact, True: PSD)."""
 
+CORRECTION = False
+"""Experimental (off): a trial rejected while the legs are over gets one second-order correction
+(:func:`_corrected`: the same QP, its leg rows shifted by their linearisation error at the trial)."""
+
 SECOND_ORDER = False
 """Experimental (off): while the legs are over, also accept an optimal trial that lowers J and whose
 excess is at most twice the legs' second-order Taylor term along its step (the Maratos effect)."""
@@ -271,6 +275,22 @@ def sequential_qp(
                     accept = trial.trajectory.cost < best.trajectory.cost and t_legs.worst <= 2.0 * (
                         _second_order(problem, pose, t_pose)
                     )
+            if not (accept or holds) and CORRECTION and trial.status is Status.OPTIMAL and solves < budget:
+                # A second-order correction: the same QP with the legs' rows shifted by the linearisation
+                # error at the trial, l(q_t) - l(qbar) - J (q_t - qbar) (the Maratos effect's remedy).
+                if callback is not None:
+                    callback(Trial(solves, trial_problem, trial, step, t_legs.worst, False))
+                rejected += 1
+                soc_problem = _corrected(trial_problem, problem, pose, t_pose)
+                soc = solve_once(dataclasses.replace(soc_problem, start=start))
+                solves += 1
+                spent = [a + b for a, b in zip(spent, _times(soc), strict=True)]
+                if soc.trajectory is not None:
+                    trial, trial_problem = soc, soc_problem
+                    t_pose = problem.pose(soc.trajectory.u_s)
+                    t_legs = exact_legs(problem.hexapod, t_pose)
+                    step = _step(t_pose - pose, radius)
+                    accept = t_legs.worst <= max(LEG_TOLERANCE_M, ACCEPT * legs.worst)
             if callback is not None:
                 callback(Trial(solves, trial_problem, trial, step, t_legs.worst, accept))
             if accept:
@@ -400,6 +420,29 @@ def _leg_multipliers(outcome: SolveOutcome, legs_at: list[int]) -> np.ndarray | 
     if outcome.coupling_lam is None:
         return None
     return np.ascontiguousarray(np.asarray(outcome.coupling_lam, dtype=float)[:, legs_at])
+
+
+def _corrected(
+    trial_problem: SixDofProblem, problem: SixDofProblem, pose: np.ndarray, t_pose: np.ndarray
+) -> SixDofProblem:
+    """``trial_problem`` with its leg rows shifted by their linearisation error at ``t_pose``.
+
+    The rows ``lo <= J q <= hi`` about ``pose`` become ``lo - r <= J q <= hi - r`` with
+    ``r = l(t_pose) - l(pose) - J (t_pose - pose)``: the legs' second-order term at the trial,
+    so that the rows hold the exact legs there to third order (a second-order correction).
+    """
+    assert problem.hexapod is not None and trial_problem.coupling is not None
+    geometry = problem.hexapod
+    r = geometry.leg_lengths(t_pose) - geometry.leg_lengths(pose)
+    r -= np.einsum("nij,nj->ni", geometry.jacobian(pose), t_pose - pose)
+    coupling = trial_problem.coupling
+    F, lo, hi = coupling.at(pose.shape[0])
+    legs = [i for i, label in enumerate(coupling.labels) if label.startswith("leg ")]
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    lo[:, legs] -= r
+    hi[:, legs] -= r
+    shifted = dataclasses.replace(coupling, F=F, lo=lo, hi=hi)
+    return dataclasses.replace(trial_problem, coupling=shifted)
 
 
 def _second_order(problem: SixDofProblem, pose: np.ndarray, t_pose: np.ndarray) -> float:

@@ -391,3 +391,29 @@ def test_the_legs_second_order_term_is_their_linearisation_error() -> None:
     error = geometry.leg_lengths(pose + d) - geometry.leg_lengths(pose)
     error -= np.einsum("nij,nj->ni", geometry.jacobian(pose), d)
     assert _second_order(problem, pose, pose + d) == pytest.approx(float(np.max(np.abs(error))), rel=1e-2)
+
+
+def test_the_second_order_correction_makes_the_leg_rows_exact_at_the_trial() -> None:
+    # qpwash.sqp's correction of a rejected trial: the leg rows about qbar, shifted by the legs'
+    # linearisation error at the trial pose, give that pose's exact slacks to both stroke limits.
+    from qpwash.sqp import _corrected
+
+    problem = small(0.5)
+    assert problem.hexapod is not None
+    geometry = problem.hexapod
+    pose = 0.5 * random_poses(problem.n)
+    t_pose = pose + 0.5 * random_poses(problem.n, seed=2)
+    trial = problem.relinearised(pose, trust=0.01)
+    corrected = _corrected(trial, problem, pose, t_pose)
+    assert corrected.coupling is not None and trial.coupling is not None
+    F, lo, hi = corrected.coupling.at(problem.n)
+    legs = [i for i, label in enumerate(corrected.coupling.labels) if label.startswith("leg ")]
+    value = np.einsum("nij,nj->ni", F[:, legs], t_pose)
+    lengths = geometry.leg_lengths(t_pose)
+    np.testing.assert_allclose(value - lo[:, legs], lengths - geometry.l_min, atol=1e-12)
+    np.testing.assert_allclose(hi[:, legs] - value, geometry.l_max - lengths, atol=1e-12)
+    # the other rows (the trust region's) are as they were
+    others = [i for i in range(len(legs), corrected.coupling.m)]
+    _, lo0, hi0 = trial.coupling.at(problem.n)
+    np.testing.assert_array_equal(lo[:, others], lo0[:, others])
+    np.testing.assert_array_equal(hi[:, others], hi0[:, others])
