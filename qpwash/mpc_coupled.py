@@ -140,7 +140,7 @@ def leg_margin(hexapod: HexapodGeometry, pose: FloatArray | None = None) -> dict
 class StepAnswer:
     """What one coupled window gave at one step: a plan per pair (``None``: fall back) and why not.
 
-    ``audit`` holds each solve's window, answer and status, for the certificate the loop computes
+    ``audit`` holds each solve's window, form, answer and inputs, for the certificate the loop computes
     after the step's clock (:meth:`CoupledWindow.certified`): what is emitted does not depend on it.
     """
 
@@ -151,7 +151,7 @@ class StepAnswer:
     status: str
     warm_started: int
     solves: int
-    audit: list[tuple[SixDofProblem, Any, Any]] = dataclasses.field(default_factory=list)
+    audit: list[tuple[SixDofProblem, Any, Any, FloatArray]] = dataclasses.field(default_factory=list)
 
 
 class CoupledWindow:
@@ -355,7 +355,7 @@ class CoupledWindow:
             if out.reason and result.status is not Status.OPTIMAL:
                 return out  # a re-linearisation that did not solve: the plan before it broke the legs
             u6 = qp.to_inputs(result.x)
-            out.audit.append((window, qp, result))
+            out.audit.append((window, qp, result, u6))
             if result.status is not Status.OPTIMAL:
                 out.status = str(result.status)
                 out.reason = _reason(str(result.status), result.message)
@@ -380,8 +380,7 @@ class CoupledWindow:
         multipliers), computed after the step's clock by the loop.
         """
         passed, worst = 0, 0.0
-        for window, qp, result in answer.audit:
-            u6 = qp.to_inputs(result.x)
+        for window, qp, result, u6 in answer.audit:
             lams = qp.limit_multipliers(result.y, result.z, result.z_box)
             cert: Certificate = certify6(window, u6, lams, qp.coupling_multipliers(result.z))
             passed += int(result.status is Status.OPTIMAL and cert.passes(self.profile.eps_abs))

@@ -142,9 +142,7 @@ def _judge(key: tuple[str, str, str], group: pd.DataFrame, deadline_s: float) ->
         reason = "a run ended in error: " + str(group.loc[group["status"] == "error", "message"].iloc[0])
     elif (pd.to_numeric(group["fallbacks"], errors="coerce").fillna(1) > 0).any():
         reason = f"{int(pd.to_numeric(group['fallbacks'], errors='coerce').sum())} step(s) fell back"
-    elif "emitted_excess_rel" not in group or group["emitted_excess_rel"].isna().any():
-        reason = "its runs predate the exact check of what is emitted (no emitted_excess_rel)"
-    elif (group["emitted_excess_rel"] > 0).any():
+    elif (group["emitted_excess_rel"] > 0).any():  # every run here has it (_comparable)
         reason = f"emitted a limit exceeded by {group['emitted_excess_rel'].max():.2g} (relative)"
     elif "leg_excess_m" in group and (pd.to_numeric(group["leg_excess_m"], errors="coerce") > 0).any():
         reason = f"an emitted pose's exact legs exceeded the stroke by {group['leg_excess_m'].max():.2g} m"
