@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -168,6 +169,26 @@ def test_generated_gradient_is_the_generic_one_bit_for_bit(head_offset: float, s
     out = np.zeros_like(wide)
     gen_gradient.gradient(op, wide, out, 2)
     assert np.array_equal(out[:, 2:], expected) and not np.any(out[:, :2])
+
+
+def test_the_gradient_of_a_model_given_as_views_is_looked_up_not_rebuilt() -> None:
+    # A coupled window's pair forms carry (A, B) as views of a larger matrix: the contiguous copies
+    # and the pattern's masks were made again at every call (3332 of 3335 calls on 1 s of the c1722
+    # hexapod ride), costing more than the compiled gradient itself. Now one entry per model.
+    problem = build_problem(make_scenario(trajectory={"builtin": "random", "duration": 2.0, "seed": 5}))
+    op = operator_form(problem)
+    A, B, C, D = op.state_space
+    wide = np.zeros((A.shape[0], A.shape[1] + B.shape[1] + 1))
+    wide[:, : A.shape[1]], wide[:, A.shape[1] : -1] = A, B
+    views = (wide[:, : A.shape[1]], wide[:, A.shape[1] : -1], C, D)
+    assert not views[0].flags["C_CONTIGUOUS"] and not views[1].flags["C_CONTIGUOUS"]
+    keep = ("n_samples", "x0", "u_a", "Q", "R")
+    viewed = SimpleNamespace(state_space=views, **{name: getattr(op, name) for name in keep})
+    u = 0.2 * np.random.default_rng(1).standard_normal((op.n_samples, 2))
+    expected = state_space_gradient(op, u)
+    first = gen_gradient._kernel(views)
+    assert np.array_equal(gen_gradient.gradient(viewed, u, np.empty_like(u)), expected)
+    assert all(x is y for x, y in zip(gen_gradient._kernel(views), first, strict=True))
 
 
 @pytest.mark.parametrize("segment", [1, 37, 64])

@@ -50,12 +50,12 @@ def gradient(op: Any, u: FloatArray, out: FloatArray, col: int = 0) -> FloatArra
         bit for bit.
     """
     n = op.n_samples
-    A, B, C, D = _model(op)
+    A, B, C, D, kernel = _kernel(op.state_space)
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(n, 2))
     q = np.asarray(op.Q, dtype=float)
     r = np.asarray(op.R, dtype=float)
-    _kernel(A, B, C, D)(A, B, C, D, q, r, u, ua, s0, out, col)
+    kernel(A, B, C, D, q, r, u, ua, s0, out, col)
     return out
 
 
@@ -65,11 +65,11 @@ def prepare(op: Any) -> None:
     The arguments are those :func:`gradient` passes (the ride's array as the form holds it: a
     read-only ride is another compiled signature than a writable one).
     """
-    A, B, C, D = _model(op)
+    A, B, C, D, kernel = _kernel(op.state_space)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(op.n_samples, 2))[:1]
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     q, r = np.asarray(op.Q, dtype=float), np.asarray(op.R, dtype=float)
-    _kernel(A, B, C, D)(A, B, C, D, q, r, np.zeros((1, 2)), ua, s0, np.empty((1, 2)), 0)
+    kernel(A, B, C, D, q, r, np.zeros((1, 2)), ua, s0, np.empty((1, 2)), 0)
 
 
 def _model(op: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -82,25 +82,29 @@ def pattern(op: Any) -> tuple[tuple[tuple[bool, ...], ...], ...]:
     return tuple(tuple(map(tuple, M != 0.0)) for M in _model(op))
 
 
-def _kernel(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray) -> Callable[..., None]:
-    """The compiled gradient of the model's pattern; looked up by the arrays' identity first.
+def _kernel(state_space: tuple[FloatArray, ...]) -> tuple[Any, ...]:
+    """The model's ``(A, B, C, D)`` as C-contiguous arrays and its compiled gradient.
 
-    The masks (a tuple of tuples per matrix, hashed) cost more than a window's gradient itself
-    when computed at every call; a model's arrays are the same objects from call to call.
+    Looked up by the identity of the form's own arrays first: the masks (a tuple of tuples per
+    matrix, hashed) and the contiguous copies of a model given as views cost more than a window's
+    gradient itself when made at every call, and a model's arrays are the same objects from call
+    to call.
     """
-    key = (id(A), id(B), id(C), id(D))
+    key = tuple(id(M) for M in state_space)
     hit = _BY_ARRAYS.get(key)
-    if hit is not None and all(x is y for x, y in zip(hit[0], (A, B, C, D), strict=True)):
+    if hit is not None and all(x is y for x, y in zip(hit[0], state_space, strict=True)):
         return hit[1]
+    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in state_space)
     kernel = _cached(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
     if len(_BY_ARRAYS) > 256:
         _BY_ARRAYS.clear()
-    _BY_ARRAYS[key] = ((A, B, C, D), kernel)
-    return kernel
+    _BY_ARRAYS[key] = (tuple(state_space), (A, B, C, D, kernel))
+    return A, B, C, D, kernel
 
 
-_BY_ARRAYS: dict[tuple[int, ...], tuple[tuple[FloatArray, ...], Callable[..., None]]] = {}
-"""Compiled gradients by the identity of the model's arrays (kept alive with them: the check is ``is``)."""
+_BY_ARRAYS: dict[tuple[int, ...], tuple[tuple[FloatArray, ...], tuple[Any, ...]]] = {}
+"""The contiguous model and its compiled gradient by the identity of the form's model arrays (kept
+alive with them: the check is ``is``)."""
 
 
 @functools.lru_cache(maxsize=64)
