@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,7 +50,7 @@ def gradient(op: Any, u: FloatArray, out: FloatArray, col: int = 0) -> FloatArra
         bit for bit.
     """
     n = op.n_samples
-    A, B, C, D, kernel = _kernel(op.state_space)
+    A, B, C, D, _, kernel = _kernel(op.state_space)
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(n, 2))
     q = np.asarray(op.Q, dtype=float)
@@ -65,46 +65,56 @@ def prepare(op: Any) -> None:
     The arguments are those :func:`gradient` passes (the ride's array as the form holds it: a
     read-only ride is another compiled signature than a writable one).
     """
-    A, B, C, D, kernel = _kernel(op.state_space)
+    A, B, C, D, _, kernel = _kernel(op.state_space)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(op.n_samples, 2))[:1]
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     q, r = np.asarray(op.Q, dtype=float), np.asarray(op.R, dtype=float)
     kernel(A, B, C, D, q, r, np.zeros((1, 2)), ua, s0, np.empty((1, 2)), 0)
 
 
-def _model(op: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in op.state_space)
-    return A, B, C, D
+Masks = tuple[tuple[tuple[bool, ...], ...], ...]
+"""The nonzero masks of a model's ``(A, B, C, D)``, one tuple of rows per matrix."""
 
 
-def pattern(op: Any) -> tuple[tuple[tuple[bool, ...], ...], ...]:
+def pattern(op: Any) -> Masks:
     """The nonzero masks of ``op``'s model ``(A, B, C, D)``: what the gradient is generated for."""
-    return tuple(tuple(map(tuple, M != 0.0)) for M in _model(op))
+    return _kernel(op.state_space).masks
 
 
-def _kernel(state_space: tuple[FloatArray, ...]) -> tuple[Any, ...]:
-    """The model's ``(A, B, C, D)`` as C-contiguous arrays and its compiled gradient.
+class _Model(NamedTuple):
+    """A model's ``(A, B, C, D)`` as C-contiguous arrays, their nonzero masks and its compiled gradient."""
 
-    Looked up by the identity of the form's own arrays first: the masks (a tuple of tuples per
-    matrix, hashed) and the contiguous copies of a model given as views cost more than a window's
-    gradient itself when made at every call, and a model's arrays are the same objects from call
-    to call.
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
+    masks: Masks
+    kernel: Callable[..., None]
+
+
+def _kernel(state_space: tuple[FloatArray, ...]) -> _Model:
+    """The :class:`_Model` of a form's ``state_space``, looked up by the identity of its arrays first.
+
+    The masks (a tuple of tuples per matrix, hashed) and the contiguous copies of a model given as
+    views cost more than a window's gradient itself when made at every call, and a model's arrays
+    are the same objects from call to call.
     """
     key = tuple(id(M) for M in state_space)
     hit = _BY_ARRAYS.get(key)
     if hit is not None and all(x is y for x, y in zip(hit[0], state_space, strict=True)):
         return hit[1]
     A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in state_space)
-    kernel = _cached(*(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D)))
+    masks = tuple(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D))
+    model = _Model(A, B, C, D, masks, _cached(*masks))
     if len(_BY_ARRAYS) > 256:
         _BY_ARRAYS.clear()
-    _BY_ARRAYS[key] = (tuple(state_space), (A, B, C, D, kernel))
-    return A, B, C, D, kernel
+    _BY_ARRAYS[key] = (tuple(state_space), model)
+    return model
 
 
-_BY_ARRAYS: dict[tuple[int, ...], tuple[tuple[FloatArray, ...], tuple[Any, ...]]] = {}
-"""The contiguous model and its compiled gradient by the identity of the form's model arrays (kept
-alive with them: the check is ``is``)."""
+_BY_ARRAYS: dict[tuple[int, ...], tuple[tuple[FloatArray, ...], _Model]] = {}
+"""Each form model's :class:`_Model` by the identity of its arrays (kept alive with them: the check
+is ``is``)."""
 
 
 @functools.lru_cache(maxsize=64)
