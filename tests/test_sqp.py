@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -351,32 +352,72 @@ def test_the_inertia_correction_follows_ipopts_rule() -> None:
     assert list(inertia.trials(Convex())) == [0.0]  # type: ignore[arg-type]
 
 
-def test_fftcg_solves_a_nonconvex_pose_weight_to_a_kkt_point() -> None:
-    # 30 times the exact legs' curvature at a Clarabel answer: a QP so nonconvex that its Newton matrix
-    # is indefinite on the way. Without the inertia correction the Riccati pivots' square roots went
-    # NaN (the step broke down); with it fftcg ends at a point the judge certifies as a KKT point of
-    # the QP with its weight (stationarity, complementarity, no excess), with no lower bound.
+def _scaled_curvature(scale: float) -> SixDofProblem:
+    """The 1 s small ride re-linearised at a Clarabel answer, with ``scale`` times the exact legs' curvature."""
     problem, _ = weighted(small(1.0), convexify=False)
     weight = problem.pose_weight
     assert weight is not None and not weight.convex
-    problem = dataclasses.replace(problem, pose_weight=dataclasses.replace(weight, W=30.0 * weight.W))
+    return dataclasses.replace(problem, pose_weight=dataclasses.replace(weight, W=scale * weight.W))
+
+
+def test_fftcg_solves_a_nonconvex_pose_weight_to_a_kkt_point() -> None:
+    # 100 times the exact legs' curvature at a Clarabel answer: a QP so nonconvex that its Newton matrix
+    # is indefinite on the way. Without the inertia correction the Riccati pivots' square roots went
+    # NaN (the step broke down); with it and the barrier merit's line search fftcg ends at a point the
+    # judge certifies as a KKT point of the QP with its weight (stationarity, complementarity, no
+    # excess), with no lower bound. (Mehrotra's predictor-corrector, Settings(nonconvex="mehrotra"),
+    # ended "no progress in 20 iterations" on this QP at 60 iterations; the barrier took 30.)
+    problem = _scaled_curvature(100.0)
     out = _solve_once(problem, "fftcg", "operator", "high")
     assert out.status == "optimal", out.message
     assert "KKT point of a nonconvex QP" in out.message
     inertia = out.extras["inertia"]
     assert inertia["indefinite"] > 0 and inertia["steps"] > 0 and inertia["convex"] == 0.0
+    assert "backtracks" in inertia and inertia["armijo_unmet"] == 0.0
     cert = out.certificate
     assert cert is not None and cert.passes(1e-8), cert
     assert cert.lower_bound == -np.inf
     # delta is measured in joint-radius units: the weight's metric reaches the stage structure
     from qpwash.solvers.ipm.loop import stages_of
 
-    assert problem.hexapod is not None
+    weight = problem.pose_weight
+    assert problem.hexapod is not None and weight is not None
     r2 = problem.hexapod.platform_radius**2
     np.testing.assert_array_equal(weight.metric, [1.0, 1.0, 1.0, r2, r2, r2])
     stages = stages_of(build_form(problem, "operator"))
     read = [j for j, _, _, _ in stages.rows.pose]
     np.testing.assert_array_equal(stages.pose_metric, weight.metric[read])
+
+
+@pytest.mark.parametrize("scale", [1.0, 30.0, 300.0])
+def test_the_barrier_merit_falls_at_every_step_of_a_nonconvex_qp(scale: float) -> None:
+    # The barrier globalisation (solvers/ipm/newton.py: Barrier): mu is fixed per subproblem and only
+    # falls, every step lowers phi_mu (Armijo's condition, up to phi's rounding), and the answer is
+    # a KKT point as the Mehrotra path's is when that one converges.
+    from qpwash.solvers.ipm.loop import Settings, solve, stages_of
+
+    problem = _scaled_curvature(scale)
+    stages = stages_of(build_form(problem, "operator"))
+    result = solve(stages, Settings(eps=1e-9))
+    assert result.status == "optimal", result.message
+    steps = [h for h in result.history if "alpha" in h]
+    mus = [h["mu"] for h in steps]
+    assert all(b <= a for a, b in itertools.pairwise(mus)) and mus[-1] < mus[0]
+    for a, b in itertools.pairwise(steps):
+        if b["mu"] == a["mu"]:  # the next step starts where this one ended, at the same mu
+            assert b["merit"] <= a["merit"] + 1e-12 * abs(a["merit"]), (a, b)
+    other = solve(stages, Settings(eps=1e-9, nonconvex="mehrotra"))
+    if other.status == "optimal":  # where Mehrotra's path converges, to the same point here
+        assert abs(result.history[-1]["cost"] - other.history[-1]["cost"]) <= 1e-6 * abs(
+            other.history[-1]["cost"]
+        )
+
+
+def test_the_nonconvex_setting_is_checked() -> None:
+    from qpwash.solvers.ipm.loop import Settings
+
+    with pytest.raises(ValueError, match="nonconvex must be 'barrier' or 'mehrotra'"):
+        Settings(nonconvex="newton")
 
 
 def test_the_legs_second_order_term_is_their_linearisation_error() -> None:

@@ -84,7 +84,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import gen_gradient, gen_rows
-from .newton import Breakdown, Equality, Newton, step
+from .newton import Barrier, Breakdown, Equality, Newton, step
 from .pose_cost import PoseCost
 from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
@@ -167,6 +167,11 @@ class Settings:
         Fraction of the step to the boundary taken (``< 1`` keeps iterates interior).
     time_limit_s
         Wall-clock limit [s] (compilation not counted).
+    nonconvex
+        How a QP whose pose weight is not convex is solved: ``"barrier"`` (the default) by the
+        barrier problem's Newton steps backtracked on its merit (:class:`.newton.Barrier`: a local
+        minimum downhill of the start), ``"mehrotra"`` by the predictor-corrector of a convex QP
+        (*a* KKT point; kept to compare).
     """
 
     eps: float = 1e-9
@@ -176,8 +181,11 @@ class Settings:
     cg_rtol: float = 1e-14
     step_fraction: float = 0.995
     time_limit_s: float = math.inf
+    nonconvex: str = "barrier"
 
     def __post_init__(self) -> None:
+        if self.nonconvex not in ("barrier", "mehrotra"):
+            raise ValueError(f"nonconvex must be 'barrier' or 'mehrotra', got {self.nonconvex!r}")
         if not (0 < self.eps < 1):
             raise ValueError(f"eps must be in (0, 1), got {self.eps}")
         if self.max_iter < 1 or self.cg_max_iter < 0:
@@ -348,6 +356,16 @@ def solve(
         settings.cg_rtol,
         pose,
     )
+    if pose is not None and not pose.convex and eq is None and settings.nonconvex == "barrier":
+        # A nonconvex QP (the exact legs' curvature): the barrier problem's Newton steps, backtracked
+        # on its merit (newton.Barrier), so that the KKT point reached is a local minimum downhill of
+        # the start, not any KKT point (Mehrotra's predictor-corrector reached one 4.8e-2 m away, J
+        # about 100 higher, on the hexapod random ride at N = 1e5: results/hexapod/sqp3).
+        mu0 = rows.merit(u, z_l, z_h)[0] / max(rows.n_rows, 1)
+        newton.barrier = Barrier(
+            lambda x: _objective(stages, pose, x), rows, mu0, settings.eps / (10.0 * max(rows.n_rows, 1))
+        )
+        newton.second_order = False
     setup_time = time.perf_counter() - t_start - compile_time
 
     history: list[dict[str, float]] = []
@@ -399,6 +417,8 @@ def solve(
             if rel_compl > 1.0:
                 message = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
             break
+        if newton.barrier is not None:  # the next subproblem once this one is solved
+            newton.barrier.update(u, z_l, z_h, dual_res, tol_dual / settings.eps)
         if window and iteration - progress.iteration >= _PLAIN_AFTER:
             newton.second_order = False  # a stalled window: plain centring steps (_PLAIN_AFTER)
         if progress.stalled(iteration, rel_dual, rel_compl):
@@ -426,7 +446,9 @@ def solve(
         history[-1]["alpha"] = alpha
         if pose is not None:  # the inertia correction of this step's Newton matrix (0: none needed)
             history[-1]["delta"] = newton.inertia.delta
-        if window:  # keep a window's s z near the central path (Rows.safeguard)
+        if newton.barrier is not None:  # the subproblem's mu and its merit where this step started
+            history[-1]["mu"], history[-1]["merit"] = newton.barrier.mu, newton.barrier.last
+        if window or newton.barrier is not None:  # keep s z near the central path (Rows.safeguard)
             rows.safeguard(u, z_l, z_h)
         del g
     solve_time = time.perf_counter() - t_solve
@@ -440,6 +462,9 @@ def solve(
             "last_delta": newton.inertia.last,
             "convex": float(pose.convex),
         }
+        if newton.barrier is not None:
+            inertia["backtracks"] = float(newton.barrier.backtracks)
+            inertia["armijo_unmet"] = float(newton.barrier.unmet)
         if status == "optimal" and not pose.convex:  # no weak duality: a KKT point, not a certified optimum
             message = "; ".join(p for p in (message, "a KKT point of a nonconvex QP (pose weight)") if p)
     x, z, z_box, y = stages.form_answer(u, z_l, z_h, None if eq is None else eq.y.copy())
@@ -469,6 +494,13 @@ def _gradient(stages: Stages, u: FloatArray) -> FloatArray:
     for p, op in enumerate(stages.pairs):
         gen_gradient.gradient(op, u, g, 2 * p)
     return g
+
+
+def _objective(stages: Stages, pose: PoseCost | None, u: FloatArray) -> float:
+    """The QP's cost at ``u``, the pose weight's term included."""
+    g = _gradient(stages, u)
+    cost = _cost(stages, u, g)
+    return cost + (pose.add_gradient(u, g) if pose is not None else 0.0)
 
 
 def _cost(stages: Stages, u: FloatArray, g: FloatArray) -> float:

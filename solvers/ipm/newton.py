@@ -38,6 +38,12 @@ worked), growing by ``GROW`` until the recursion succeeds. It does by the
 (``H + C' Sigma C`` with ``2 R > 0``) is positive definite; beyond it the step
 breaks down. A convex weight never meets it (its first try succeeds), and a
 structure without a pose weight never runs it.
+
+**Barrier merit** (IPOPT's monotone mode, :class:`Barrier`), for a whole-ride QP whose pose
+weight is not convex: no predictor; the step is the barrier problem's Newton step at a fixed
+``mu`` (the corrector with ``ds dz = 0`` and ``sigma mu = mu``), backtracked from the fraction to
+the boundary until Armijo's condition on ``phi_mu`` holds, so that the KKT point reached is a
+local minimum downhill of the start (Mehrotra's path reaches *a* KKT point, or stalls).
 """
 
 from __future__ import annotations
@@ -57,7 +63,18 @@ from .riccati import Indefinite, RiccatiFactor, StageModel, Weights
 from .rows import Rows
 from .structure import Stages
 
-__all__ = ["DELTA_0", "DELTA_MIN", "GROW", "SHRINK", "Breakdown", "Equality", "Inertia", "Newton", "step"]
+__all__ = [
+    "DELTA_0",
+    "DELTA_MIN",
+    "GROW",
+    "SHRINK",
+    "Barrier",
+    "Breakdown",
+    "Equality",
+    "Inertia",
+    "Newton",
+    "step",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -206,6 +223,85 @@ class Inertia:
         )
 
 
+class Barrier:
+    r"""The barrier problem's merit and parameter, for a QP whose pose weight is not convex.
+
+    Mehrotra's predictor-corrector finds *a* KKT point; on a nonconvex QP (the exact legs'
+    curvature of a sequential QP) that can be one far from where it starts, with a higher cost.
+    IPOPT's monotone mode (Wächter and Biegler 2006, Sec. 2.1-2.3) keeps ``mu`` fixed per
+    barrier subproblem, takes the Newton step of
+
+    .. math:: \varphi_\mu(u) = J(u) - \mu \sum_i (\log s_{l,i}(u) + \log s_{h,i}(u))
+
+    (the inertia correction makes the Newton matrix positive definite, so the step descends
+    ``phi_mu``) and backtracks it from the fraction to the boundary until Armijo's condition
+    ``phi_mu(u + a du) <= phi_mu(u) + ETA a phi_mu'(u) du`` holds (:func:`step`). ``mu`` falls to
+    ``max(mu_min, min(KAPPA_MU mu, mu^THETA_MU))`` once the subproblem's error is at most
+    ``KAPPA_EPS mu`` (:meth:`update`). Every iterate is strictly inside every row (the slacks are
+    recomputed from ``u``), so ``phi_mu`` is defined at each.
+
+    Parameters
+    ----------
+    objective
+        ``J(u)`` with the pose weight's term (the QP's own cost).
+    rows
+        The structure's rows (their slacks at ``u``).
+    mu
+        The first barrier parameter (the start's ``s'z`` over the rows).
+    mu_min
+        The last: ``rows mu_min`` is below the solve's complementarity tolerance.
+    """
+
+    ETA = 1e-4
+    """Armijo's constant (IPOPT's ``eta_phi``)."""
+    KAPPA_EPS = 10.0
+    """A subproblem is solved once its error is at most this times ``mu`` (IPOPT's ``kappa_epsilon``)."""
+    KAPPA_MU = 0.2
+    """Linear decrease of ``mu`` (IPOPT's ``kappa_mu``)."""
+    THETA_MU = 1.5
+    """Superlinear decrease of ``mu`` (IPOPT's ``theta_mu``)."""
+    BACKTRACK = 20
+    """Halvings of a step before it is taken without Armijo's condition (and counted in ``unmet``)."""
+
+    def __init__(self, objective: Any, rows: Rows, mu: float, mu_min: float) -> None:
+        self.objective, self.rows = objective, rows
+        self.mu, self.mu_min = mu, mu_min
+        self.unmet = 0
+        """Steps taken after ``BACKTRACK`` halvings without meeting Armijo's condition."""
+        self.backtracks = 0
+        """Halvings of steps for Armijo's condition, over the solve."""
+        self.last = math.nan
+        """``phi_mu`` at the last step's start (at the ``mu`` of that step)."""
+
+    def merit(self, u: FloatArray) -> float:
+        """``phi_mu(u)``; ``inf`` where a slack is not positive."""
+        s_l, s_h = self.rows.slacks(u)
+        act = self.rows.active
+        low, high = s_l[act], s_h[act]
+        if not (np.all(low > 0.0) and np.all(high > 0.0)):
+            return math.inf
+        return float(self.objective(u)) - self.mu * float(np.sum(np.log(low)) + np.sum(np.log(high)))
+
+    def update(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray, dual: float, dual_scale: float) -> None:
+        """Lower ``mu`` once the subproblem at ``mu`` is solved to ``KAPPA_EPS mu``.
+
+        The error is the larger of the dual residual over ``dual_scale`` (the solve's dual
+        tolerance over its complementarity tolerance: the two measures in one unit) and the
+        largest ``|s z - mu|`` over the rows.
+        """
+        while self.mu > self.mu_min:
+            s_l, s_h = self.rows.slacks(u)
+            act = self.rows.active
+            centring = max(
+                float(np.max(np.abs(s_l[act] * z_l[act] - self.mu), initial=0.0)),
+                float(np.max(np.abs(s_h[act] * z_h[act] - self.mu), initial=0.0)),
+            )
+            error = max(dual / dual_scale, centring)
+            if error > self.KAPPA_EPS * self.mu:
+                return
+            self.mu = max(self.mu_min, min(self.KAPPA_MU * self.mu, self.mu**self.THETA_MU))
+
+
 @dataclass
 class Newton:
     """What a step needs besides the iterate: the structure, its rows and model, the settings."""
@@ -226,6 +322,9 @@ class Newton:
     """Whether the corrector carries Mehrotra's second-order term (``False``: a plain centring step)."""
     inertia: Inertia = field(default_factory=Inertia)
     """The inertia correction's state over the solve (:class:`Inertia`)."""
+    barrier: Barrier | None = None
+    """A nonconvex QP's globalisation (:class:`Barrier`): Newton steps on the barrier problem at a fixed
+    ``mu``, backtracked on its merit function; ``None``: Mehrotra's predictor-corrector."""
 
 
 def step(
@@ -246,6 +345,7 @@ def step(
     rows, eq = newton.rows, newton.equality
     n_rows = max(rows.n_rows, 1)
     mu = compl / n_rows
+    barrier = newton.barrier
     rows.set_floor(u)
     state = (u, z_l, z_h)
     try:
@@ -260,19 +360,23 @@ def step(
         factor = newton.inertia.factor(newton, u.shape[0], weights, g, terminal)
         border = eq.border(factor) if eq is not None else None
 
-        # Predictor (affine) direction: S du = -(H u + c).
-        du_aff = _solve(newton, factor, g, cg_counts, state, x=factor.first_solution())
-        if eq is not None and border is not None:
-            du_aff, _ = eq.bordered(du_aff, border, u)
-        _finite(du_aff, "predictor")
-        a_p, a_d = rows.sweep(MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
-        mu_aff, _ = rows.sweep(MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
-        smu = (mu_aff / n_rows / mu) ** 3 * mu if mu > 0 else 0.0
-        smu = max(smu, newton.sigma_min * mu)  # Mehrotra's rule cycled on tight windows
+        if barrier is None:
+            # Predictor (affine) direction: S du = -(H u + c).
+            du_aff = _solve(newton, factor, g, cg_counts, state, x=factor.first_solution())
+            if eq is not None and border is not None:
+                du_aff, _ = eq.bordered(du_aff, border, u)
+            _finite(du_aff, "predictor")
+            a_p, a_d = rows.sweep(MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
+            mu_aff, _ = rows.sweep(MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
+            smu = (mu_aff / n_rows / mu) ** 3 * mu if mu > 0 else 0.0
+            smu = max(smu, newton.sigma_min * mu)  # Mehrotra's rule cycled on tight windows
+            if not newton.second_order:
+                du_aff[:] = 0.0
+        else:  # the barrier problem's Newton step at its fixed mu: no predictor
+            du_aff, smu = np.zeros_like(u), barrier.mu
 
-        # Corrector: rhs = -(H u + c) + C'[(ds_h dz_h - sigma mu)/s_h - (ds_l dz_l - sigma mu)/s_l].
-        if not newton.second_order:
-            du_aff[:] = 0.0
+        # Corrector: rhs = -(H u + c) + C'[(ds_h dz_h - sigma mu)/s_h - (ds_l dz_l - sigma mu)/s_l]
+        # (with ds dz = 0 and sigma mu = mu, the barrier problem's step: rhs = -grad phi_mu).
         rows.corrector_rhs(du_aff, smu, u, z_l, z_h, g)
         dy = None
         du = _solve(newton, factor, g, cg_counts, state)
@@ -290,22 +394,50 @@ def step(
     # rounded u + alpha du (rounded so that the running sums keep their accuracy: Rows.step_to).
     # Near the end a slack within rounding of its bound could still come out zero or negative:
     # shorten the step until every recomputed slack is positive.
-    trial = g  # the right-hand sides are solved: their memory holds the trial point
-    rounded = False
-    for _ in range(_BACKTRACK):
-        rows.step_to(u, du, alpha, trial)
-        _, s_min = rows.merit(trial, z_l, z_h)
-        if s_min > 0:
-            break
-        alpha *= 0.5
-        rounded = True
+    if barrier is not None:
+        alpha = _armijo(barrier, rows, u, du, alpha, -float(np.vdot(g, du)), g)
+        rounded = False
     else:
-        raise Breakdown(f"a slack is lost to rounding at every step length down to {alpha:.3g}")
+        trial = g  # the right-hand sides are solved: their memory holds the trial point
+        rounded = False
+        for _ in range(_BACKTRACK):
+            rows.step_to(u, du, alpha, trial)
+            _, s_min = rows.merit(trial, z_l, z_h)
+            if s_min > 0:
+                break
+            alpha *= 0.5
+            rounded = True
+        else:
+            raise Breakdown(f"a slack is lost to rounding at every step length down to {alpha:.3g}")
+    trial = g
     rows.sweep(MODE_UPDATE, du, du_aff, smu, alpha, *state)
     if eq is not None and dy is not None:
         eq.y += alpha * dy
     u[:] = trial
     return alpha, rounded
+
+
+def _armijo(
+    barrier: Barrier, rows: Rows, u: FloatArray, du: FloatArray, alpha: float, slope: float, out: FloatArray
+) -> float:
+    """The step length from ``alpha`` halved until Armijo's condition on ``phi_mu`` holds; ``out`` the point.
+
+    ``slope`` is ``phi_mu'(u) du`` (``-rhs' du``: the right-hand side is ``-grad phi_mu``).
+    """
+    phi0 = barrier.last = barrier.merit(u)
+    noise = 1e-13 * max(1.0, abs(phi0))  # the rounding of phi itself (IPOPT relaxes the test likewise)
+    for _ in range(barrier.BACKTRACK):
+        rows.step_to(u, du, alpha, out)
+        phi = barrier.merit(out)
+        if phi <= phi0 + barrier.ETA * alpha * min(slope, 0.0) + noise:
+            return alpha
+        alpha *= 0.5
+        barrier.backtracks += 1
+    rows.step_to(u, du, alpha, out)
+    if not math.isfinite(barrier.merit(out)):
+        raise Breakdown(f"a slack is lost at every step length down to {alpha:.3g}")
+    barrier.unmet += 1
+    return alpha
 
 
 def _finite(x: FloatArray, what: str) -> None:
