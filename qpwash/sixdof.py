@@ -252,13 +252,14 @@ class SixDofProblem:
         return None if self.workspace is None else self.workspace.hexapod
 
     def relinearised(
-        self, pose: FloatArray, trust: float | None = None, weight: PoseWeight | None = None
+        self, pose: FloatArray, trust: float | FloatArray | None = None, weight: PoseWeight | None = None
     ) -> SixDofProblem:
         """The problem with its legs linearised about ``pose`` (N+1, 6), one step of a sequential QP.
 
-        ``trust`` [m], if given, adds trust-region rows ``|q - pose| <= trust``
-        on every pose coordinate the legs read (angles: ``trust`` over the
-        platform joint radius; :func:`qpwash.workspace.trust_rows`).
+        ``trust`` [m], if given (one width, or one per sample of ``pose``), adds
+        trust-region rows ``|q(k) - pose(k)| <= trust_k`` on every pose coordinate
+        the legs read (angles: ``trust_k`` over the platform joint radius;
+        :func:`qpwash.workspace.trust_rows`).
         ``weight`` is the QP's pose weight (the legs' curvature about ``pose``,
         :func:`qpwash.pose_weight.leg_curvature`); without it there is none.
         """

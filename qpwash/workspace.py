@@ -205,26 +205,44 @@ def exact_legs(hexapod: HexapodGeometry, pose: FloatArray) -> LegReport:
     return exact_leg_report(hexapod, pose)
 
 
-def trust_rows(centre: FloatArray, delta: float, radius: float, used: NDArray[np.bool_]) -> CouplingRows:
-    """Trust-region rows ``|q_j(k) - c_j(k)| <= delta`` (translations) or ``delta / radius`` (angles).
+def trust_rows(
+    centre: FloatArray, delta: float | FloatArray, radius: float, used: NDArray[np.bool_]
+) -> CouplingRows:
+    """Trust-region rows ``|q_j(k) - c_j(k)| <= delta_k`` (translations) or ``delta_k / radius`` (angles).
 
     Parameters
     ----------
     centre
         The pose (n, 6) the region is centred on.
     delta
-        Half width [m] on a translation; an angle gets ``delta / radius`` [rad],
-        the rotation that moves a platform joint by ``delta``.
+        Half width [m] on a translation, one for every sample or one per sample (n,);
+        an angle gets ``delta / radius`` [rad], the rotation that moves a platform
+        joint by ``delta``.
     radius
         Platform joint radius [m].
     used
         Which pose coordinates (6,) get a row (those the other coupling rows read).
     """
-    if not (np.isfinite(delta) and delta > 0.0 and radius > 0.0):
-        raise ValueError(f"a trust region needs delta > 0 and radius > 0, got {delta!r}, {radius!r}")
     centre = np.asarray(centre, dtype=float)
+    given = np.asarray(delta, dtype=float)
+    if given.ndim and given.shape != centre.shape[:1]:
+        raise ValueError(
+            f"a trust region needs one delta or one per sample, {centre.shape[:1]}, got {given.shape}"
+        )
+    widths = np.broadcast_to(given, centre.shape[:1])
+    wrong = np.flatnonzero(~(np.isfinite(widths) & (widths > 0.0)))
+    if wrong.size or not radius > 0.0:
+        if given.ndim == 0:
+            bad = repr(float(given))
+        elif wrong.size:
+            bad = f"{float(widths[wrong[0]])!r} at sample {wrong[0]} ({wrong.size} of {widths.size} samples)"
+        else:
+            bad = f"per sample in [{float(widths.min())!r}, {float(widths.max())!r}]"
+        raise ValueError(
+            f"a trust region needs delta > 0 (finite) and radius > 0, got delta {bad}, radius {radius!r}"
+        )
     cols = np.flatnonzero(used)
-    half = np.where(cols < 3, delta, delta / radius)
+    half = widths[:, None] * np.where(cols < 3, 1.0, 1.0 / radius)[None, :]
     F = np.zeros((cols.size, 6))
     F[np.arange(cols.size), cols] = 1.0
     values = centre[:, cols]

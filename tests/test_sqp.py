@@ -19,6 +19,7 @@ from qpwash.pose_weight import PoseWeight, leg_curvature
 from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem, certify6, evaluate6
 from qpwash.sqp import LEG_TOLERANCE_M, STEP_TOLERANCE_M, STOPS, exact_kkt, sequential_qp
+from qpwash.workspace import trust_rows
 
 from .test_workspace import c1722_head, scenario
 
@@ -417,3 +418,32 @@ def test_the_second_order_correction_makes_the_leg_rows_exact_at_the_trial() -> 
     _, lo0, hi0 = trial.coupling.at(problem.n)
     np.testing.assert_array_equal(lo[:, others], lo0[:, others])
     np.testing.assert_array_equal(hi[:, others], hi0[:, others])
+
+
+def test_trust_rows_take_a_half_width_per_sample() -> None:
+    # The per-sample region of qpwash.sqp: each sample's rows are |q_j(k) - c_j(k)| <= delta_k on a
+    # translation and delta_k / radius on an angle, exactly.
+    centre = random_poses(4)
+    widths = np.array([1e-3, 2e-3, 5e-4, 1.0])
+    radius = 0.18
+    used = np.array([True, True, True, True, True, False])
+    rows = trust_rows(centre, widths, radius, used)
+    expected = widths[:, None] * np.array([1.0, 1.0, 1.0, 1 / radius, 1 / radius])
+    np.testing.assert_allclose(0.5 * (rows.hi - rows.lo), expected, rtol=1e-12, atol=0)  # up to rounding
+    np.testing.assert_allclose(0.5 * (rows.hi + rows.lo), centre[:, :5], rtol=0, atol=1e-15)
+    # one width is every sample's
+    np.testing.assert_array_equal(
+        trust_rows(centre, 2e-3, radius, used).hi, trust_rows(centre, np.full(4, 2e-3), radius, used).hi
+    )
+    for bad in (
+        np.array([1e-3, 0.0, 1e-3, 1e-3]),
+        np.array([1e-3, 1e-3, -1e-3, 1e-3]),
+        np.array([np.nan] * 4),
+    ):
+        with pytest.raises(ValueError, match=r"delta > 0 \(finite\)") as caught:
+            trust_rows(centre, bad, radius, used)
+        assert "\n" not in str(caught.value) and "at sample" in str(caught.value)
+    with pytest.raises(ValueError, match="at sample 3 "):
+        trust_rows(centre, np.array([1e-3, 1e-3, 1e-3, np.inf]), radius, used)
+    with pytest.raises(ValueError, match="one per sample"):
+        trust_rows(centre, widths[:3], radius, used)
