@@ -24,31 +24,64 @@ but gives linear convergence only (it overestimates the curvature where it
 removed some); all of it (``exact``) gives Newton's quadratic convergence,
 but a QP that may be nonconvex. The scenario's ``curvature`` chooses
 (:data:`qpwash.scenario6.CURVATURES`): ``auto`` (the default) tries the exact
-curvature and, when that re-solve does not end ``optimal``, solves the same
-linearisation again with the PSD part (counted in ``sqp_fallbacks``);
-``exact``, ``psd`` and ``off`` use one kind. Every six-DOF form takes the
+curvature and, when that re-solve does not end ``optimal`` and no region can
+be set first (below), solves the same linearisation again with the PSD part
+(counted in ``sqp_fallbacks``); ``exact``, ``psd`` and ``off`` use one kind.
+Every six-DOF form takes the
 weight (:data:`qpwash.forms.stacked.POSE_WEIGHT_FORMS`; the operator form's
 ``fftcg`` as a stage cost of its Riccati recursion,
 :mod:`qpwash.solvers.ipm.pose_cost`); one that did not would have
 ``curvature = "off"``. The certificate of a QP with
 a nonconvex weight has no certified lower bound (:func:`qpwash.sixdof.certify6`).
 
-**Trust region** (globalisation, as in sequential linear programming): a
-trial is accepted while the legs are over if it reduces the worst exact excess
-(to at most ``ACCEPT`` of the current one, or within the tolerance); once the
-legs hold, only if they still hold (and, for a trial that is not
-``optimal``, if it costs no more). A rejected trial shrinks the region to
-``SHRINK`` times its step and is solved again about the same pose, now with
-rows ``|q(k) - q_c(k)| <= delta`` on the pose at every sample (angles:
-``delta`` over the platform joint radius), which bound the linearisation
-error by ``O(delta^2)``. An accepted trial that the region held doubles it
-(one it did not hold keeps it); a trial that fails (a region too small to
-undo the current excess makes the QP infeasible) doubles it. Rest lies
-outside the region, so the trial carries the current answer as a start for
-interior points that need one (:attr:`qpwash.sixdof.SixDofProblem.start`).
-A re-solve that ends without ``optimal`` but with an answer is judged like
-any other (its answer is a linearisation point; it is returned only if no
-optimal one follows).
+**Acceptance.** While the legs are over, a trial is accepted if it reduces
+the worst exact excess to at most ``ACCEPT`` of the current one (or within
+the tolerance), or if it is ``optimal``, lowers J and its worst excess is at
+most ``TAYLOR`` times the legs' own second-order Taylor term along its step
+(:func:`_second_order`: the error the linearisation must leave, which a
+Newton step near a solution carries; rejecting it is the Maratos effect). At
+N = 1e5 the full second step (J down by 2361, legs 2.82e-3 m against
+2.59e-3 m) is such a trial, and without this rule the region throttled every
+later step (``results/hexapod/sqp3/README.md``). Once the legs hold, a trial
+is accepted only if they still hold (and, for a trial that is not ``optimal``,
+if it costs no more).
+
+**Trust region, per sample** (globalisation, as in sequential linear
+programming). ``delta`` is a half width per sample, none at first. A rejected
+trial's exact legs exceed the target (the tolerance once the legs hold,
+``ACCEPT`` of the current excess while they are over) on some samples: the
+region is set on those and on the samples within ``SPREAD_S`` of them, to
+``SHRINK`` times the trial's largest step there, and left as it was elsewhere;
+the trial is solved again about the same pose with rows
+``|q(k) - q_c(k)| <= delta_k`` on the pose (angles: ``delta_k`` over the
+platform joint radius), ``FREE_M`` where no region is set. Each sample's legs
+read only its own pose, so the linearisation's error is local: a region over
+the whole ride would throttle every spot for the one that failed (at
+N = 1e5 the failures are a few short runs of samples in turn, 74 of 100001
+over 1e-3 m at the first). An accepted trial that a region held somewhere
+doubles the region near there (one it did not hold keeps it); a trial that
+fails (a region too small to undo the current excess makes the QP
+infeasible) doubles it everywhere. Rest lies outside the region, so the
+trial carries the current answer as a start for interior points that need
+one (:attr:`qpwash.sixdof.SixDofProblem.start`).
+
+**Region first.** An exact-curvature QP that does not end ``optimal`` but has
+an answer whose exact legs exceed the target is judged a rejected trial: the
+region is set where they fail (as above) and the exact QP solved again,
+instead of falling back to the PSD part. Where the exact QP went to a far KKT
+point of a nonconvex corner of the workspace, the region keeps it near the
+linearisation, where the PSD part would trade Newton's rate for a linear
+one. At N = 1e5 (fftcg, ``results/hexapod/sqp3/README.md``, "Five more
+globalisations") the three together (the per-sample region, the
+second-order acceptance, the region first) were the best of six
+globalisations: after 10 re-solves (the last accepted, the 8th) legs 2.5e-6 m
+over, exact-leg KKT stationarity 3.6e-5 relative, J 16227722.73, against
+3.7e-6 m, 0.12 and 16227732.67 with a region over the whole ride and the
+``ACCEPT`` rule alone; still not converged in 10. Without an answer, or with
+legs that fail nowhere, ``auto`` falls back to the PSD part. Any other
+re-solve that ends without ``optimal`` but with an answer is judged like any
+other (its answer is a linearisation point; it is returned only if no optimal
+one follows).
 
 **Stops** (``sqp_stop``, one of :data:`STOPS`):
 
@@ -63,7 +96,7 @@ optimal one follows).
 * ``not optimal``: the legs hold, and a re-solve was refused only because it
   is not ``optimal`` and costs more (the backend, not the linearisation, is
   then the limit);
-* ``region floor``: the region shrank below ``MIN_TRUST_M``;
+* ``region floor``: the region shrank below ``MIN_TRUST_M`` at some sample;
 * ``no move``: a trial that does not move leaves the legs over;
 * ``budget``: the scenario's ``relinearise`` re-solves are spent (0: off);
 * ``failed``: the first solve, or a re-solve without a region, gave no answer.
@@ -72,8 +105,10 @@ The outcome returned is the last accepted one, with in ``extras``: ``legs``
 (its exact legs), ``sqp_iterations`` (re-solves, rejected ones included),
 ``sqp_rejected``, ``sqp_last_step_m`` (the largest pose change of the last
 accepted re-solve from its linearisation point [m]; ``None`` without one),
-``trust_region_m`` (``None`` when never used), ``trust_active`` (the answer's
-step reached the region: then the answer of a restricted QP),
+``trust_region_m`` (the region's narrowest half width [m]; ``None`` when never
+used), ``trust_samples`` (how many samples carry a region), ``trust_active``
+(the answer's step reached the region at some sample: then the answer of a
+restricted QP),
 ``sqp_stop``, ``sqp_stop_detail`` (the stop in words, with its numbers),
 ``curvature`` (the mode used), ``sqp_fallbacks``, ``pose_weight`` (the returned
 answer's QP: ``exact``, ``psd`` or ``None``), ``qp_minimised`` and ``pose_weight_term`` (the weight's
@@ -89,6 +124,7 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 from .forms.stacked import POSE_WEIGHT_FORMS
 from .outcome import SolveOutcome
@@ -99,12 +135,15 @@ from .workspace import exact_legs
 
 __all__ = [
     "ACCEPT",
+    "FREE_M",
     "LEG_TOLERANCE_M",
     "MIN_TRUST_M",
     "SHRINK",
+    "SPREAD_S",
     "STALL",
     "STEP_TOLERANCE_M",
     "STOPS",
+    "TAYLOR",
     "Trial",
     "exact_kkt",
     "sequential_qp",
@@ -120,10 +159,22 @@ ACCEPT = 0.9
 """A trial is accepted while the legs are over if it brings the worst excess to at most this fraction."""
 
 SHRINK = 0.25
-"""A rejected trial's trust region: this fraction of its step."""
+"""A rejected trial's trust region: this fraction of its step (the largest within ``SPREAD_S``)."""
 
 MIN_TRUST_M = 1e-9
-"""A trust region below this [m] ends the loop (the pose's rows would be rounding noise)."""
+"""A trust region below this [m] at any sample ends the loop (the pose's rows would be rounding noise)."""
+
+SPREAD_S = 0.25
+"""A region covers the samples whose exact legs failed and those within this time of them [s] (in whole
+samples rounded up, at least one)."""
+
+FREE_M = 1.0
+"""The trust row's half width [m] at a sample without a region (once some sample has one): wider than
+any pose step of a simulator's hexapod, so it never binds."""
+
+TAYLOR = 2.0
+"""While the legs are over, an optimal trial that lowers J is also accepted if its worst excess is at
+most this many times the legs' second-order Taylor term along its step (:func:`_second_order`)."""
 
 STALL = 1e-9
 """Once the legs hold, a step held by the region that lowers J by less than this (relative) ends the loop."""
@@ -139,10 +190,6 @@ _ATTEMPTS: dict[str, tuple[bool | None, ...]] = {
 CORRECTION = False
 """Experimental (off): a trial rejected while the legs are over gets one second-order correction
 (:func:`_corrected`: the same QP, its leg rows shifted by their linearisation error at the trial)."""
-
-SECOND_ORDER = False
-"""Experimental (off): while the legs are over, also accept an optimal trial that lowers J and whose
-excess is at most twice the legs' second-order Taylor term along its step (the Maratos effect)."""
 
 STOPS = ("step test", "no progress", "not optimal", "region floor", "no move", "budget", "failed")
 """Why a sequential QP ended (``extras["sqp_stop"]``); only ``step test`` is convergence."""
@@ -206,7 +253,8 @@ def sequential_qp(
     spent = _times(outcome)
     best, best_problem = outcome, problem
     solves = rejected = fallbacks = 0
-    delta = math.inf
+    delta = np.full(problem.rows, math.inf)  # the region's half width per sample [m]; inf: none
+    spread = max(1, math.ceil(SPREAD_S / problem.dt - 1e-9))
     trust_active = False
     last_step: float | None = None
     stop, detail = "failed", "the first solve gave no answer"
@@ -234,9 +282,12 @@ def sequential_qp(
                 stop = "budget"
                 detail = f"{budget} re-solves spent" if budget else "re-linearisation off (relinearise = 0)"
                 break
-            trust = None if math.isinf(delta) else delta
+            regional = bool(np.isfinite(delta).any())
+            trust = np.where(np.isfinite(delta), delta, FREE_M) if regional else None
             start = None if trust is None else best.trajectory.u_s  # rest is outside the trust region
+            target = _target(holds, legs.worst)
             lam = None if curvature == "off" else _leg_multipliers(best, legs_at)
+            region_first = False
             for convexify in _ATTEMPTS[curvature] if lam is not None else (None,):
                 weight = None
                 if convexify is not None and lam is not None:
@@ -247,34 +298,51 @@ def sequential_qp(
                 spent = [a + b for a, b in zip(spent, _times(trial), strict=True)]
                 if trial.status is Status.OPTIMAL or convexify is not False or solves >= budget:
                     break
-                fallbacks += 1  # the exact curvature's QP did not end optimal: its PSD part, same pose
+                # The exact curvature's QP did not end optimal. Region first: where its answer's exact
+                # legs fail, set the region there and solve the exact QP again (module docstring).
+                moved = _moved(problem, trial, pose, radius)
+                if trial.trajectory is not None:
+                    f_pose = problem.pose(trial.trajectory.u_s)
+                    failed = _near(_sample_excess(problem, f_pose) > target, spread)
+                    if failed.any():
+                        if callback is not None:
+                            callback(Trial(solves, trial_problem, trial, *moved, False))
+                        rejected += 1
+                        delta = _shrunk(delta, failed, _steps(f_pose - pose, radius), spread)
+                        region_first = True
+                        break
+                fallbacks += 1  # nowhere to set a region: its PSD part, same pose
                 if callback is not None:
-                    moved = _moved(problem, trial, pose, radius)
                     callback(Trial(solves, trial_problem, trial, *moved, False))
+            if region_first:
+                if float(np.min(delta)) < MIN_TRUST_M:
+                    stop, detail = "region floor", f"stalled: the trust region shrank below {MIN_TRUST_M:g} m"
+                    break
+                continue
             if trial.trajectory is None:
                 if callback is not None:
                     callback(Trial(solves, trial_problem, trial, math.nan, math.nan, False))
-                if math.isinf(delta):
+                if not regional:
                     stop = "failed"
                     detail = f"a re-solve ended {trial.status} without an answer: {trial.message}"
                     break
                 rejected += 1
-                delta *= 2.0
+                delta = 2.0 * delta  # a region too small to undo the current excess: widen it
                 continue
             t_pose = problem.pose(trial.trajectory.u_s)
             t_legs = exact_legs(problem.hexapod, t_pose)
-            step = _step(t_pose - pose, radius)
+            steps = _steps(t_pose - pose, radius)
+            step = float(np.max(steps, initial=0.0))
             if holds:  # stay feasible; a trial that is not optimal must not cost more
                 accept = t_legs.worst <= LEG_TOLERANCE_M and (
                     trial.status is Status.OPTIMAL or trial.trajectory.cost <= best.trajectory.cost
                 )
-            else:
-                accept = t_legs.worst <= max(LEG_TOLERANCE_M, ACCEPT * legs.worst)
-                if not accept and SECOND_ORDER and trial.status is Status.OPTIMAL:
-                    # the excess of the linearisation's own second-order term (Maratos): taken when J falls
-                    accept = trial.trajectory.cost < best.trajectory.cost and t_legs.worst <= 2.0 * (
-                        _second_order(problem, pose, t_pose)
-                    )
+            else:  # the excess falls enough, or it is the linearisation's own second-order term
+                accept = t_legs.worst <= target or (
+                    trial.status is Status.OPTIMAL
+                    and trial.trajectory.cost < best.trajectory.cost
+                    and t_legs.worst <= TAYLOR * _second_order(problem, pose, t_pose)
+                )
             if not (accept or holds) and CORRECTION and trial.status is Status.OPTIMAL and solves < budget:
                 # A second-order correction: the same QP with the legs' rows shifted by the linearisation
                 # error at the trial, l(q_t) - l(qbar) - J (q_t - qbar) (the Maratos effect's remedy).
@@ -289,21 +357,23 @@ def sequential_qp(
                     trial, trial_problem = soc, soc_problem
                     t_pose = problem.pose(soc.trajectory.u_s)
                     t_legs = exact_legs(problem.hexapod, t_pose)
-                    step = _step(t_pose - pose, radius)
-                    accept = t_legs.worst <= max(LEG_TOLERANCE_M, ACCEPT * legs.worst)
+                    steps = _steps(t_pose - pose, radius)
+                    step = float(np.max(steps, initial=0.0))
+                    accept = t_legs.worst <= target
             if callback is not None:
                 callback(Trial(solves, trial_problem, trial, step, t_legs.worst, accept))
             if accept:
                 gain = best.trajectory.cost - trial.trajectory.cost
-                trust_active = not math.isinf(delta) and step >= 0.99 * delta
+                held = steps >= 0.99 * delta  # the samples whose region held the step (inf: never)
+                trust_active = bool(held.any())
                 pose, legs, best, best_problem, last_step = t_pose, t_legs, trial, trial_problem, step
                 best.extras["legs"] = legs.as_dict()
                 if holds and trust_active and gain <= STALL * abs(trial.trajectory.cost):
                     stop = "no progress"
                     detail = "legs hold; the trust region holds the step but J no longer falls"
                     break
-                if trust_active:  # the region held an accepted step: let the next one be longer
-                    delta *= 2.0
+                if trust_active:  # near where the region held an accepted step, let the next be longer
+                    delta = np.where(_near(held, spread), 2.0 * delta, delta)
             else:
                 rejected += 1
                 if holds and t_legs.worst <= LEG_TOLERANCE_M:  # refused for its status: no region helps
@@ -313,8 +383,11 @@ def sequential_qp(
                 if step <= 1e-12:
                     stop, detail = "no move", "stalled: a trial that does not move leaves the legs over"
                     break
-                delta = SHRINK * min(delta, step)
-                if delta < MIN_TRUST_M:
+                # Rejected: its exact legs exceed the target somewhere. The region is set there only: each
+                # sample's legs read its own pose, so the linearisation's error is local.
+                failed = _near(_sample_excess(problem, t_pose) > target, spread)
+                delta = _shrunk(delta, failed, steps, spread)
+                if float(np.min(delta)) < MIN_TRUST_M:
                     stop, detail = "region floor", f"stalled: the trust region shrank below {MIN_TRUST_M:g} m"
                     break
     weight = best_problem.pose_weight
@@ -323,7 +396,8 @@ def sequential_qp(
         "sqp_rejected": rejected,
         "sqp_fallbacks": fallbacks,
         "sqp_last_step_m": last_step,
-        "trust_region_m": None if math.isinf(delta) else delta,
+        "trust_region_m": float(np.min(delta)) if np.isfinite(delta).any() else None,
+        "trust_samples": int(np.isfinite(delta).sum()),
         "trust_active": trust_active,
         "sqp_stop": stop,
         "sqp_stop_detail": detail,
@@ -463,5 +537,41 @@ def _times(outcome: SolveOutcome) -> list[float]:
 
 def _step(change: np.ndarray, radius: float) -> float:
     """The largest pose change [m]: translations as they are, angles times the joint radius."""
+    return float(np.max(_steps(change, radius), initial=0.0))
+
+
+def _steps(change: np.ndarray, radius: float) -> np.ndarray:
+    """Each sample's largest pose change (rows,) [m]: translations as they are, angles times the radius."""
     scale = np.array([1.0, 1.0, 1.0, radius, radius, radius])
-    return float(np.max(np.abs(change) * scale, initial=0.0))
+    return np.max(np.abs(change) * scale, axis=1)
+
+
+def _sample_excess(problem: SixDofProblem, pose: np.ndarray) -> np.ndarray:
+    """Each sample's worst exact leg excess (rows,) [m], 0 where every leg is within its stroke.
+
+    Its largest value is :func:`qpwash.workspace.exact_legs`'s ``worst``.
+    """
+    assert problem.hexapod is not None
+    lengths = problem.hexapod.leg_lengths(pose)
+    over = np.maximum(lengths - problem.hexapod.l_max, problem.hexapod.l_min - lengths)
+    return np.maximum(np.max(over, axis=1), 0.0)
+
+
+def _near(mask: np.ndarray, spread: int) -> np.ndarray:
+    """``mask`` (rows,) widened by ``spread`` samples on each side (a sample is near if one within is set)."""
+    return maximum_filter1d(mask.astype(np.uint8), 2 * spread + 1, mode="constant").astype(bool)
+
+
+def _target(holds: bool, worst: float) -> float:
+    """The exact excess [m] a trial's legs must not exceed to be accepted without the second-order rule."""
+    return LEG_TOLERANCE_M if holds else max(LEG_TOLERANCE_M, ACCEPT * worst)
+
+
+def _shrunk(delta: np.ndarray, failed: np.ndarray, steps: np.ndarray, spread: int) -> np.ndarray:
+    """The region ``delta`` (rows,) after a trial whose exact legs failed on the samples ``failed``.
+
+    There ``SHRINK`` times the smaller of its half width and the trial's largest step within
+    ``spread`` samples (``steps``, (rows,) [m]); elsewhere as it was.
+    """
+    local = maximum_filter1d(steps, 2 * spread + 1, mode="nearest")
+    return np.where(failed, SHRINK * np.minimum(delta, local), delta)

@@ -18,8 +18,8 @@ from qpwash.pipeline import _solve_once, reduce, solve
 from qpwash.pose_weight import PoseWeight, leg_curvature
 from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem, certify6, evaluate6
-from qpwash.sqp import LEG_TOLERANCE_M, STEP_TOLERANCE_M, STOPS, exact_kkt, sequential_qp
-from qpwash.workspace import trust_rows
+from qpwash.sqp import LEG_TOLERANCE_M, STEP_TOLERANCE_M, STOPS, Trial, exact_kkt, sequential_qp
+from qpwash.workspace import exact_legs, trust_rows
 
 from .test_workspace import c1722_head, scenario
 
@@ -447,3 +447,128 @@ def test_trust_rows_take_a_half_width_per_sample() -> None:
         trust_rows(centre, np.array([1e-3, 1e-3, 1e-3, np.inf]), radius, used)
     with pytest.raises(ValueError, match="one per sample"):
         trust_rows(centre, widths[:3], radius, used)
+
+
+def test_the_region_helpers_on_hand_made_samples() -> None:
+    from types import SimpleNamespace
+
+    from qpwash.sqp import SHRINK, _near, _sample_excess, _shrunk
+
+    mask = np.zeros(10, dtype=bool)
+    mask[[0, 5]] = True
+    np.testing.assert_array_equal(np.flatnonzero(_near(mask, 1)), [0, 1, 4, 5, 6])
+    np.testing.assert_array_equal(np.flatnonzero(_near(mask, 2)), [0, 1, 2, 3, 4, 5, 6, 7])
+    assert not _near(np.zeros(10, dtype=bool), 3).any()
+    # each sample's worst excess over both stroke ends, 0 within them
+    lengths = np.array(
+        [
+            [0.30] * 6,
+            [0.30, 0.32, 0.30, 0.30, 0.30, 0.30],  # 0.01 over l_max
+            [0.30, 0.30, 0.30, 0.30, 0.28, 0.30],  # 0.005 under l_min
+            [0.33, 0.30, 0.30, 0.27, 0.30, 0.30],  # both: the larger, 0.02
+        ]
+    )
+    hexapod = SimpleNamespace(leg_lengths=lambda pose: lengths, l_min=0.285, l_max=0.31)
+    excess = _sample_excess(SimpleNamespace(hexapod=hexapod), np.zeros((4, 6)))  # type: ignore[arg-type]
+    np.testing.assert_allclose(excess, [0.0, 0.01, 0.005, 0.02], rtol=0, atol=1e-15)
+    # on a real hexapod its largest value and where it is are the exact legs' worst
+    problem = small(0.5)
+    assert problem.hexapod is not None
+    pose = 3.0 * random_poses(problem.rows, seed=4)
+    legs = exact_legs(problem.hexapod, pose)
+    excess = _sample_excess(problem, pose)
+    assert legs.worst > 0 and excess.max() == legs.worst and int(np.argmax(excess)) == legs.worst_sample
+    # the region after a failure on samples 4-6: SHRINK of the largest step within 1 sample (and at most
+    # SHRINK of the region already there), elsewhere unchanged
+    delta = np.full(10, np.inf)
+    delta[6] = 1e-4
+    steps = np.array([1, 1, 1, 1, 2, 9, 3, 1, 1, 1]) * 1e-3
+    failed = _near(np.arange(10) == 5, 1)
+    region = _shrunk(delta, failed, steps, 1)
+    np.testing.assert_array_equal(np.isfinite(region), [False] * 4 + [True] * 3 + [False] * 3)
+    np.testing.assert_allclose(region[4:7], SHRINK * np.array([9e-3, 9e-3, 1e-4]), rtol=1e-15)
+
+
+def short_stroke_c1722(tmp_path: Path) -> SixDofProblem:
+    """The c1722 head (30 s at 10 Hz) on the generic hexapod with its stroke scaled by 0.35 about the
+    neutral leg: PIQP's sequential QP rejects its second re-solve, whose legs fail near the end only."""
+    preset = hexapod_preset("generic")
+    neutral = 0.2974
+    stroke = {name: neutral + 0.35 * (getattr(preset, name) - neutral) for name in ("l_min", "l_max")}
+    problem = reduce(c1722_head(tmp_path, **stroke))
+    assert isinstance(problem, SixDofProblem) and problem.hexapod is not None
+    return problem
+
+
+def region_widths(problem: SixDofProblem) -> np.ndarray | None:
+    """The trust rows' half widths per sample [m] (the translations'), or None without trust rows."""
+    assert problem.coupling is not None
+    rows = [i for i, label in enumerate(problem.coupling.labels) if label == "trust x"]
+    return problem.coupling.half_width(problem.n)[:, rows[0]] if rows else None
+
+
+def test_a_rejected_trial_sets_the_region_only_near_its_failing_samples(tmp_path: Path) -> None:
+    # The per-sample trust region: a rejected trial's region covers the samples whose exact legs exceed
+    # the acceptance target and those within SPREAD_S, SHRINK of the trial's largest step there;
+    # elsewhere the rows are FREE_M wide. (A region over the whole ride would cover every sample.)
+    from qpwash.sqp import ACCEPT, FREE_M, SHRINK, SPREAD_S
+
+    problem = short_stroke_c1722(tmp_path)
+    assert problem.hexapod is not None
+    trials: list[Trial] = []
+    first = _solve_once(problem, "piqp", "lifted", "mid")
+    out = sequential_qp(
+        problem, first, lambda p: _solve_once(p, "piqp", "lifted", "mid"), callback=trials.append
+    )
+    assert out.extras["sqp_stop"] == "step test" and out.extras["sqp_rejected"] >= 1
+    assert 0 < out.extras["trust_samples"] < problem.rows
+    r = next(i for i, t in enumerate(trials) if not t.accepted)
+    rejected, after = trials[r], trials[r + 1]
+    assert rejected.outcome.status == "optimal" and region_widths(rejected.problem) is None
+    base = next((t.outcome for t in reversed(trials[:r]) if t.accepted), first)
+    pose = problem.pose(base.trajectory.u_s)
+    t_pose = problem.pose(rejected.outcome.trajectory.u_s)
+    geometry = problem.hexapod
+    current = exact_legs(geometry, pose).worst
+    lengths = geometry.leg_lengths(t_pose)
+    excess = np.max(np.maximum(lengths - geometry.l_max, geometry.l_min - lengths), axis=1)
+    failing = np.flatnonzero(excess > ACCEPT * current)
+    spread = 3  # SPREAD_S at 10 Hz, in whole samples rounded up
+    assert SPREAD_S == 0.25 and problem.dt == pytest.approx(0.1)
+    k = np.arange(problem.rows)
+    near = np.min(np.abs(k[:, None] - failing[None, :]), axis=1) <= spread
+    widths = region_widths(after.problem)
+    assert widths is not None and 0 < near.sum() < problem.rows
+    np.testing.assert_array_equal(widths < FREE_M, near)
+    np.testing.assert_array_equal(widths[~near], FREE_M)
+    scale = np.array([1.0] * 3 + [geometry.platform_radius] * 3)
+    steps = np.max(np.abs(t_pose - pose) * scale, axis=1)
+    largest = [steps[max(0, i - spread) : i + spread + 1].max() for i in np.flatnonzero(near)]
+    np.testing.assert_allclose(widths[near], SHRINK * np.array(largest), rtol=1e-12)
+    assert out.extras["trust_region_m"] == pytest.approx(float(np.min(widths)), rel=1e-12)
+
+
+def test_an_exact_qp_that_is_not_optimal_sets_the_region_before_the_psd_part(tmp_path: Path) -> None:
+    # Region first: the exact-curvature re-solve that the previous test rejects, spoiled to max_iter. Its
+    # legs fail near the end, so the region is set there and the exact QP solved again (no PSD fallback).
+    problem = short_stroke_c1722(tmp_path)
+    trials: list[Trial] = []
+    calls: list[SixDofProblem] = []
+
+    def once(p: SixDofProblem) -> Any:
+        outcome = _solve_once(p, "piqp", "lifted", "mid")
+        calls.append(p)
+        if len(calls) == 3:  # the second re-solve
+            assert p.pose_weight is not None and not p.pose_weight.convex
+            outcome.status = Status.MAX_ITER
+        return outcome
+
+    out = sequential_qp(problem, once(problem), once, callback=trials.append)
+    assert out.extras["sqp_stop"] == "step test" and out.extras["sqp_fallbacks"] == 0
+    spoiled, after = trials[1], trials[2]
+    assert spoiled.outcome.status == "max_iter" and not spoiled.accepted
+    assert spoiled.legs_m > 0.9 * trials[0].legs_m  # its legs fail
+    assert after.problem.pose_weight is not None and not after.problem.pose_weight.convex  # exact again
+    widths = region_widths(after.problem)
+    assert widths is not None and 0 < int(np.sum(widths < 1.0)) < problem.rows
+    assert out.extras["sqp_rejected"] >= 1 and 0 < out.extras["trust_samples"] < problem.rows

@@ -107,8 +107,9 @@ def test_sequential_qp_brings_the_exact_legs_within_their_stroke() -> None:
     assert sqp.status == "optimal"
 
 
-def c1722_head(tmp_path: Path, seconds: float = 30.0, every: int = 10) -> Any:
-    """The first ``seconds`` of the JSBSim c1722 ride at a tenth of its rate, on the generic hexapod."""
+def c1722_head(tmp_path: Path, seconds: float = 30.0, every: int = 10, **hexapod: Any) -> Any:
+    """The first ``seconds`` of the JSBSim c1722 ride at a tenth of its rate, on the generic hexapod
+    (``hexapod``: entries of its table, such as a shorter stroke)."""
     ride = pd.read_csv(RIDES / "c1722.csv").iloc[::every].iloc[: int(seconds * 100 / every) + 1].copy()
     ride["t"] = np.arange(len(ride)) * 0.01 * every
     ride.to_csv(tmp_path / "ride.csv", index=False)
@@ -119,7 +120,7 @@ def c1722_head(tmp_path: Path, seconds: float = 30.0, every: int = 10) -> Any:
         "vestibular": {"preset": "reid-nahon"},
         "simulator": {
             "preset": "eclipse-ii",
-            "hexapod": {"preset": "generic", "relinearise": 20},
+            "hexapod": {"preset": "generic", "relinearise": 20, **hexapod},
             "cylinder": {"radius": 0.0372, "sides": 16},
         },
         "weights": {"Q": [1.0] * 6, "R": [1e-4] * 6},

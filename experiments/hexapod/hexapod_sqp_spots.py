@@ -5,12 +5,13 @@
     python experiments/hexapod/hexapod_sqp_spots.py spot DIR SAMPLE T0 T1 ...
 
 ``run``: the sequential QP of ``experiments/scenarios/hexapod-random6-sqp-1e5.toml`` (fftcg,
-mid) with at most K re-solves (``so``: with :data:`qpwash.sqp.SECOND_ORDER` on, so the second trial
-is taken), each trial's pose, exact leg lengths, leg multipliers and pose weight saved as
-``DIR/trialT.npz`` (trial 0: the first solve). ``show``: for each pair of consecutive trials, the
-samples where the step and the exact legs' excess are large, in runs, and the pose weight's
-eigenvalues. ``spot``: one sample's pose, leg margins, multipliers and weight eigenvalues per trial.
-(The diagnosis of ``results/hexapod/sqp3/README.md``; about 5 minutes for K = 3 on a quiet machine.)
+mid) with at most K re-solves (``so``, the recorded runs' flag for the second-order acceptance, then
+off by default, is now the rule and changes nothing), each trial's pose, exact leg lengths, leg
+multipliers and pose weight saved as ``DIR/trialT.npz`` (trial 0: the first solve). ``show``: for
+each pair of consecutive trials, the samples where the step and the exact legs' excess are large,
+in runs, and the pose weight's eigenvalues. ``spot``: one sample's pose, leg margins, multipliers
+and weight eigenvalues per trial. (The diagnosis of ``results/hexapod/sqp3/README.md``; about 5
+minutes for K = 3 on a quiet machine.)
 """
 
 from __future__ import annotations
@@ -38,9 +39,8 @@ def _first() -> SixDofProblem:
     return problem
 
 
-def run(out: Path, budget: int, second_order: bool) -> None:
+def run(out: Path, budget: int) -> None:
     """The sequential QP with ``budget`` re-solves, every trial saved."""
-    sqp.SECOND_ORDER = second_order
     first = _first()
     assert first.workspace is not None and first.hexapod is not None
     hexapod = first.hexapod
@@ -150,7 +150,7 @@ def spot(out: Path, sample: int, numbers: list[int]) -> None:
 
 def main(argv: list[str]) -> int:
     if len(argv) >= 3 and argv[0] == "run":
-        run(Path(argv[1]), int(argv[2]), len(argv) > 3 and argv[3] == "so")
+        run(Path(argv[1]), int(argv[2]))  # a trailing "so" (the recorded runs' flag) is the default now
     elif len(argv) >= 3 and argv[0] == "show":
         show(Path(argv[1]), [int(a) for a in argv[2:]])
     elif len(argv) >= 4 and argv[0] == "spot":

@@ -34,7 +34,7 @@ from qpwash._util import peak_rss_mb
 from qpwash.pipeline import LEG_TOLERANCE_M, SolveOutcome, _solve_once, reduce
 from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem
-from qpwash.sqp import Trial, exact_kkt, sequential_qp
+from qpwash.sqp import FREE_M, Trial, exact_kkt, sequential_qp
 from qpwash.workspace import exact_legs
 
 TIME_LIMIT_S: float | None = None
@@ -96,7 +96,11 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
         problem, out = trial.problem, trial.outcome
         assert problem.coupling is not None
         rows = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("trust")]
-        delta = f"{problem.coupling.half_width(problem.n)[0, rows[0]]:.3g} m" if rows else "none"
+        if rows:  # the region's narrowest half width and the samples it covers (FREE_M elsewhere)
+            widths = problem.coupling.half_width(problem.n)[:, rows[0]]
+            delta = f"{widths.min():.3g} m on {int((widths < FREE_M).sum())} samples"
+        else:
+            delta = "none"
         if out.trajectory is None:
             print(f"{trial.number:3d} {out.status} trust {delta}  {seconds:.1f} s", flush=True)
             return
@@ -123,7 +127,15 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
     worst = exact_legs(first.hexapod, first.pose(start.trajectory.u_s)).worst if start.trajectory else None
     print(f"  0 {start.status} J = {start.trajectory.cost if start.trajectory else None}  exact legs {worst}")
     out = sequential_qp(first, start, once, callback=show)
-    keys = ("sqp_iterations", "sqp_rejected", "trust_region_m", "trust_active", "sqp_stop", "curvature")
+    keys = (
+        "sqp_iterations",
+        "sqp_rejected",
+        "trust_region_m",
+        "trust_samples",
+        "trust_active",
+        "sqp_stop",
+        "curvature",
+    )
     print({key: out.extras[key] for key in keys}, f"J = {out.trajectory.cost if out.trajectory else None}")
     print(out.extras["sqp_stop_detail"])
     legs = out.extras.get("legs", {}).get("worst")
