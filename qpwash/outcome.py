@@ -64,6 +64,8 @@ class SolveOutcome:
                 ("sqp_iterations", 0),
                 ("sqp_rejected", 0),
                 ("sqp_last_step_m", None),
+                ("trust_region_m", None),
+                ("trust_samples", 0),
                 ("trust_active", False),
                 ("sqp_stop", ""),
                 ("sqp_stop_detail", ""),

@@ -268,6 +268,7 @@ def test_solve_reports_the_exact_legs_of_a_hexapod(tmp_path, capsys) -> None:
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["legs"]["worst"] <= 1e-6 and summary["sqp_iterations"] >= 1
     assert summary["sqp_stop"] == "step test" and summary["trust_active"] is False
+    assert summary["trust_samples"] == 0 and summary["trust_region_m"] is None  # no region was needed
     kkt = summary["kkt_exact"]
     assert kkt["stationarity_rel"] <= 1e-5 and summary["qp_minimised"] and "curvature" in summary
     line = [text for text in capsys.readouterr().out.splitlines() if text.startswith("exact legs:")]

@@ -93,6 +93,8 @@ def solve_row(job: SolveJob) -> dict[str, Any]:
     row["sqp_iterations"] = summary.get("sqp_iterations", math.nan)
     # 1 or 0 (a sequential QP's last answer held by its trust region or not); nan without a hexapod
     row["trust_active"] = float(summary["trust_active"]) if "trust_active" in summary else math.nan
+    # how many samples carry a trust region at the end (0: never used); nan without a hexapod
+    row["trust_samples"] = float(summary["trust_samples"]) if "trust_samples" in summary else math.nan
     step = summary.get("sqp_last_step_m")
     row["sqp_last_step_m"] = math.nan if step is None else step
     row["sqp_stop"] = summary.get("sqp_stop", "")
