@@ -36,15 +36,14 @@ a nonconvex weight has no certified lower bound (:func:`qpwash.sixdof.certify6`)
 
 **Acceptance.** While the legs are over, a trial is accepted if it reduces
 the worst exact excess to at most ``ACCEPT`` of the current one (or within
-the tolerance), or if it is ``optimal``, lowers J and its worst excess is at
-most ``TAYLOR`` times the legs' own second-order Taylor term along its step
-(:func:`_second_order`: the error the linearisation must leave, which a
-Newton step near a solution carries; rejecting it is the Maratos effect). At
-N = 1e5 the full second step (J down by 2361, legs 2.82e-3 m against
-2.59e-3 m) is such a trial, and without this rule the region throttled every
-later step (``results/hexapod/sqp3/README.md``). Once the legs hold, a trial
-is accepted only if they still hold (and, for a trial that is not ``optimal``,
-if it costs no more).
+the tolerance). Once the legs hold, a trial is accepted only if they still
+hold (and, for a trial that is not ``optimal``, if it costs no more). An
+acceptance of a trial whose excess is the legs' own second-order term along
+its step (against the Maratos effect) was tried and dropped: with fftcg's
+barrier method for nonconvex QPs it accepted, at N = 1e5, an exact QP's step
+of 4.8e-2 m that left the legs 8.4e-3 m over (J 9 lower), and the next one
+1.2e-2 m over; the per-sample region alone reached the same point after 8
+re-solves (``results/hexapod/sqp3/README.md``, "The barrier method").
 
 **Trust region, per sample** (globalisation, as in sequential linear
 programming). ``delta`` is a half width per sample, none at first. A rejected
@@ -71,13 +70,11 @@ region is set where they fail (as above) and the exact QP solved again,
 instead of falling back to the PSD part. Where the exact QP went to a far KKT
 point of a nonconvex corner of the workspace, the region keeps it near the
 linearisation, where the PSD part would trade Newton's rate for a linear
-one. At N = 1e5 (fftcg, ``results/hexapod/sqp3/README.md``, "Five more
-globalisations") the three together (the per-sample region, the
-second-order acceptance, the region first) were the best of six
-globalisations: after 10 re-solves (the last accepted, the 8th) legs 2.5e-6 m
-over, exact-leg KKT stationarity 3.6e-5 relative, J 16227722.73, against
-3.7e-6 m, 0.12 and 16227732.67 with a region over the whole ride and the
-``ACCEPT`` rule alone; still not converged in 10. Without an answer, or with
+one. With the per-sample region and fftcg's barrier method (an exact QP now ends
+``optimal`` where Mehrotra's path stalled) the N = 1e5 random ride reached
+legs 2.5e-6 m over and exact-leg KKT stationarity 3.6e-5 after 8 re-solves
+(``results/hexapod/sqp3/README.md``), against 3.7e-6 m and 0.12 after 10
+with a region over the whole ride; not converged in 10. Without an answer, or with
 legs that fail nowhere, ``auto`` falls back to the PSD part. Any other
 re-solve that ends without ``optimal`` but with an answer is judged like any
 other (its answer is a linearisation point; it is returned only if no optimal
@@ -143,7 +140,6 @@ __all__ = [
     "STALL",
     "STEP_TOLERANCE_M",
     "STOPS",
-    "TAYLOR",
     "Trial",
     "exact_kkt",
     "sequential_qp",
@@ -171,10 +167,6 @@ samples rounded up, at least one)."""
 FREE_M = 1.0
 """The trust row's half width [m] at a sample without a region (once some sample has one): wider than
 any pose step of a simulator's hexapod, so it never binds."""
-
-TAYLOR = 2.0
-"""While the legs are over, an optimal trial that lowers J is also accepted if its worst excess is at
-most this many times the legs' second-order Taylor term along its step (:func:`_second_order`)."""
 
 STALL = 1e-9
 """Once the legs hold, a step held by the region that lowers J by less than this (relative) ends the loop."""
@@ -337,12 +329,8 @@ def sequential_qp(
                 accept = t_legs.worst <= LEG_TOLERANCE_M and (
                     trial.status is Status.OPTIMAL or trial.trajectory.cost <= best.trajectory.cost
                 )
-            else:  # the excess falls enough, or it is the linearisation's own second-order term
-                accept = t_legs.worst <= target or (
-                    trial.status is Status.OPTIMAL
-                    and trial.trajectory.cost < best.trajectory.cost
-                    and t_legs.worst <= TAYLOR * _second_order(problem, pose, t_pose)
-                )
+            else:  # the excess falls enough
+                accept = t_legs.worst <= target
             if not (accept or holds) and CORRECTION and trial.status is Status.OPTIMAL and solves < budget:
                 # A second-order correction: the same QP with the legs' rows shifted by the linearisation
                 # error at the trial, l(q_t) - l(qbar) - J (q_t - qbar) (the Maratos effect's remedy).
@@ -517,17 +505,6 @@ def _corrected(
     hi[:, legs] -= r
     shifted = dataclasses.replace(coupling, F=F, lo=lo, hi=hi)
     return dataclasses.replace(trial_problem, coupling=shifted)
-
-
-def _second_order(problem: SixDofProblem, pose: np.ndarray, t_pose: np.ndarray) -> float:
-    """The legs' largest second-order Taylor term ``1/2 |d^T Hess l_i(qbar) d|`` along a step ``d`` [m]."""
-    assert problem.hexapod is not None
-    d = t_pose - pose
-    worst = 0.0
-    for leg in range(6):
-        H = problem.hexapod.leg_hessian(pose, np.eye(6)[leg])
-        worst = max(worst, 0.5 * float(np.max(np.abs(np.einsum("ni,nij,nj->n", d, H, d)), initial=0.0)))
-    return worst
 
 
 def _times(outcome: SolveOutcome) -> list[float]:

@@ -421,20 +421,6 @@ def test_the_nonconvex_setting_is_checked() -> None:
         Settings(nonconvex="newton")
 
 
-def test_the_legs_second_order_term_is_their_linearisation_error() -> None:
-    # qpwash.sqp.SECOND_ORDER's yardstick: 1/2 |d' Hess l_i d| is what the linearised legs miss.
-    from qpwash.sqp import _second_order
-
-    problem = small(0.5)
-    assert problem.hexapod is not None
-    pose = random_poses(20)
-    d = 1e-3 * np.random.default_rng(7).normal(size=pose.shape)
-    geometry = problem.hexapod
-    error = geometry.leg_lengths(pose + d) - geometry.leg_lengths(pose)
-    error -= np.einsum("nij,nj->ni", geometry.jacobian(pose), d)
-    assert _second_order(problem, pose, pose + d) == pytest.approx(float(np.max(np.abs(error))), rel=1e-2)
-
-
 def test_the_second_order_correction_makes_the_leg_rows_exact_at_the_trial() -> None:
     # qpwash.sqp's correction of a rejected trial: the leg rows about qbar, shifted by the legs'
     # linearisation error at the trial pose, give that pose's exact slacks to both stroke limits.
