@@ -464,10 +464,10 @@ def solve(
             history[-1]["delta"] = newton.inertia.delta
         if newton.barrier is not None:  # the subproblem's mu and its merit where this step started
             history[-1]["mu"], history[-1]["merit"] = newton.barrier.mu, newton.barrier.last
-        # Keep a window's s z near the central path (Rows.safeguard). Not the barrier method's: its
-        # raised multipliers were left in the dual residual at the end (the c1722 ride's first 60 s:
-        # exact-leg stationarity 7.8e-8 relative with it, 2.0e-9 without; Mehrotra's 1.0e-9).
-        if window:
+        # Keep s z near the central path (Rows.safeguard): a window's, and the barrier method's (the
+        # first exact QP of the N = 1e5 random ride ended "no progress in 20 iterations" without it,
+        # the dual residual stuck at 0.57 with s'z 2e-7; optimal in 78 iterations with it).
+        if window or newton.barrier is not None:
             rows.safeguard(u, z_l, z_h)
         del g
     solve_time = time.perf_counter() - t_solve

@@ -388,10 +388,7 @@ def step(
     except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:
         raise Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})") from None
     alpha = min(1.0, newton.step_fraction * min(a_p, a_d))
-    alpha_z = alpha
-    if barrier is not None:  # IPOPT's separate step lengths: the primal one backtracked, the dual one not
-        alpha, alpha_z = min(1.0, newton.step_fraction * a_p), min(1.0, newton.step_fraction * a_d)
-    if not (math.isfinite(alpha) and alpha > 0 and math.isfinite(alpha_z) and alpha_z > 0):
+    if not (math.isfinite(alpha) and alpha > 0):
         raise Breakdown(f"no step possible (primal {a_p:.3g}, dual {a_d:.3g})")
     # The step to the boundary is computed from C du; the new slacks are recomputed from the
     # rounded u + alpha du (rounded so that the running sums keep their accuracy: Rows.step_to).
@@ -413,7 +410,7 @@ def step(
         else:
             raise Breakdown(f"a slack is lost to rounding at every step length down to {alpha:.3g}")
     trial = g
-    rows.sweep(MODE_UPDATE, du, du_aff, smu, alpha if barrier is None else alpha_z, *state)
+    rows.sweep(MODE_UPDATE, du, du_aff, smu, alpha, *state)
     if eq is not None and dy is not None:
         eq.y += alpha * dy
     u[:] = trial
