@@ -10,7 +10,6 @@ from typing import Any
 import numpy as np
 import pytest
 from qpwash.solvers import Status
-from qpwash.solvers.ipm.rows import Rows
 
 from qpwash.errors import FormError
 from qpwash.forms import build_form
@@ -413,37 +412,6 @@ def test_the_barrier_merit_falls_at_every_step_of_a_nonconvex_qp(scale: float) -
         assert abs(result.history[-1]["cost"] - other.history[-1]["cost"]) <= 1e-6 * abs(
             other.history[-1]["cost"]
         )
-
-
-def test_a_nonconvex_qp_with_a_start_begins_near_it_with_a_small_barrier() -> None:
-    # The sequential QP's re-solve carries its current answer: the barrier method starts there
-    # (scaled as little as keeps it 1e-3 of every row's width inside), not at rest, with
-    # s z = WARM_MU, and only descends from there.
-    from qpwash.solvers.ipm.loop import WARM_MU, Settings, _objective, solve, stages_of
-    from qpwash.solvers.ipm.pose_cost import PoseCost
-
-    problem, u = weighted(small(1.0), convexify=False)
-    weight = problem.pose_weight
-    assert weight is not None
-    problem = dataclasses.replace(
-        problem, pose_weight=dataclasses.replace(weight, W=30.0 * weight.W), start=u
-    )
-    stages = stages_of(build_form(problem, "operator"))
-    assert stages.start is not None
-    result = solve(stages, Settings(eps=1e-9))
-    assert result.status == "optimal", result.message
-    assert result.message.startswith("started near the given start scaled by"), result.message
-    scale = float(result.message.split("scaled by ")[1].split(";")[0])
-    assert 0.9 < scale < 1.0
-    first = result.history[0]
-    at_start = _objective(stages, PoseCost(stages), np.ascontiguousarray(scale * stages.start))
-    assert first["cost"] == pytest.approx(at_start, rel=1e-5)  # the scale as the note prints it
-    assert first["complementarity"] == pytest.approx(
-        2 * WARM_MU * Rows(stages).n_rows, rel=1e-9
-    )  # both sides
-    assert result.history[-1]["cost"] <= first["cost"] + 1e-9 * abs(first["cost"])
-    rest = solve(dataclasses.replace(stages, start=None), Settings(eps=1e-9))
-    assert abs(rest.history[0]["cost"] - first["cost"]) > 1e-3 * abs(first["cost"])  # rest is elsewhere
 
 
 def test_the_nonconvex_setting_is_checked() -> None:

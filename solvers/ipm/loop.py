@@ -90,10 +90,10 @@ from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
 from .rows import Rows
 from .rows import prepare as rows_prepare
-from .start import NEAR, THIN, WARM, start
+from .start import THIN, WARM, start
 from .structure import Stages
 
-__all__ = ["SIGMA_MIN", "WARM_MU", "Result", "Settings", "prepare", "solve"]
+__all__ = ["SIGMA_MIN", "Result", "Settings", "prepare", "solve"]
 
 FloatArray = NDArray[np.float64]
 
@@ -113,13 +113,6 @@ Its first steps are short (the exact curvature of the random ride at N = 3e4, ``
 steps of 5e-4 to 1e-2 for 9 iterations, the dual residual falling by 8 %, then by decades) and
 its inertia correction slows it where it acts: with 5 that QP ended "no progress" and with 30 it
 ended ``optimal`` in 44 iterations; a 50-sample QP with 30 times the exact curvature needed 20.
-"""
-WARM_MU = 1e-2
-"""The barrier parameter (``s z`` of every row) a nonconvex QP starts with from the given start (cold: 1).
-
-On the 1 s small hexapod ride with 30 times the exact curvature, from a Clarabel answer scaled by
-0.914: 1e-4 stalled ("no progress in 20 iterations"), 1e-2 and 1 ended optimal in 32 and 27
-iterations (``tests/test_sqp.py``); a smaller one keeps the iterate nearer the start.
 """
 _FLOOR = "s'z = {:.3g} ({:.3g} of max(1, |J|)): stopped at the rounding floor of the recomputed slacks"
 _PROGRESS = 0.9
@@ -336,12 +329,8 @@ def solve(
     if window and settings.cg_max_iter:
         raise ValueError("the PCG refinement (cg_max_iter > 0) does not take a window")
     pose = None if stages.pose_W is None else PoseCost(stages)
-    # A nonconvex whole-ride QP (the exact legs' curvature) is solved by the barrier method from the
-    # given start (the sequential QP's current answer) when there is one: see newton.Barrier.
-    nonconvex = settings.nonconvex == "barrier" and pose is not None and not pose.convex
-    nonconvex = nonconvex and not stages.terminal
     z_l, z_h = rows.zeros(), rows.zeros()
-    u, note, why = start(stages, rows, settings.eps, z_l, initial, phase_one, near=nonconvex)
+    u, note, why = start(stages, rows, settings.eps, z_l, initial, phase_one)
     # A start from the shifted plan keeps the centred multipliers z = 1 / s (s z = 1) of a cold
     # start: with s z = 1e-2 the first 4 s of the 60 s random ride at H = 2 s took a median of 9
     # iterations a window against 11, but a start away from the window's answer then cycled
@@ -367,16 +356,11 @@ def solve(
         settings.cg_rtol,
         pose,
     )
-    if nonconvex:
+    if pose is not None and not pose.convex and eq is None and settings.nonconvex == "barrier":
         # A nonconvex QP (the exact legs' curvature): the barrier problem's Newton steps, backtracked
         # on its merit (newton.Barrier), so that the KKT point reached is a local minimum downhill of
         # the start, not any KKT point (Mehrotra's predictor-corrector reached one 4.8e-2 m away, J
-        # about 100 higher, on the hexapod random ride at N = 1e5: results/hexapod/sqp3). From the
-        # given start the barrier starts small (WARM_MU): a large one pulls the iterate to the centre
-        # first, away from the local minimum near the start.
-        if note.startswith(NEAR):
-            z_l *= WARM_MU
-            z_h *= WARM_MU
+        # about 100 higher, on the hexapod random ride at N = 1e5: results/hexapod/sqp3).
         mu0 = rows.merit(u, z_l, z_h)[0] / max(rows.n_rows, 1)
         newton.barrier = Barrier(
             lambda x: _objective(stages, pose, x), rows, mu0, settings.eps / (10.0 * max(rows.n_rows, 1))

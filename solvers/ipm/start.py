@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from .rows import Rows
 from .structure import Stages
 
-__all__ = ["NEAR", "NEAR_DEPTH", "THIN", "WARM", "pair_start", "shifted_start", "start"]
+__all__ = ["THIN", "WARM", "pair_start", "shifted_start", "start"]
 
 WARM = "started from the previous plan shifted"
 """The note of a start from the shifted plan (:func:`shifted_start`)."""
@@ -59,10 +59,6 @@ margin is taken: an interior-point method started a rounding error away from a l
 braking candidate that stops just short of the travel limit) takes steps of 1e-12 and stalls.
 """
 _START_SCALES = tuple(1.0 - np.geomspace(1e-5, 0.7, 17))
-NEAR = "started near the given start"
-"""The start note of a start from the given start scaled as little as possible (:func:`start`, ``near``)."""
-NEAR_DEPTH = 1e-3
-"""How deep inside every row (relative to its width) a ``near`` start must be."""
 _BLEND = (1e-3, 1e-2, 0.1, 0.5)
 WARM_MARGIN = 1e-4
 """A shifted start is taken as it is, or with the lightest blend, once every slack is above this fraction.
@@ -92,7 +88,6 @@ def start(
     zeros: FloatArray,
     initial: FloatArray | None = None,
     phase_one: bool = True,
-    near: bool = False,
 ) -> tuple[FloatArray | None, str, str]:
     """A strictly feasible input (n, m), a note on how it was found, and why not (``""`` if found).
 
@@ -102,9 +97,6 @@ def start(
     rows' shape), which the checks read. ``initial``: a window's shifted previous plan, tried
     first (:func:`shifted_start`); ``phase_one=False`` leaves out the phase-one LP and its
     centring (O(n^2)): a window with neither a shifted nor a braking start is then "no interior".
-    ``near``: a whole ride with a given start begins at it, scaled by the largest factor that leaves
-    it :data:`NEAR_DEPTH` inside every row (a nonconvex QP's local minimum near the start is the one
-    wanted), before rest is tried; the note then begins with :data:`NEAR`.
     """
     n, m = stages.n, stages.m
     if initial is not None and stages.window:
@@ -112,10 +104,6 @@ def start(
         if u0 is not None:
             return u0, WARM, ""
     if not stages.window:
-        if near and stages.start is not None:
-            close, scale = _scaled(rows, stages.start, NEAR_DEPTH)
-            if close is not None:
-                return close, f"{NEAR} scaled by {scale:g}", ""
         rest = np.zeros((n, m))
         if rows.merit(rest, zeros, zeros)[1] > 0:
             return rest, "", ""
@@ -297,21 +285,13 @@ def _strictly_feasible(u: FloatArray, op: Any, rows: Rows) -> bool:
     return bool(s_min > 0 and abs(float(rows.end_state(np.ascontiguousarray(u))[0, 1])) <= 1e-12 * scale)
 
 
-def _scaled(rows: Rows, hint: FloatArray, depth: float | None = None) -> tuple[FloatArray | None, float]:
+def _scaled(rows: Rows, hint: FloatArray) -> tuple[FloatArray | None, float]:
     """The scaled hint ``a u_start`` (``a`` in :data:`_START_SCALES`) deepest inside every row, and ``a``.
 
     Every per-pair limit is symmetric about rest, so scaling a feasible input by ``a < 1``
     leaves it strictly inside them; the coupled rows (legs about the current pose, a trust
-    region around it) decide ``a``. ``None`` when no scale is strictly inside. With ``depth``:
-    the largest ``a`` at least that deep inside every row (relative to its width), ``None`` if none.
+    region around it) decide ``a``. ``None`` when no scale is strictly inside.
     """
-    if depth is not None:
-        for scale in _START_SCALES:  # from the largest
-            u = np.ascontiguousarray(scale * hint)
-            inside, _, deep = _deepest(rows, [u], [scale])
-            if inside is not None and deep >= depth:
-                return inside, scale
-        return None, math.nan
     candidates = [np.ascontiguousarray(scale * hint) for scale in _START_SCALES]
     best, scale, _ = _deepest(rows, candidates, _START_SCALES)
     return best, scale
