@@ -60,10 +60,9 @@ N = 1e5 the failures are a few short runs of samples in turn, 74 of 100001
 over 1e-3 m at the first). An accepted trial that a region held somewhere
 doubles the region near there (one it did not hold keeps it); a trial that
 fails (a region too small to undo the current excess makes the QP
-infeasible) doubles it everywhere. Every re-solve carries the current answer
-as a start (:attr:`qpwash.sixdof.SixDofProblem.start`): rest lies outside a
-region, and fftcg solves a nonconvex QP from near it (the local minimum near
-the linearisation is the one wanted; :class:`qpwash.solvers.ipm.newton.Barrier`).
+infeasible) doubles it everywhere. Rest lies outside the region, so the
+trial carries the current answer as a start for interior points that need
+one (:attr:`qpwash.sixdof.SixDofProblem.start`).
 
 **Region first.** An exact-curvature QP that does not end ``optimal`` but has
 an answer whose exact legs exceed the target is judged a rejected trial: the
@@ -277,9 +276,7 @@ def sequential_qp(
                 break
             regional = bool(np.isfinite(delta).any())
             trust = np.where(np.isfinite(delta), delta, FREE_M) if regional else None
-            # The current answer as the start: rest is outside a trust region, and a nonconvex QP's
-            # interior point (fftcg) starts near it, where the local minimum wanted is; others ignore it.
-            start = best.trajectory.u_s
+            start = None if trust is None else best.trajectory.u_s  # rest is outside the trust region
             target = _target(holds, legs.worst)
             lam = None if curvature == "off" else _leg_multipliers(best, legs_at)
             region_first = False
