@@ -5,8 +5,8 @@
     python experiments/hexapod/hexapod_sqp_spots.py spot DIR SAMPLE T0 T1 ...
 
 ``run``: the sequential QP of ``experiments/scenarios/hexapod-random6-sqp-1e5.toml`` (fftcg,
-mid) with at most K re-solves (``so``, the recorded runs' flag for the second-order acceptance, then
-off by default, is now the rule and changes nothing), each trial's pose, exact leg lengths, leg
+mid) with at most K re-solves (``so``, the recorded runs' flag for the second-order acceptance, is
+accepted and ignored: that acceptance is no longer in the code), each trial's pose, exact leg lengths, leg
 multipliers and pose weight saved as ``DIR/trialT.npz`` (trial 0: the first solve). ``show``: for
 each pair of consecutive trials, the samples where the step and the exact legs' excess are large,
 in runs, and the pose weight's eigenvalues. ``spot``: one sample's pose, leg margins, multipliers
@@ -150,7 +150,7 @@ def spot(out: Path, sample: int, numbers: list[int]) -> None:
 
 def main(argv: list[str]) -> int:
     if len(argv) >= 3 and argv[0] == "run":
-        run(Path(argv[1]), int(argv[2]))  # a trailing "so" (the recorded runs' flag) is the default now
+        run(Path(argv[1]), int(argv[2]))  # a trailing "so" (the recorded runs' flag) is ignored
     elif len(argv) >= 3 and argv[0] == "show":
         show(Path(argv[1]), [int(a) for a in argv[2:]])
     elif len(argv) >= 4 and argv[0] == "spot":
