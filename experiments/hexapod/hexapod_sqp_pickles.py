@@ -86,18 +86,21 @@ def spots(folder: Path, samples: list[int], trials: list[int]) -> None:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) == 2 and argv[0] == "run":
-        run(Path(argv[1]))
-    elif len(argv) >= 4 and argv[0] == "steps":
-        steps(Path(argv[1]), [int(a) for a in argv[2:]])
-    elif len(argv) >= 5 and argv[0] == "spots" and "--" in argv:
-        cut = argv.index("--")
-        spots(Path(argv[1]), [int(a) for a in argv[2:cut]], [int(a) for a in argv[cut + 1 :]])
-    else:
-        print(__doc__, file=sys.stderr)
-        return 2
-    return 0
+    """The command line (module docstring); 2 and the usage on a bad one."""
+    command, args = (argv[0], argv[1:]) if argv else ("", [])
+    if command == "run" and len(args) == 1:
+        run(Path(args[0]))
+        return 0
+    if command == "steps" and len(args) >= 3:
+        steps(Path(args[0]), [int(a) for a in args[1:]])
+        return 0
+    if command == "spots" and "--" in args[1:]:
+        cut = args.index("--")
+        spots(Path(args[0]), [int(a) for a in args[1:cut]], [int(a) for a in args[cut + 1 :]])
+        return 0
+    sys.stderr.write(__doc__ or "")
+    return 2
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    sys.exit(main(sys.argv[1:]))
