@@ -540,7 +540,7 @@ def _near(mask: np.ndarray, spread: int) -> np.ndarray:
 
 
 def _target(holds: bool, worst: float) -> float:
-    """The exact excess [m] a trial's legs must not exceed to be accepted without the second-order rule."""
+    """The exact excess [m] a trial's legs must not exceed to be accepted (beyond it: a region)."""
     return LEG_TOLERANCE_M if holds else max(LEG_TOLERANCE_M, ACCEPT * worst)
 
 

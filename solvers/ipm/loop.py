@@ -363,7 +363,7 @@ def solve(
         # about 100 higher, on the hexapod random ride at N = 1e5: results/hexapod/sqp3).
         mu0 = rows.merit(u, z_l, z_h)[0] / max(rows.n_rows, 1)
         newton.barrier = Barrier(
-            lambda x: _objective(stages, pose, x), rows, mu0, settings.eps / (10.0 * max(rows.n_rows, 1))
+            lambda x: _objective(stages, pose, x)[0], rows, mu0, settings.eps / (10.0 * max(rows.n_rows, 1))
         )
         newton.second_order = False
     setup_time = time.perf_counter() - t_start - compile_time
@@ -381,10 +381,7 @@ def solve(
     t_solve = time.perf_counter()
     for iteration in range(1, settings.max_iter + 1):
         # Residuals: g = H u + c (+ the pose weight's), r_d = g + C'(z_h - z_l) (+ A y); s'z.
-        g = _gradient(stages, u)
-        cost = _cost(stages, u, g)
-        if pose is not None:
-            cost += pose.add_gradient(u, g)
+        cost, g = _objective(stages, pose, u)
         r_d = g.copy()
         rows.adjoint_add(z_h, z_l, r_d)
         if eq is not None:
@@ -499,11 +496,11 @@ def _gradient(stages: Stages, u: FloatArray) -> FloatArray:
     return g
 
 
-def _objective(stages: Stages, pose: PoseCost | None, u: FloatArray) -> float:
-    """The QP's cost at ``u``, the pose weight's term included."""
+def _objective(stages: Stages, pose: PoseCost | None, u: FloatArray) -> tuple[float, FloatArray]:
+    """The QP's cost at ``u`` and its gradient (n, m), the pose weight's term included in both."""
     g = _gradient(stages, u)
     cost = _cost(stages, u, g)
-    return cost + (pose.add_gradient(u, g) if pose is not None else 0.0)
+    return cost + (pose.add_gradient(u, g) if pose is not None else 0.0), g
 
 
 def _cost(stages: Stages, u: FloatArray, g: FloatArray) -> float:

@@ -272,6 +272,19 @@ class Barrier:
         """Halvings of steps for Armijo's condition, over the solve."""
         self.last = math.nan
         """``phi_mu`` at the last step's start (at the ``mu`` of that step)."""
+        self._at: tuple[float, float] | None = None
+        """``(mu, phi_mu)`` at the current iterate, from the step that reached it (the line search's
+        last trial): the next step's start needs no new evaluation while ``mu`` is unchanged."""
+
+    def at_iterate(self, u: FloatArray) -> float:
+        """``phi_mu`` at the iterate ``u``: kept from the step that reached it while ``mu`` is the same."""
+        if self._at is not None and self._at[0] == self.mu:
+            return self._at[1]
+        return self.merit(u)
+
+    def reached(self, phi: float) -> None:
+        """Record ``phi_mu`` (at the current ``mu``) of the point the step moves to."""
+        self._at = (self.mu, phi)
 
     def merit(self, u: FloatArray) -> float:
         """``phi_mu(u)``; ``inf`` where a slack is not positive."""
@@ -289,15 +302,14 @@ class Barrier:
         tolerance over its complementarity tolerance: the two measures in one unit) and the
         largest ``|s z - mu|`` over the rows.
         """
+        if self.mu <= self.mu_min:
+            return
+        s_l, s_h = self.rows.slacks(u)
+        act = self.rows.active
+        products = np.concatenate((s_l[act] * z_l[act], s_h[act] * z_h[act]))
         while self.mu > self.mu_min:
-            s_l, s_h = self.rows.slacks(u)
-            act = self.rows.active
-            centring = max(
-                float(np.max(np.abs(s_l[act] * z_l[act] - self.mu), initial=0.0)),
-                float(np.max(np.abs(s_h[act] * z_h[act] - self.mu), initial=0.0)),
-            )
-            error = max(dual / dual_scale, centring)
-            if error > self.KAPPA_EPS * self.mu:
+            centring = float(np.max(np.abs(products - self.mu), initial=0.0))
+            if max(dual / dual_scale, centring) > self.KAPPA_EPS * self.mu:
                 return
             self.mu = max(self.mu_min, min(self.KAPPA_MU * self.mu, self.mu**self.THETA_MU))
 
@@ -394,12 +406,11 @@ def step(
     # rounded u + alpha du (rounded so that the running sums keep their accuracy: Rows.step_to).
     # Near the end a slack within rounding of its bound could still come out zero or negative:
     # shorten the step until every recomputed slack is positive.
+    trial = g  # the right-hand sides are solved: their memory holds the trial point
+    rounded = False
     if barrier is not None:
-        alpha = _armijo(barrier, rows, u, du, alpha, -float(np.vdot(g, du)), g)
-        rounded = False
+        alpha = _armijo(barrier, rows, u, du, alpha, -float(np.vdot(g, du)), trial)
     else:
-        trial = g  # the right-hand sides are solved: their memory holds the trial point
-        rounded = False
         for _ in range(_BACKTRACK):
             rows.step_to(u, du, alpha, trial)
             _, s_min = rows.merit(trial, z_l, z_h)
@@ -409,7 +420,6 @@ def step(
             rounded = True
         else:
             raise Breakdown(f"a slack is lost to rounding at every step length down to {alpha:.3g}")
-    trial = g
     rows.sweep(MODE_UPDATE, du, du_aff, smu, alpha, *state)
     if eq is not None and dy is not None:
         eq.y += alpha * dy
@@ -424,18 +434,21 @@ def _armijo(
 
     ``slope`` is ``phi_mu'(u) du`` (``-rhs' du``: the right-hand side is ``-grad phi_mu``).
     """
-    phi0 = barrier.last = barrier.merit(u)
+    phi0 = barrier.last = barrier.at_iterate(u)
     noise = 1e-13 * max(1.0, abs(phi0))  # the rounding of phi itself (IPOPT relaxes the test likewise)
     for _ in range(barrier.BACKTRACK):
         rows.step_to(u, du, alpha, out)
         phi = barrier.merit(out)
         if phi <= phi0 + barrier.ETA * alpha * min(slope, 0.0) + noise:
+            barrier.reached(phi)
             return alpha
         alpha *= 0.5
         barrier.backtracks += 1
     rows.step_to(u, du, alpha, out)
-    if not math.isfinite(barrier.merit(out)):
+    phi = barrier.merit(out)
+    if not math.isfinite(phi):
         raise Breakdown(f"a slack is lost at every step length down to {alpha:.3g}")
+    barrier.reached(phi)
     barrier.unmet += 1
     return alpha
 
