@@ -171,6 +171,42 @@ any pose step of a simulator's hexapod, so it never binds."""
 STALL = 1e-9
 """Once the legs hold, a step held by the region that lowers J by less than this (relative) ends the loop."""
 
+CAP = 4.0
+"""Once a re-solve was accepted, the trust row's half width where no region is set is at most this many
+times its step (the largest over the ride): a step that grows by more than this in one re-solve is
+held before it is judged."""
+
+CAP_FLOOR_M = 1e-3
+"""``CAP`` never narrows a sample's rows below this [m]: a row much narrower than the answer's noise
+would perturb an interior point's answer (its barrier) without holding anything."""
+
+PENALTY = 2.0
+"""The merit's penalty ``rho`` is at least this many times the largest leg multiplier seen."""
+
+ETA = 1e-4
+"""A trial is accepted if the merit falls by at least this fraction of the decrease the QP predicted."""
+
+GOOD = 0.25
+"""A ratio of actual to predicted decrease at least this good lets the region grow where it held the step.
+
+A quarter, not the textbook's three quarters: the model's penalty credits the QP for removing the
+current excess while the exact legs of the trial carry their own second-order excess again, so near a
+solution with legs at a limit the ratio settles near a half (the Maratos effect, seen on the c1722 head
+with a short stroke: 0.4-0.5 on every held step, and a region that never grew)."""
+
+NOISE = 1e-12
+"""Merit changes below this, relative to ``max(1, |J|)``, or below the trial's own duality gap (its
+certificate's ``gap``: the trial is its QP's answer only up to it), are noise: a trial whose predicted
+decrease is noise is accepted if the merit does not rise beyond it."""
+
+STALLS = 3
+"""The ``no progress`` stop needs this many accepted re-solves in a row held by the region, J falling
+by less than ``STALL``."""
+
+POOR = 2
+"""The ``not optimal`` stop: this many re-solves in a row, with the legs holding, end without
+``optimal``."""
+
 _ATTEMPTS: dict[str, tuple[bool | None, ...]] = {
     "auto": (False, True),
     "exact": (False,),
@@ -179,12 +215,57 @@ _ATTEMPTS: dict[str, tuple[bool | None, ...]] = {
 }
 """Per ``curvature``, the weights a re-solve tries in turn (``convexify`` False: exact, True: PSD)."""
 
-CORRECTION = False
-"""Experimental (off): a trial rejected while the legs are over gets one second-order correction
-(:func:`_corrected`: the same QP, its leg rows shifted by their linearisation error at the trial)."""
-
 STOPS = ("step test", "no progress", "not optimal", "region floor", "no move", "budget", "failed")
 """Why a sequential QP ended (``extras["sqp_stop"]``); only ``step test`` is convergence."""
+
+
+class Ratio(NamedTuple):
+    """A trial judged by the exact l1 merit ``phi = J + rho sum_k sum_i excess_ik`` (module docstring).
+
+    Attributes
+    ----------
+    actual
+        ``phi(current) - phi(trial)``, the exact legs.
+    predicted
+        The decrease the QP's model of ``phi`` predicted: its cost (``J`` and the pose weight) and
+        the penalty on the *linearised* legs at the trial.
+    error
+        Each sample's share (rows,) of ``predicted - actual``: the penalty of the exact legs beyond
+        that of the linearised ones, less the pose weight's term there.
+    noise
+        Merit changes below this are rounding.
+    """
+
+    actual: float
+    predicted: float
+    error: np.ndarray
+    noise: float
+
+    @property
+    def rounding(self) -> bool:
+        """Whether the model predicts no decrease beyond rounding."""
+        return self.predicted <= self.noise
+
+    @property
+    def value(self) -> float:
+        """``actual / predicted`` (``nan`` where the prediction is rounding)."""
+        return math.nan if self.rounding else self.actual / self.predicted
+
+    def accepts(self) -> bool:
+        """The merit fell by ``ETA`` of a prediction, or (none predicted) rose by no more than rounding."""
+        return self.actual >= -self.noise if self.rounding else self.actual >= ETA * self.predicted
+
+    def blame(self) -> np.ndarray:
+        """The samples (rows,) bool that carry 90 % of the model's positive error (all, if none is)."""
+        positive = np.maximum(self.error, 0.0)
+        total = float(positive.sum())
+        if total <= 0.0:
+            return np.ones(self.error.shape, dtype=bool)
+        order = np.argsort(-positive, kind="stable")
+        count = int(np.searchsorted(np.cumsum(positive[order]), 0.9 * total)) + 1
+        mask = np.zeros(self.error.shape, dtype=bool)
+        mask[order[:count]] = True
+        return mask
 
 
 class Trial(NamedTuple):
@@ -205,6 +286,9 @@ class Trial(NamedTuple):
         Its exact legs' worst excess [m]; ``nan`` without an answer.
     accepted
         Whether the loop took it as the next linearisation point.
+    merit
+        How the merit judged it (:class:`Ratio`); ``None`` for a trial not judged by it (an exact
+        QP that did not end ``optimal``, or no answer).
     """
 
     number: int
@@ -213,6 +297,12 @@ class Trial(NamedTuple):
     step_m: float
     legs_m: float
     accepted: bool
+    merit: Ratio | None = None
+
+    @property
+    def ratio(self) -> float:
+        """The merit's actual over predicted decrease; ``nan`` where not judged by it, or predicted noise."""
+        return math.nan if self.merit is None else self.merit.value
 
 
 def sequential_qp(
@@ -244,11 +334,12 @@ def sequential_qp(
     legs_at = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("leg ")]
     spent = _times(outcome)
     best, best_problem = outcome, problem
-    solves = rejected = fallbacks = 0
+    solves = rejected = fallbacks = stalls = poor = 0
     delta = np.full(problem.rows, math.inf)  # the region's half width per sample [m]; inf: none
     spread = max(1, math.ceil(SPREAD_S / problem.dt - 1e-9))
     trust_active = False
     last_step: float | None = None
+    rho = _penalty(0.0, outcome, legs_at)
     stop, detail = "failed", "the first solve gave no answer"
     if outcome.trajectory is not None:
         pose = problem.pose(outcome.trajectory.u_s)
@@ -274,8 +365,8 @@ def sequential_qp(
                 stop = "budget"
                 detail = f"{budget} re-solves spent" if budget else "re-linearisation off (relinearise = 0)"
                 break
-            regional = bool(np.isfinite(delta).any())
-            trust = np.where(np.isfinite(delta), delta, FREE_M) if regional else None
+            widths = _widths(delta, last_step)
+            trust = None if widths is None else widths
             start = None if trust is None else best.trajectory.u_s  # rest is outside the trust region
             target = _target(holds, legs.worst)
             lam = None if curvature == "off" else _leg_multipliers(best, legs_at)
@@ -314,67 +405,67 @@ def sequential_qp(
             if trial.trajectory is None:
                 if callback is not None:
                     callback(Trial(solves, trial_problem, trial, math.nan, math.nan, False))
-                if not regional:
+                if widths is None:
                     stop = "failed"
                     detail = f"a re-solve ended {trial.status} without an answer: {trial.message}"
                     break
                 rejected += 1
-                delta = 2.0 * delta  # a region too small to undo the current excess: widen it
+                delta = 2.0 * widths  # a region too small to undo the current excess: widen it
                 continue
             t_pose = problem.pose(trial.trajectory.u_s)
             t_legs = exact_legs(problem.hexapod, t_pose)
             steps = _steps(t_pose - pose, radius)
             step = float(np.max(steps, initial=0.0))
-            if holds:  # stay feasible; a trial that is not optimal must not cost more
-                accept = t_legs.worst <= LEG_TOLERANCE_M and (
-                    trial.status is Status.OPTIMAL or trial.trajectory.cost <= best.trajectory.cost
-                )
-            else:  # the excess falls enough
-                accept = t_legs.worst <= target
-            if not (accept or holds) and CORRECTION and trial.status is Status.OPTIMAL and solves < budget:
-                # A second-order correction: the same QP with the legs' rows shifted by the linearisation
-                # error at the trial, l(q_t) - l(qbar) - J (q_t - qbar) (the Maratos effect's remedy).
-                if callback is not None:
-                    callback(Trial(solves, trial_problem, trial, step, t_legs.worst, False))
-                rejected += 1
-                soc_problem = _corrected(trial_problem, problem, pose, t_pose)
-                soc = solve_once(dataclasses.replace(soc_problem, start=start))
-                solves += 1
-                spent = [a + b for a, b in zip(spent, _times(soc), strict=True)]
-                if soc.trajectory is not None:
-                    trial, trial_problem = soc, soc_problem
-                    t_pose = problem.pose(soc.trajectory.u_s)
-                    t_legs = exact_legs(problem.hexapod, t_pose)
-                    steps = _steps(t_pose - pose, radius)
-                    step = float(np.max(steps, initial=0.0))
-                    accept = t_legs.worst <= target
+            poor = poor + 1 if holds and trial.status is not Status.OPTIMAL else 0
+            rho = _penalty(rho, trial, legs_at)
+            ratio = _ratio(problem, trial_problem, best, trial, pose, t_pose, rho)
+            # Where the model sees nothing to gain (the answer is its QP's own, up to noise), a trial whose
+            # legs hold is accepted even if J rose: it is the linearised rows' exact feasibility (the
+            # current legs may be over within the tolerance), and the step test then judges it.
+            accept = ratio.accepts() or (
+                ratio.rounding and trial.status is Status.OPTIMAL and t_legs.worst <= LEG_TOLERANCE_M
+            )
             if callback is not None:
-                callback(Trial(solves, trial_problem, trial, step, t_legs.worst, accept))
+                callback(Trial(solves, trial_problem, trial, step, t_legs.worst, accept, ratio))
+            if poor >= POOR:  # the backend, not the linearisation, is the limit: no region helps
+                if accept:
+                    pose, legs, best, best_problem, last_step = t_pose, t_legs, trial, trial_problem, step
+                    best.extras["legs"] = legs.as_dict()
+                else:
+                    rejected += 1
+                stop = "not optimal"
+                detail = f"legs hold, but the re-solves end {trial.status}, not optimal"
+                break
             if accept:
                 gain = best.trajectory.cost - trial.trajectory.cost
-                held = steps >= 0.99 * delta  # the samples whose region held the step (inf: never)
+                held = np.zeros(problem.rows, bool) if widths is None else steps >= 0.99 * widths
                 trust_active = bool(held.any())
                 pose, legs, best, best_problem, last_step = t_pose, t_legs, trial, trial_problem, step
                 best.extras["legs"] = legs.as_dict()
-                if holds and trust_active and gain <= STALL * abs(trial.trajectory.cost):
+                stalled = (
+                    legs.worst <= LEG_TOLERANCE_M
+                    and trust_active
+                    and gain <= STALL * abs(trial.trajectory.cost)
+                )
+                stalls = stalls + 1 if stalled else 0
+                if stalls >= STALLS:
                     stop = "no progress"
-                    detail = "legs hold; the trust region holds the step but J no longer falls"
+                    detail = (
+                        f"legs hold; the trust region held {STALLS} steps in a row, growing, "
+                        "but J no longer falls"
+                    )
                     break
-                if trust_active:  # near where the region held an accepted step, let the next be longer
-                    delta = np.where(_near(held, spread), 2.0 * delta, delta)
+                if trust_active and (ratio.value >= GOOD or ratio.rounding):
+                    assert widths is not None  # the model held where the region held: let it grow there
+                    delta = np.where(_near(held, spread), 2.0 * widths, delta)
             else:
                 rejected += 1
-                if holds and t_legs.worst <= LEG_TOLERANCE_M:  # refused for its status: no region helps
-                    stop = "not optimal"
-                    detail = f"legs hold, but the re-solves end {trial.status}, not optimal"
-                    break
                 if step <= 1e-12:
-                    stop, detail = "no move", "stalled: a trial that does not move leaves the legs over"
+                    stop, detail = "no move", "stalled: a trial that does not move leaves the merit higher"
                     break
-                # Rejected: its exact legs exceed the target somewhere. The region is set there only: each
-                # sample's legs read its own pose, so the linearisation's error is local.
-                failed = _near(_sample_excess(problem, t_pose) > target, spread)
-                delta = _shrunk(delta, failed, steps, spread)
+                # Rejected: the region is set where the QP's model of the merit was wrong (the legs'
+                # linearisation and curvature are per sample: the model's error is local).
+                delta = _shrunk(delta, _near(ratio.blame(), spread), steps, spread)
                 if float(np.min(delta)) < MIN_TRUST_M:
                     stop, detail = "region floor", f"stalled: the trust region shrank below {MIN_TRUST_M:g} m"
                     break
@@ -384,6 +475,7 @@ def sequential_qp(
         "sqp_rejected": rejected,
         "sqp_fallbacks": fallbacks,
         "sqp_last_step_m": last_step,
+        "sqp_penalty": rho,
         "trust_region_m": float(np.min(delta)) if np.isfinite(delta).any() else None,
         "trust_samples": int(np.isfinite(delta).sum()),
         "trust_active": trust_active,
@@ -403,6 +495,75 @@ def sequential_qp(
     if solves:
         best.build_time_s, best.setup_time_s, best.solve_time_s, best.compile_time_s = spent
     return best
+
+
+def _ratio(
+    problem: SixDofProblem,
+    trial_problem: SixDofProblem,
+    current: SolveOutcome,
+    trial: SolveOutcome,
+    pose: np.ndarray,
+    t_pose: np.ndarray,
+    rho: float,
+) -> Ratio:
+    """The merit's actual and predicted decrease from ``current`` (at ``pose``) to ``trial`` (at ``t_pose``).
+
+    ``J`` is the same quadratic in the model and in the merit, so the model's error is the legs' alone:
+    per sample, ``rho`` times the exact excess beyond the linearised one, less the pose weight's term.
+    """
+    assert problem.hexapod is not None and current.trajectory is not None and trial.trajectory is not None
+    geometry = problem.hexapod
+    linear = geometry.leg_lengths(pose) + np.einsum("nij,nj->ni", geometry.jacobian(pose), t_pose - pose)
+    excess_now = _leg_excess(problem, geometry.leg_lengths(pose))
+    excess = _leg_excess(problem, geometry.leg_lengths(t_pose))
+    excess_linear = _leg_excess(problem, linear)
+    weight = trial_problem.pose_weight
+    term = np.zeros(problem.rows)
+    if weight is not None:
+        d = t_pose - weight.centre
+        term = 0.5 * np.einsum("ni,nij,nj->n", d, weight.W, d)
+    change = current.trajectory.cost - trial.trajectory.cost
+    actual = change + rho * float(np.sum(excess_now) - np.sum(excess))
+    predicted = change - float(np.sum(term)) + rho * float(np.sum(excess_now) - np.sum(excess_linear))
+    noise = NOISE * max(1.0, abs(current.trajectory.cost))
+    if trial.certificate is not None and math.isfinite(trial.certificate.gap):
+        noise = max(noise, trial.certificate.gap)  # the trial is its QP's answer only up to its gap
+    return Ratio(actual, predicted, rho * (excess - excess_linear) - term, noise)
+
+
+def _leg_excess(problem: SixDofProblem, lengths: np.ndarray) -> np.ndarray:
+    """Each sample's summed leg excess beyond the tolerance (rows,) [m]: the merit's l1 penalty.
+
+    An excess within ``LEG_TOLERANCE_M`` is not penalised: the legs hold there, and the exact legs'
+    own second-order term along a short step (below the tolerance) must not outweigh the step's gain
+    in ``J`` (the Maratos effect).
+    """
+    assert problem.hexapod is not None
+    geometry = problem.hexapod
+    over = np.maximum(lengths - geometry.l_max - LEG_TOLERANCE_M, 0.0)
+    over += np.maximum(geometry.l_min - LEG_TOLERANCE_M - lengths, 0.0)
+    return np.sum(over, axis=1)
+
+
+def _penalty(rho: float, outcome: SolveOutcome, legs_at: list[int]) -> float:
+    """The merit's penalty: never lower, at least ``PENALTY`` times ``outcome``'s largest leg multiplier."""
+    lam = _leg_multipliers(outcome, legs_at)
+    if lam is None or lam.size == 0:
+        return rho
+    return max(rho, PENALTY * float(np.max(np.abs(lam))))
+
+
+def _widths(delta: np.ndarray, last_step: float | None) -> np.ndarray | None:
+    """The trust rows' half widths (rows,) [m] for the next re-solve, or ``None`` for none.
+
+    ``delta`` where a region is set; elsewhere ``CAP`` times the last accepted step (at least
+    ``CAP_FLOOR_M``, at most ``FREE_M``) once a re-solve was accepted, ``FREE_M`` before that if some
+    sample has a region.
+    """
+    if last_step is None and not np.isfinite(delta).any():
+        return None
+    free = FREE_M if last_step is None else min(FREE_M, max(CAP * last_step, CAP_FLOOR_M))
+    return np.where(np.isfinite(delta), delta, free)
 
 
 def exact_kkt(problem: SixDofProblem, outcome: SolveOutcome) -> dict[str, float] | None:
@@ -482,29 +643,6 @@ def _leg_multipliers(outcome: SolveOutcome, legs_at: list[int]) -> np.ndarray | 
     if outcome.coupling_lam is None:
         return None
     return np.ascontiguousarray(np.asarray(outcome.coupling_lam, dtype=float)[:, legs_at])
-
-
-def _corrected(
-    trial_problem: SixDofProblem, problem: SixDofProblem, pose: np.ndarray, t_pose: np.ndarray
-) -> SixDofProblem:
-    """``trial_problem`` with its leg rows shifted by their linearisation error at ``t_pose``.
-
-    The rows ``lo <= J q <= hi`` about ``pose`` become ``lo - r <= J q <= hi - r`` with
-    ``r = l(t_pose) - l(pose) - J (t_pose - pose)``: the legs' second-order term at the trial,
-    so that the rows hold the exact legs there to third order (a second-order correction).
-    """
-    assert problem.hexapod is not None and trial_problem.coupling is not None
-    geometry = problem.hexapod
-    r = geometry.leg_lengths(t_pose) - geometry.leg_lengths(pose)
-    r -= np.einsum("nij,nj->ni", geometry.jacobian(pose), t_pose - pose)
-    coupling = trial_problem.coupling
-    F, lo, hi = coupling.at(pose.shape[0])
-    legs = [i for i, label in enumerate(coupling.labels) if label.startswith("leg ")]
-    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
-    lo[:, legs] -= r
-    hi[:, legs] -= r
-    shifted = dataclasses.replace(coupling, F=F, lo=lo, hi=hi)
-    return dataclasses.replace(trial_problem, coupling=shifted)
 
 
 def _times(outcome: SolveOutcome) -> list[float]:

@@ -250,7 +250,7 @@ def test_the_legs_curvature_converges_where_the_plain_sequential_qp_does_not(tmp
     assert isinstance(problem, SixDofProblem) and problem.workspace is not None
     off = dataclasses.replace(problem, workspace=dataclasses.replace(problem.workspace, curvature="off"))
     plain, _ = trace(off, "fftcg", "operator")
-    assert plain.extras["curvature"] == "off" and plain.extras["sqp_stop"] == "no progress"
+    assert plain.extras["curvature"] == "off" and plain.extras["sqp_stop"] in ("no progress", "budget")
     assert plain.extras["trust_active"] and plain.extras["kkt_exact"]["stationarity_rel"] > 1e-6
     second, outcomes = trace(problem, "piqp", "lifted")
     assert second.extras["curvature"] == "auto" and second.extras["sqp_stop"] == "step test"

@@ -108,7 +108,8 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
         residual = "none" if kkt is None else f"{kkt['stationarity_rel']:.1e}"
         print(
             f"{trial.number:3d} {out.status} J = {out.trajectory.cost:.9f}  exact legs {trial.legs_m:.2e} m  "
-            f"step {trial.step_m:.2e} m  {'accepted' if trial.accepted else 'rejected'}  trust {delta}  "
+            f"step {trial.step_m:.2e} m  {'accepted' if trial.accepted else 'rejected'}  "
+            f"ratio {trial.ratio:.3g}  trust {delta}  "
             f"weight {_kind(problem)}  KKT {residual}  {seconds:.1f} s",
             flush=True,
         )
