@@ -34,35 +34,50 @@ weight (:data:`qpwash.forms.stacked.POSE_WEIGHT_FORMS`; the operator form's
 ``curvature = "off"``. The certificate of a QP with
 a nonconvex weight has no certified lower bound (:func:`qpwash.sixdof.certify6`).
 
-**Acceptance.** While the legs are over, a trial is accepted if it reduces
-the worst exact excess to at most ``ACCEPT`` of the current one (or within
-the tolerance). Once the legs hold, a trial is accepted only if they still
-hold (and, for a trial that is not ``optimal``, if it costs no more). An
-acceptance of a trial whose excess is the legs' own second-order term along
-its step (against the Maratos effect) was tried and dropped: with fftcg's
-barrier method for nonconvex QPs it accepted, at N = 1e5, an exact QP's step
-of 4.8e-2 m that left the legs 8.4e-3 m over (J 9 lower), and the next one
-1.2e-2 m over; the per-sample region alone reached the same point after 8
-re-solves (``results/hexapod/sqp3/README.md``, "The barrier method").
+**Acceptance: an exact l1 merit** (a trust-region SQP in the manner of
+Fletcher's Sl1QP). A trial is judged by
+``phi = J + rho sum_k sum_i e_ik``, ``e_ik`` the exact excess of leg ``i`` at
+sample ``k`` beyond ``LEG_TOLERANCE_M`` (an excess within the tolerance is
+not penalised: the legs hold there), with ``rho`` at least ``PENALTY`` times
+the largest leg multiplier seen (it never falls). The QP's model of ``phi``
+is its own cost (``J`` and the pose weight) plus ``rho`` times the excess of
+the *linearised* legs; the trial is accepted if ``phi`` fell by at least
+``ETA`` of the decrease the model predicted (:class:`Ratio`). ``J`` is the
+same quadratic in the model and in ``phi``, so the model's error is the legs'
+alone and is per sample: ``rho`` times the exact legs' excess beyond the
+linearised ones, less the pose weight's term there (:attr:`Ratio.error`).
+Where the model predicts no decrease beyond noise (rounding, or the trial's
+own duality gap: the answer is then its QP's up to that), a trial is accepted
+if ``phi`` does not rise beyond it, or if it is ``optimal`` with its legs
+holding (the linearised rows' exact feasibility, which may cost ``J``). The
+merit replaces two older rules: that a trial while the legs are over must cut
+the worst excess to ``ACCEPT`` of the current one (it rejected, on the c1722
+head with a short stroke, a step to a KKT point 5e-5 lower in J), and that a
+trial whose legs hold is accepted whatever its J (at N = 1e5 it took a trial
+1.3e-3 higher and stopped there, ``results/hexapod/sqp3/trace-N1e5-fftcg-cap.txt``).
+A second-order correction (the rows shifted by the legs' linearisation error
+at the trial) and an acceptance of a trial whose excess is its own
+second-order term were tried and dropped (``results/hexapod/sqp3/README.md``).
 
-**Trust region, per sample** (globalisation, as in sequential linear
-programming). ``delta`` is a half width per sample, none at first. A rejected
-trial's exact legs exceed the target (the tolerance once the legs hold,
-``ACCEPT`` of the current excess while they are over) on some samples: the
-region is set on those and on the samples within ``SPREAD_S`` of them, to
-``SHRINK`` times the trial's largest step there, and left as it was elsewhere;
-the trial is solved again about the same pose with rows
-``|q(k) - q_c(k)| <= delta_k`` on the pose (angles: ``delta_k`` over the
-platform joint radius), ``FREE_M`` where no region is set. Each sample's legs
-read only its own pose, so the linearisation's error is local: a region over
-the whole ride would throttle every spot for the one that failed (at
-N = 1e5 the failures are a few short runs of samples in turn, 74 of 100001
-over 1e-3 m at the first). An accepted trial that a region held somewhere
-doubles the region near there (one it did not hold keeps it); a trial that
-fails (a region too small to undo the current excess makes the QP
-infeasible) doubles it everywhere. Rest lies outside the region, so the
-trial carries the current answer as a start for interior points that need
-one (:attr:`qpwash.sixdof.SixDofProblem.start`).
+**Trust region, per sample.** ``delta`` is a half width per sample, none at
+first. A trial the merit rejects gets a region on the samples that carry 90 %
+of its model's positive error (:meth:`Ratio.blame`) and those within
+``SPREAD_S`` of them, ``SHRINK`` times the smaller of the region there and
+the trial's largest step within ``SPREAD_S``; elsewhere it stays as it was.
+Each sample's legs read only its own pose, so the model's error is local: a
+region over the whole ride would throttle every spot for the one that failed
+(at N = 1e5 the failures are a few short runs of samples in turn). Once a
+re-solve was accepted, a sample without a region has rows ``CAP`` times the
+last accepted step wide (at least ``CAP_FLOOR_M``, at most ``FREE_M``): a step
+that grows by more than that in one re-solve (a jump to a far KKT point of
+the QP's nonconvex model, 3e-2 m after steps of 7e-4 m at N = 1e5) is held
+before it is judged. An accepted trial whose ratio is at least ``GOOD``
+doubles the rows near where they held its step; a trial without an answer (a
+region too small to undo the current excess makes the QP infeasible) doubles
+them everywhere. The rows are ``|q(k) - q_c(k)| <= delta_k`` on the pose
+(angles: ``delta_k`` over the platform joint radius). Rest lies outside the
+region, so the trial carries the current answer as a start for interior
+points that need one (:attr:`qpwash.sixdof.SixDofProblem.start`).
 
 **Region first.** An exact-curvature QP that does not end ``optimal`` but has
 an answer whose exact legs exceed the target is judged a rejected trial: the
@@ -88,13 +103,13 @@ one follows).
   ``optimal`` and no trust row held its step. The first solve (about the
   neutral pose) is never a step test: a converged loop has re-solved once at
   least.
-* ``no progress``: the legs hold, the region holds the step, and J fell by
-  less than ``STALL`` (relative);
-* ``not optimal``: the legs hold, and a re-solve was refused only because it
-  is not ``optimal`` and costs more (the backend, not the linearisation, is
-  then the limit);
+* ``no progress``: ``STALLS`` accepted re-solves in a row with the legs
+  holding, the region holding the step (and growing) and J falling by less
+  than ``STALL`` (relative);
+* ``not optimal``: ``POOR`` re-solves in a row, with the legs holding, end
+  without ``optimal`` (the backend, not the linearisation, is then the limit);
 * ``region floor``: the region shrank below ``MIN_TRUST_M`` at some sample;
-* ``no move``: a trial that does not move leaves the legs over;
+* ``no move``: a rejected trial did not move;
 * ``budget``: the scenario's ``relinearise`` re-solves are spent (0: off);
 * ``failed``: the first solve, or a re-solve without a region, gave no answer.
 
@@ -102,6 +117,7 @@ The outcome returned is the last accepted one, with in ``extras``: ``legs``
 (its exact legs), ``sqp_iterations`` (re-solves, rejected ones included),
 ``sqp_rejected``, ``sqp_last_step_m`` (the largest pose change of the last
 accepted re-solve from its linearisation point [m]; ``None`` without one),
+``sqp_penalty`` (the merit's final ``rho`` [J/m]),
 ``trust_region_m`` (the region's narrowest half width [m]; ``None`` when never
 used), ``trust_samples`` (how many samples carry a region), ``trust_active``
 (the answer's step reached the region at some sample: then the answer of a
@@ -132,14 +148,23 @@ from .workspace import exact_legs
 
 __all__ = [
     "ACCEPT",
+    "CAP",
+    "CAP_FLOOR_M",
+    "ETA",
     "FREE_M",
+    "GOOD",
     "LEG_TOLERANCE_M",
     "MIN_TRUST_M",
+    "NOISE",
+    "PENALTY",
+    "POOR",
     "SHRINK",
     "SPREAD_S",
     "STALL",
+    "STALLS",
     "STEP_TOLERANCE_M",
     "STOPS",
+    "Ratio",
     "Trial",
     "exact_kkt",
     "sequential_qp",
@@ -152,7 +177,8 @@ STEP_TOLERANCE_M = 1e-6
 """The step test: a re-linearisation at the answer moves no platform joint by more than this [m]."""
 
 ACCEPT = 0.9
-"""A trial is accepted while the legs are over if it brings the worst excess to at most this fraction."""
+"""Region first: an exact QP that does not end ``optimal`` fails on the samples whose legs exceed this
+fraction of the current worst excess (the tolerance once the legs hold)."""
 
 SHRINK = 0.25
 """A rejected trial's trust region: this fraction of its step (the largest within ``SPREAD_S``)."""
@@ -384,7 +410,7 @@ def sequential_qp(
                 # The exact curvature's QP did not end optimal. Region first: where its answer's exact
                 # legs fail, set the region there and solve the exact QP again (module docstring).
                 moved = _moved(problem, trial, pose, radius)
-                if trial.trajectory is not None:
+                if _answered(trial):
                     f_pose = problem.pose(trial.trajectory.u_s)
                     failed = _near(_sample_excess(problem, f_pose) > target, spread)
                     if failed.any():
@@ -402,7 +428,7 @@ def sequential_qp(
                     stop, detail = "region floor", f"stalled: the trust region shrank below {MIN_TRUST_M:g} m"
                     break
                 continue
-            if trial.trajectory is None:
+            if not _answered(trial):
                 if callback is not None:
                     callback(Trial(solves, trial_problem, trial, math.nan, math.nan, False))
                 if widths is None:
@@ -632,10 +658,19 @@ def _moved(
     problem: SixDofProblem, trial: SolveOutcome, pose: np.ndarray, radius: float
 ) -> tuple[float, float]:
     """A trial's step from ``pose`` [m] and its exact legs' worst excess [m] (``nan`` without an answer)."""
-    if trial.trajectory is None or problem.hexapod is None:
+    if not _answered(trial) or problem.hexapod is None:
         return math.nan, math.nan
     t_pose = problem.pose(trial.trajectory.u_s)
     return _step(t_pose - pose, radius), exact_legs(problem.hexapod, t_pose).worst
+
+
+def _answered(outcome: SolveOutcome) -> bool:
+    """Whether a re-solve gave an answer to judge: a trajectory, and not ``infeasible`` or ``error``.
+
+    (A backend that fails may still hand back a trajectory, its start's: fftcg's rest when it finds no
+    strictly feasible start, which a region narrower than the current excess can cause.)
+    """
+    return outcome.trajectory is not None and outcome.status not in (Status.INFEASIBLE, Status.ERROR)
 
 
 def _leg_multipliers(outcome: SolveOutcome, legs_at: list[int]) -> np.ndarray | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from pathlib import Path
 from typing import Any
 
@@ -421,32 +422,6 @@ def test_the_nonconvex_setting_is_checked() -> None:
         Settings(nonconvex="newton")
 
 
-def test_the_second_order_correction_makes_the_leg_rows_exact_at_the_trial() -> None:
-    # qpwash.sqp's correction of a rejected trial: the leg rows about qbar, shifted by the legs'
-    # linearisation error at the trial pose, give that pose's exact slacks to both stroke limits.
-    from qpwash.sqp import _corrected
-
-    problem = small(0.5)
-    assert problem.hexapod is not None
-    geometry = problem.hexapod
-    pose = 0.5 * random_poses(problem.n)
-    t_pose = pose + 0.5 * random_poses(problem.n, seed=2)
-    trial = problem.relinearised(pose, trust=0.01)
-    corrected = _corrected(trial, problem, pose, t_pose)
-    assert corrected.coupling is not None and trial.coupling is not None
-    F, lo, hi = corrected.coupling.at(problem.n)
-    legs = [i for i, label in enumerate(corrected.coupling.labels) if label.startswith("leg ")]
-    value = np.einsum("nij,nj->ni", F[:, legs], t_pose)
-    lengths = geometry.leg_lengths(t_pose)
-    np.testing.assert_allclose(value - lo[:, legs], lengths - geometry.l_min, atol=1e-12)
-    np.testing.assert_allclose(hi[:, legs] - value, geometry.l_max - lengths, atol=1e-12)
-    # the other rows (the trust region's) are as they were
-    others = [i for i in range(len(legs), corrected.coupling.m)]
-    _, lo0, hi0 = trial.coupling.at(problem.n)
-    np.testing.assert_array_equal(lo[:, others], lo0[:, others])
-    np.testing.assert_array_equal(hi[:, others], hi0[:, others])
-
-
 def test_trust_rows_take_a_half_width_per_sample() -> None:
     # The per-sample region of qpwash.sqp: each sample's rows are |q_j(k) - c_j(k)| <= delta_k on a
     # translation and delta_k / radius on an angle, exactly.
@@ -518,7 +493,7 @@ def test_the_region_helpers_on_hand_made_samples() -> None:
 
 def short_stroke_c1722(tmp_path: Path) -> SixDofProblem:
     """The c1722 head (30 s at 10 Hz) on the generic hexapod with its stroke scaled by 0.35 about the
-    neutral leg: PIQP's sequential QP rejects its second re-solve, whose legs fail near the end only."""
+    neutral leg: legs that fail near the end of the ride only."""
     preset = hexapod_preset("generic")
     neutral = 0.2974
     stroke = {name: neutral + 0.35 * (getattr(preset, name) - neutral) for name in ("l_min", "l_max")}
@@ -534,50 +509,9 @@ def region_widths(problem: SixDofProblem) -> np.ndarray | None:
     return problem.coupling.half_width(problem.n)[:, rows[0]] if rows else None
 
 
-def test_a_rejected_trial_sets_the_region_only_near_its_failing_samples(tmp_path: Path) -> None:
-    # The per-sample trust region: a rejected trial's region covers the samples whose exact legs exceed
-    # the acceptance target and those within SPREAD_S, SHRINK of the trial's largest step there;
-    # elsewhere the rows are FREE_M wide. (A region over the whole ride would cover every sample.)
-    from qpwash.sqp import ACCEPT, FREE_M, SHRINK, SPREAD_S
-
-    problem = short_stroke_c1722(tmp_path)
-    assert problem.hexapod is not None
-    trials: list[Trial] = []
-    first = _solve_once(problem, "piqp", "lifted", "mid")
-    out = sequential_qp(
-        problem, first, lambda p: _solve_once(p, "piqp", "lifted", "mid"), callback=trials.append
-    )
-    assert out.extras["sqp_stop"] == "step test" and out.extras["sqp_rejected"] >= 1
-    assert 0 < out.extras["trust_samples"] < problem.rows
-    r = next(i for i, t in enumerate(trials) if not t.accepted)
-    rejected, after = trials[r], trials[r + 1]
-    assert rejected.outcome.status == "optimal" and region_widths(rejected.problem) is None
-    base = next((t.outcome for t in reversed(trials[:r]) if t.accepted), first)
-    pose = problem.pose(base.trajectory.u_s)
-    t_pose = problem.pose(rejected.outcome.trajectory.u_s)
-    geometry = problem.hexapod
-    current = exact_legs(geometry, pose).worst
-    lengths = geometry.leg_lengths(t_pose)
-    excess = np.max(np.maximum(lengths - geometry.l_max, geometry.l_min - lengths), axis=1)
-    failing = np.flatnonzero(excess > ACCEPT * current)
-    spread = 3  # SPREAD_S at 10 Hz, in whole samples rounded up
-    assert SPREAD_S == 0.25 and problem.dt == pytest.approx(0.1)
-    k = np.arange(problem.rows)
-    near = np.min(np.abs(k[:, None] - failing[None, :]), axis=1) <= spread
-    widths = region_widths(after.problem)
-    assert widths is not None and 0 < near.sum() < problem.rows
-    np.testing.assert_array_equal(widths < FREE_M, near)
-    np.testing.assert_array_equal(widths[~near], FREE_M)
-    scale = np.array([1.0] * 3 + [geometry.platform_radius] * 3)
-    steps = np.max(np.abs(t_pose - pose) * scale, axis=1)
-    largest = [steps[max(0, i - spread) : i + spread + 1].max() for i in np.flatnonzero(near)]
-    np.testing.assert_allclose(widths[near], SHRINK * np.array(largest), rtol=1e-12)
-    assert out.extras["trust_region_m"] == pytest.approx(float(np.min(widths)), rel=1e-12)
-
-
-def test_an_exact_qp_that_is_not_optimal_sets_the_region_before_the_psd_part(tmp_path: Path) -> None:
-    # Region first: the exact-curvature re-solve that the previous test rejects, spoiled to max_iter. Its
-    # legs fail near the end, so the region is set there and the exact QP solved again (no PSD fallback).
+def spoiled_short_stroke(tmp_path: Path) -> tuple[SixDofProblem, Any, list[Trial]]:
+    """:func:`short_stroke_c1722`'s sequential QP (PIQP, lifted) with its second re-solve spoiled to
+    ``max_iter``: the region first sets a region there, and later trials are rejected by the merit."""
     problem = short_stroke_c1722(tmp_path)
     trials: list[Trial] = []
     calls: list[SixDofProblem] = []
@@ -590,12 +524,109 @@ def test_an_exact_qp_that_is_not_optimal_sets_the_region_before_the_psd_part(tmp
             outcome.status = Status.MAX_ITER
         return outcome
 
-    out = sequential_qp(problem, once(problem), once, callback=trials.append)
+    return problem, sequential_qp(problem, once(problem), once, callback=trials.append), trials
+
+
+def test_a_rejected_trial_sets_the_region_where_the_merits_model_erred(tmp_path: Path) -> None:
+    # The per-sample trust region: a trial the merit rejects gets a region on the samples that carry 90 %
+    # of its model's error and those within SPREAD_S, SHRINK of the smaller of the rows there and the
+    # trial's largest step within SPREAD_S; elsewhere the rows stay as they were.
+    from qpwash.sqp import SHRINK, SPREAD_S
+
+    problem, out, trials = spoiled_short_stroke(tmp_path)
+    assert out.extras["sqp_stop"] == "step test" and out.extras["sqp_rejected"] >= 2
+    r = next(i for i, t in enumerate(trials) if not t.accepted and t.merit is not None)
+    rejected, after = trials[r], trials[r + 1]
+    assert rejected.merit is not None and rejected.merit.actual < 1e-4 * rejected.merit.predicted
+    before, widths = region_widths(rejected.problem), region_widths(after.problem)
+    assert before is not None and widths is not None
+    base = next(t.outcome for t in reversed(trials[:r]) if t.accepted)
+    pose = problem.pose(base.trajectory.u_s)
+    t_pose = problem.pose(rejected.outcome.trajectory.u_s)
+    spread = 3  # SPREAD_S at 10 Hz, in whole samples rounded up
+    assert SPREAD_S == 0.25 and problem.dt == pytest.approx(0.1)
+    blamed = np.flatnonzero(rejected.merit.blame())
+    k = np.arange(problem.rows)
+    near = np.min(np.abs(k[:, None] - blamed[None, :]), axis=1) <= spread
+    assert 0 < near.sum() < problem.rows // 2  # local, not the whole ride
+    np.testing.assert_array_equal(widths[~near], before[~near])
+    geometry = problem.hexapod
+    assert geometry is not None
+    scale = np.array([1.0] * 3 + [geometry.platform_radius] * 3)
+    steps = np.max(np.abs(t_pose - pose) * scale, axis=1)
+    largest = np.array([steps[max(0, i - spread) : i + spread + 1].max() for i in np.flatnonzero(near)])
+    np.testing.assert_allclose(widths[near], SHRINK * np.minimum(before[near], largest), rtol=1e-12)
+    # the blamed samples carry 90 % of the positive error, and no sample left out carries more
+    error = np.maximum(rejected.merit.error, 0.0)
+    assert error[blamed].sum() >= 0.9 * error.sum() - 1e-15
+    assert error[blamed].min() >= np.delete(error, blamed).max(initial=0.0)
+
+
+def test_the_merits_prediction_errs_by_the_legs_alone() -> None:
+    # J is the same quadratic in the QP's model and in the merit: predicted - actual is the sum of the
+    # per-sample errors, rho times the exact excess beyond the linearised one less the pose weight's
+    # term, and a sample that does not move has none.
+    from types import SimpleNamespace
+
+    from qpwash.sqp import LEG_TOLERANCE_M, _leg_excess, _ratio
+
+    problem = small(0.5)
+    geometry = problem.hexapod
+    assert geometry is not None
+    pose = 2.5 * random_poses(problem.rows, seed=3)
+    t_pose = pose + 0.5 * random_poses(problem.rows, seed=5)
+    t_pose[:10] = pose[:10]
+    lam = np.random.default_rng(0).normal(scale=50.0, size=(problem.rows, 6))
+    weight = leg_curvature(geometry, pose, lam, convexify=False)
+    trial_problem = problem.relinearised(pose, None, weight)
+
+    def outcome(cost: float) -> Any:
+        return SimpleNamespace(trajectory=SimpleNamespace(cost=cost), certificate=None)
+
+    rho = 300.0
+    ratio = _ratio(problem, trial_problem, outcome(10.0), outcome(9.5), pose, t_pose, rho)
+    excess = _leg_excess(problem, geometry.leg_lengths(t_pose))
+    excess_now = _leg_excess(problem, geometry.leg_lengths(pose))
+    assert excess.sum() > 0 and excess_now.sum() > 0  # both over somewhere
+    np.testing.assert_allclose(ratio.actual, 0.5 + rho * (excess_now.sum() - excess.sum()), rtol=1e-12)
+    assert ratio.predicted - ratio.actual == pytest.approx(ratio.error.sum(), rel=1e-9, abs=1e-12)
+    np.testing.assert_array_equal(ratio.error[:10], 0.0)
+    term = 0.5 * np.einsum("ni,nij,nj->n", t_pose - pose, weight.W, t_pose - pose)
+    linear = geometry.leg_lengths(pose) + np.einsum("nij,nj->ni", geometry.jacobian(pose), t_pose - pose)
+    expected = rho * (excess - _leg_excess(problem, linear)) - term
+    np.testing.assert_allclose(ratio.error, expected, rtol=1e-12, atol=1e-12)
+    # an excess within the tolerance is not penalised
+    lengths = np.full((1, 6), geometry.l_max)
+    lengths[0, 0] += 0.5 * LEG_TOLERANCE_M
+    lengths[0, 1] = geometry.l_min - 3.0 * LEG_TOLERANCE_M
+    np.testing.assert_allclose(_leg_excess(problem, lengths), [2.0 * LEG_TOLERANCE_M], rtol=1e-6)
+
+
+def test_the_merits_verdicts() -> None:
+    from qpwash.sqp import ETA, Ratio
+
+    error = np.array([0.0, 3.0, -1.0, 5.0, 1.0, 0.5])
+    good = Ratio(actual=0.5, predicted=1.0, error=error, noise=1e-9)
+    assert good.accepts() and good.value == 0.5 and not good.rounding
+    assert not Ratio(0.5 * ETA, 1.0, error, 1e-9).accepts()
+    assert Ratio(2 * ETA, 1.0, error, 1e-9).accepts()
+    # a prediction within the noise: accepted if the merit rises by no more than it
+    assert Ratio(-0.5e-9, 0.5e-9, error, 1e-9).accepts() and math.isnan(Ratio(0.0, 0.0, error, 1e-9).value)
+    assert not Ratio(-2e-9, 0.5e-9, error, 1e-9).accepts()
+    # the blame: the largest positive errors that carry 90 % of the positive total (9.5)
+    np.testing.assert_array_equal(np.flatnonzero(good.blame()), [1, 3, 4])
+    assert Ratio(0.0, 1.0, -np.ones(4), 0.0).blame().all()  # no positive error: everywhere
+
+
+def test_an_exact_qp_that_is_not_optimal_sets_the_region_before_the_psd_part(tmp_path: Path) -> None:
+    # Region first: the exact-curvature second re-solve, spoiled to max_iter. Its legs fail near the end,
+    # so the region is set there and the exact QP solved again (no PSD fallback).
+    problem, out, trials = spoiled_short_stroke(tmp_path)
     assert out.extras["sqp_stop"] == "step test" and out.extras["sqp_fallbacks"] == 0
     spoiled, after = trials[1], trials[2]
-    assert spoiled.outcome.status == "max_iter" and not spoiled.accepted
+    assert spoiled.outcome.status == "max_iter" and not spoiled.accepted and spoiled.merit is None
     assert spoiled.legs_m > 0.9 * trials[0].legs_m  # its legs fail
     assert after.problem.pose_weight is not None and not after.problem.pose_weight.convex  # exact again
-    widths = region_widths(after.problem)
-    assert widths is not None and 0 < int(np.sum(widths < 1.0)) < problem.rows
-    assert out.extras["sqp_rejected"] >= 1 and 0 < out.extras["trust_samples"] < problem.rows
+    before, widths = region_widths(spoiled.problem), region_widths(after.problem)
+    assert before is not None and widths is not None
+    assert 0 < int(np.sum(widths < before)) < problem.rows // 2

@@ -34,7 +34,7 @@ from qpwash._util import peak_rss_mb
 from qpwash.pipeline import LEG_TOLERANCE_M, SolveOutcome, _solve_once, reduce
 from qpwash.scenario import load_scenario
 from qpwash.sixdof import SixDofProblem
-from qpwash.sqp import FREE_M, Trial, exact_kkt, sequential_qp
+from qpwash.sqp import Trial, exact_kkt, sequential_qp
 from qpwash.workspace import exact_legs
 
 TIME_LIMIT_S: float | None = None
@@ -96,9 +96,10 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
         problem, out = trial.problem, trial.outcome
         assert problem.coupling is not None
         rows = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("trust")]
-        if rows:  # the region's narrowest half width and the samples it covers (FREE_M elsewhere)
+        if rows:  # the narrowest half width, the widest (the cap, or FREE_M), and the samples below it
             widths = problem.coupling.half_width(problem.n)[:, rows[0]]
-            delta = f"{widths.min():.3g} m on {int((widths < FREE_M).sum())} samples"
+            below = int((widths < widths.max()).sum())
+            delta = f"{widths.min():.3g} m on {below} samples, {widths.max():.3g} m else"
         else:
             delta = "none"
         if out.trajectory is None:
