@@ -72,12 +72,14 @@ last accepted step wide (at least ``CAP_FLOOR_M``, at most ``FREE_M``): a step
 that grows by more than that in one re-solve (a jump to a far KKT point of
 the QP's nonconvex model, 3e-2 m after steps of 7e-4 m at N = 1e5) is held
 before it is judged. An accepted trial whose ratio is at least ``GOOD``
-doubles the rows near where they held its step; a trial without an answer (a
-region too small to undo the current excess makes the QP infeasible) doubles
-them everywhere. The rows are ``|q(k) - q_c(k)| <= delta_k`` on the pose
-(angles: ``delta_k`` over the platform joint radius). Rest lies outside the
-region, so the trial carries the current answer as a start for interior
-points that need one (:attr:`qpwash.sixdof.SixDofProblem.start`).
+doubles the rows near where they held its step (the region's samples, and
+the cap's that held it); a trial without an answer (a region too small to
+undo the current excess makes the QP infeasible, or leaves fftcg no strictly
+feasible start) doubles the region where it is set (the cap's rows if none
+is), and the cap stays ``CAP`` times the last accepted step. The rows are
+``|q(k) - q_c(k)| <= delta_k`` on the pose (angles: ``delta_k`` over the
+platform joint radius). Rest lies outside the region, so the trial carries
+the current answer as a start for interior points that need one (:attr:`qpwash.sixdof.SixDofProblem.start`).
 
 **Region first.** An exact-curvature QP that does not end ``optimal`` but has
 an answer whose exact legs exceed the target is judged a rejected trial: the
@@ -436,7 +438,9 @@ def sequential_qp(
                     detail = f"a re-solve ended {trial.status} without an answer: {trial.message}"
                     break
                 rejected += 1
-                delta = 2.0 * widths  # a region too small to undo the current excess: widen it
+                # A region too small to undo the current excess: widen it where it is set (the cap is
+                # CAP times the last step whatever happens here), or the cap's rows if none is set.
+                delta = 2.0 * delta if np.isfinite(delta).any() else 2.0 * widths
                 continue
             t_pose = problem.pose(trial.trajectory.u_s)
             t_legs = exact_legs(problem.hexapod, t_pose)
@@ -483,7 +487,8 @@ def sequential_qp(
                     break
                 if trust_active and (ratio.value >= GOOD or ratio.rounding):
                     assert widths is not None  # the model held where the region held: let it grow there
-                    delta = np.where(_near(held, spread), 2.0 * widths, delta)
+                    grow = _near(held, spread) & (np.isfinite(delta) | held)  # not the cap's neighbours
+                    delta = np.where(grow, 2.0 * widths, delta)
             else:
                 rejected += 1
                 if step <= 1e-12:
