@@ -91,8 +91,10 @@ one. With the per-sample region and fftcg's barrier method (an exact QP now ends
 ``optimal`` where Mehrotra's path stalled) the N = 1e5 random ride reached
 legs 2.5e-6 m over and exact-leg KKT stationarity 3.6e-5 after 8 re-solves
 (``results/hexapod/sqp3/README.md``), against 3.7e-6 m and 0.12 after 10
-with a region over the whole ride; not converged in 10. Without an answer, or with
-legs that fail nowhere, ``auto`` falls back to the PSD part. Any other
+with a region over the whole ride; not converged in 10. Without an answer
+within trust rows, the region widens (above) with no PSD attempt (it would meet
+the same rows); without an answer and without trust rows, or with legs that
+fail nowhere, ``auto`` falls back to the PSD part. Any other
 re-solve that ends without ``optimal`` but with an answer is judged like any
 other (its answer is a linearisation point; it is returned only if no optimal
 one follows).
@@ -409,6 +411,8 @@ def sequential_qp(
                 spent = [a + b for a, b in zip(spent, _times(trial), strict=True)]
                 if trial.status is Status.OPTIMAL or convexify is not False or solves >= budget:
                     break
+                if not _answered(trial) and widths is not None:
+                    break  # no answer within the rows: widened below (the PSD part would meet the same rows)
                 # The exact curvature's QP did not end optimal. Region first: where its answer's exact
                 # legs fail, set the region there and solve the exact QP again (module docstring).
                 moved = _moved(problem, trial, pose, radius)

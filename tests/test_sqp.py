@@ -630,3 +630,31 @@ def test_an_exact_qp_that_is_not_optimal_sets_the_region_before_the_psd_part(tmp
     before, widths = region_widths(spoiled.problem), region_widths(after.problem)
     assert before is not None and widths is not None
     assert 0 < int(np.sum(widths < before)) < problem.rows // 2
+
+
+def test_a_re_solve_without_an_answer_within_the_rows_widens_them(tmp_path: Path) -> None:
+    # Regression (results/hexapod/sqp4/trace-N1e5-fftcg-first.txt): fftcg found no strictly feasible
+    # start inside a region narrower than the current excess and handed back its rest start with status
+    # "error"; that was judged as an answer, and the PSD part met the same rows. Now the rows double (the
+    # cap's here, no region being set) and the exact QP is solved again, no PSD attempt.
+    problem = short_stroke_c1722(tmp_path)
+    trials: list[Trial] = []
+    calls: list[SixDofProblem] = []
+
+    def once(p: SixDofProblem) -> Any:
+        outcome = _solve_once(p, "piqp", "lifted", "mid")
+        calls.append(p)
+        if len(calls) == 3:  # the second re-solve, inside the cap's rows
+            assert region_widths(p) is not None
+            outcome.status = Status.ERROR
+        return outcome
+
+    out = sequential_qp(problem, once(problem), once, callback=trials.append)
+    assert out.extras["sqp_stop"] == "step test" and out.extras["sqp_fallbacks"] == 0
+    failed, after = trials[1], trials[2]
+    assert failed.outcome.status == "error" and not failed.accepted and failed.merit is None
+    assert math.isnan(failed.legs_m) and math.isnan(failed.step_m)
+    assert after.problem.pose_weight is not None and not after.problem.pose_weight.convex
+    before, widths = region_widths(failed.problem), region_widths(after.problem)
+    assert before is not None and widths is not None
+    np.testing.assert_allclose(widths, 2.0 * before, rtol=1e-12)

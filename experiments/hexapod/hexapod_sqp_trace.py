@@ -98,7 +98,7 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
         rows = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("trust")]
         if rows:  # the narrowest half width, the widest (the cap, or FREE_M), and the samples below it
             widths = problem.coupling.half_width(problem.n)[:, rows[0]]
-            below = int((widths < widths.max()).sum())
+            below = int((widths < 0.999 * widths.max()).sum())
             delta = f"{widths.min():.3g} m on {below} samples, {widths.max():.3g} m else"
         else:
             delta = "none"
