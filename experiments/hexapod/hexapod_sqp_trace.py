@@ -96,10 +96,12 @@ def trust(first: SixDofProblem, k: int, solver: str, form: str, curvature: str |
         problem, out = trial.problem, trial.outcome
         assert problem.coupling is not None
         rows = [i for i, label in enumerate(problem.coupling.labels) if label.startswith("trust")]
-        if rows:  # the narrowest half width, the widest (the cap, or FREE_M), and the samples below it
+        if rows:  # the narrowest half width, the samples of a region, and the most common width (the cap)
             widths = problem.coupling.half_width(problem.n)[:, rows[0]]
-            below = int((widths < 0.999 * widths.max()).sum())
-            delta = f"{widths.min():.3g} m on {below} samples, {widths.max():.3g} m else"
+            values, counts = np.unique(widths.round(12), return_counts=True)
+            cap = float(values[np.argmax(counts)])
+            region = int((np.abs(widths - cap) > 1e-9 * cap).sum())
+            delta = f"{widths.min():.3g} m on {region} samples, {cap:.3g} m else"
         else:
             delta = "none"
         if out.trajectory is None:
