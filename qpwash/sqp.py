@@ -396,8 +396,7 @@ def sequential_qp(
                 detail = f"{budget} re-solves spent" if budget else "re-linearisation off (relinearise = 0)"
                 break
             widths = _widths(delta, last_step)
-            trust = None if widths is None else widths
-            start = None if trust is None else best.trajectory.u_s  # rest is outside the trust region
+            start = None if widths is None else best.trajectory.u_s  # rest is outside the trust region
             target = _target(holds, legs.worst)
             lam = None if curvature == "off" else _leg_multipliers(best, legs_at)
             region_first = False
@@ -405,7 +404,7 @@ def sequential_qp(
                 weight = None
                 if convexify is not None and lam is not None:
                     weight = leg_curvature(problem.hexapod, pose, lam, convexify=convexify)
-                trial_problem = problem.relinearised(pose, trust, weight)
+                trial_problem = problem.relinearised(pose, widths, weight)
                 trial = solve_once(dataclasses.replace(trial_problem, start=start))
                 solves += 1
                 spent = [a + b for a, b in zip(spent, _times(trial), strict=True)]

@@ -509,9 +509,12 @@ def region_widths(problem: SixDofProblem) -> np.ndarray | None:
     return problem.coupling.half_width(problem.n)[:, rows[0]] if rows else None
 
 
-def spoiled_short_stroke(tmp_path: Path) -> tuple[SixDofProblem, Any, list[Trial]]:
-    """:func:`short_stroke_c1722`'s sequential QP (PIQP, lifted) with its second re-solve spoiled to
-    ``max_iter``: the region first sets a region there, and later trials are rejected by the merit."""
+def spoiled_short_stroke(
+    tmp_path: Path, status: Status = Status.MAX_ITER
+) -> tuple[SixDofProblem, Any, list[Trial]]:
+    """:func:`short_stroke_c1722`'s sequential QP (PIQP, lifted) with its second re-solve (an exact QP)
+    spoiled to ``status``; with ``max_iter`` the region first sets a region there, and later trials are
+    rejected by the merit."""
     problem = short_stroke_c1722(tmp_path)
     trials: list[Trial] = []
     calls: list[SixDofProblem] = []
@@ -521,7 +524,7 @@ def spoiled_short_stroke(tmp_path: Path) -> tuple[SixDofProblem, Any, list[Trial
         calls.append(p)
         if len(calls) == 3:  # the second re-solve
             assert p.pose_weight is not None and not p.pose_weight.convex
-            outcome.status = Status.MAX_ITER
+            outcome.status = status
         return outcome
 
     return problem, sequential_qp(problem, once(problem), once, callback=trials.append), trials
@@ -637,19 +640,7 @@ def test_a_re_solve_without_an_answer_within_the_rows_widens_them(tmp_path: Path
     # start inside a region narrower than the current excess and handed back its rest start with status
     # "error"; that was judged as an answer, and the PSD part met the same rows. Now the rows double (the
     # cap's here, no region being set) and the exact QP is solved again, no PSD attempt.
-    problem = short_stroke_c1722(tmp_path)
-    trials: list[Trial] = []
-    calls: list[SixDofProblem] = []
-
-    def once(p: SixDofProblem) -> Any:
-        outcome = _solve_once(p, "piqp", "lifted", "mid")
-        calls.append(p)
-        if len(calls) == 3:  # the second re-solve, inside the cap's rows
-            assert region_widths(p) is not None
-            outcome.status = Status.ERROR
-        return outcome
-
-    out = sequential_qp(problem, once(problem), once, callback=trials.append)
+    _, out, trials = spoiled_short_stroke(tmp_path, Status.ERROR)  # the second re-solve: in the cap's rows
     assert out.extras["sqp_stop"] == "step test" and out.extras["sqp_fallbacks"] == 0
     failed, after = trials[1], trials[2]
     assert failed.outcome.status == "error" and not failed.accepted and failed.merit is None
