@@ -583,8 +583,18 @@ def _receding_horizon(
     assert solve is not None
     coupled = None
     if six is not None and six.coupling is not None:
+        # fftcg's session builds the coupled pairs' window forms too (O(n), no FFT).
+        builder = next((s for s in sessions if isinstance(s, FftcgSession)), None)
         coupled = CoupledWindow(
-            six, plants, solve, base, profile, margin, settings.relinearise, warm_start=solver in WARM_START
+            six,
+            plants,
+            solve,
+            base,
+            profile,
+            margin,
+            settings.relinearise,
+            warm_start=solver in WARM_START,
+            pair_form=None if builder is None or base != "operator" else builder.form,
         )
         sessions = [None if i in coupled.index else s for i, s in enumerate(sessions)]
     members = set(coupled.index) if coupled is not None else set()

@@ -86,6 +86,7 @@ from numpy.typing import NDArray
 
 from .certificate import Certificate
 from .forms import build_form
+from .forms.stacked import stacked_form
 from .hexapod import HexapodGeometry, exact_leg_report
 from .sixdof import SixDofProblem, certify6
 from .solvers import AccuracyProfile, Status
@@ -173,6 +174,10 @@ class CoupledWindow:
         Re-linearisations allowed per step when a plan breaks the exact legs.
     warm_start
         Whether the backend takes the shifted plan as an initial point (``initvals``).
+    pair_form
+        Builds one pair's window form (the operator kind's O(n) window form of the in-house
+        interior point, :meth:`qpwash.mpc_sessions.FftcgSession.form`: no FFT); built once per
+        step, whatever the re-linearisations. ``None``: :func:`qpwash.forms.build_form`'s.
     """
 
     def __init__(
@@ -186,6 +191,7 @@ class CoupledWindow:
         relinearise: int,
         *,
         warm_start: bool = False,
+        pair_form: Any = None,
     ) -> None:
         assert problem.coupling is not None and problem.workspace is not None
         ws = problem.workspace
@@ -203,6 +209,7 @@ class CoupledWindow:
         self.cylinder = coupling_rows(None, cylinder_radius=self.radius, sides=self.sides)
         self.solve_call, self.kind, self.profile = solve, kind, profile
         self.margin, self.relinearise, self.warm_start = margin, int(relinearise), warm_start
+        self.pair_form = pair_form
         self.interior = kind == "operator"  # the in-house interior points start strictly inside
         self.leg_margin_m = 0.0 if self.hexapod is None else LEG_MARGIN_REL * self.hexapod.stroke
         self.worst_plan_legs_m = 0.0  # the largest exact leg excess of a plan that was refused
@@ -333,9 +340,14 @@ class CoupledWindow:
         pose0 = np.tile(self.pose_now(), (base.rows, 1)) if followed is None else followed
         hint = followed if self.interior else None
         out = StepAnswer([None] * len(self.plants), "", 0.0, 0, str(Status.OPTIMAL), 0, 0)
+        forms = None if self.pair_form is None else tuple(self.pair_form(p) for p in base.problems)
         for _ in range(1 + (self.relinearise if self.hexapod is not None else 0)):
             window = dataclasses.replace(base, coupling=self.rows_about(pose0, hint), start=guess)
-            qp = build_form(window, self.kind)
+            qp = (
+                build_form(window, self.kind)
+                if forms is None
+                else stacked_form(window, self.kind, parts=forms)
+            )
             start = qp.from_inputs(guess) if self.warm_start and guess is not None else None
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

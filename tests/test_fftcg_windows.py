@@ -344,3 +344,64 @@ def test_a_window_converging_onto_active_rows_keeps_its_dual_residual() -> None:
     cost, cert, _ = _solve(window, "fftcg", "mid")
     assert cert.passes(1e-6), cert.failures(1e-6)
     assert abs(cost - ref) <= 1e-6 * abs(ref)
+
+
+COUPLED = sorted(
+    (__import__("pathlib").Path(__file__).parent / "data" / "coupled_windows").glob("window-*.pkl")
+)
+
+
+def _both_ways(stages: Any) -> tuple[Any, Any]:
+    """The interior point on ``stages`` with each step compiled (:mod:`.gen_step`) and from Python."""
+    from qpwash.solvers.ipm.loop import Settings, solve
+
+    return solve(stages, Settings(eps=1e-6, compiled_step=True)), solve(
+        stages, Settings(eps=1e-6, compiled_step=False)
+    )
+
+
+def _same(a: Any, b: Any) -> None:
+    assert (a.status, a.iterations, a.message) == (b.status, b.iterations, b.message)
+    for name in ("x", "z", "z_box"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert [h["cost"] for h in a.history] == [h["cost"] for h in b.history]
+
+
+@pytest.mark.parametrize(("preset", "head", "terminal", "seed"), CASES)
+def test_a_compiled_step_is_the_python_step_to_the_last_bit_on_a_window(
+    preset: str, head: float, terminal: bool, seed: int
+) -> None:
+    """The compiled Mehrotra step (``solvers/ipm/gen_step.py``) against the one orchestrated from Python.
+
+    Every iterate, multiplier and cost equal to the bit on the seeded windows, with and without a
+    terminal condition: one step, not two that agree to a tolerance.
+    """
+    from qpwash.solvers.ipm.structure import Stages
+
+    _same(*_both_ways(Stages.of_pair(operator_form(_random_window(preset, head, terminal, seed)))))
+
+
+@pytest.mark.parametrize("path", COUPLED, ids=[p.stem for p in COUPLED])
+def test_a_compiled_step_is_the_python_step_on_a_coupled_window(path: Any) -> None:
+    """The same on three coupled c1722 windows (SIMONA legs, cylinder; tests/data/coupled_windows).
+
+    Three pairs in one structure, 14 coupled rows, the terminal equality of each pair (its Schur
+    complement solved by ``numpy.linalg.solve`` in both): bit for bit too.
+    """
+    import pickle
+
+    from qpwash.solvers.ipm.loop import stages_of
+    from qpwash.solvers.ipm.structure import split_coupled
+
+    from qpwash.forms import build_form
+
+    joint, _, _ = split_coupled(build_form(pickle.loads(path.read_bytes()), "operator"))
+    _same(*_both_ways(stages_of(joint)))
+
+
+def test_an_offline_ride_takes_the_compiled_step_when_asked() -> None:
+    """A whole ride (no window) steps from Python by default; compiled on request, the same bits."""
+    from qpwash.solvers.ipm.loop import stages_of
+
+    problem = _problem("telban-cardullo", 1.0, seed=4)
+    _same(*_both_ways(stages_of(operator_form(problem))))

@@ -289,14 +289,14 @@ def test_seeded_hexapod_rides_every_fftcg_window_is_piqps(seed: int, monkeypatch
     six = reduce(scenario_from_dict(data))
     assert isinstance(six, SixDofProblem)
     windows: list[SixDofProblem] = []
-    build = mpc_coupled.build_form
+    stack = mpc_coupled.stacked_form  # fftcg's windows: the session's pair forms, stacked
 
-    def kept(window: SixDofProblem, kind: str) -> Any:
+    def kept(window: SixDofProblem, kind: str, **kwargs: Any) -> Any:
         if window.coupling is not None:
             windows.append(window)
-        return build(window, kind)
+        return stack(window, kind, **kwargs)
 
-    monkeypatch.setattr(mpc_coupled, "build_form", kept)
+    monkeypatch.setattr(mpc_coupled, "stacked_form", kept)
     result = run_mpc6(six, "fftcg", "operator", "mid", SETTINGS, offline=False)
     legs, cylinder = exact_checks(six, result.trajectory.u_s)
     assert legs == 0.0 and cylinder == 0.0 and result.emitted_excess_rel == 0.0
@@ -308,4 +308,4 @@ def test_seeded_hexapod_rides_every_fftcg_window_is_piqps(seed: int, monkeypatch
         if "piqp" in costs:
             compared += 1
             assert costs["fftcg"] == pytest.approx(costs["piqp"], rel=1e-6, abs=1e-9)
-    assert compared >= len(windows[::4]) // 2, (compared, len(windows[::4]))
+    assert windows and compared >= len(windows[::4]) // 2, (compared, len(windows[::4]))

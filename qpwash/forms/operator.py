@@ -467,6 +467,11 @@ class OperatorData:
         """Number of decision variables."""
         return 2 * self.n_samples
 
+    @property
+    def g_rows(self) -> NDArray[np.int64]:
+        """The rows of the standard view's ``G``: ``F[4n:]`` (6n), then the 4 terminal rows if any."""
+        return np.arange(6 * self.n_samples + (4 if self.terminal else 0), dtype=np.int64)
+
     def to_inputs(self, x: FloatArray) -> FloatArray:
         """Simulator input ``u_s`` (N+1, 2) from the solution vector."""
         return np.asarray(x, dtype=float).reshape(self.n_samples, 2)
@@ -531,11 +536,6 @@ class OperatorQP(OperatorData):
         rows[1, 1::2] = dt
         rows[2, 1::2] = 0.5 * dt**2 * (2 * (n - np.arange(n)) - 1)
         return rows
-
-    @property
-    def g_rows(self) -> NDArray[np.int64]:
-        """The rows of the standard view's ``G``: ``F[4n:]`` (6n), then the 4 terminal rows if any."""
-        return np.arange(6 * self.n_samples + (4 if self.terminal else 0), dtype=np.int64)
 
     @property
     def A_eq(self) -> FloatArray | None:

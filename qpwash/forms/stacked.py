@@ -146,6 +146,8 @@ class StackedQP:
         return [int(p.n_var) for p in self.parts]
 
     def _row_sizes(self, kind: str) -> list[int]:
+        if self.form == "operator":  # counted from the structure: the pairs may be O(n) window forms
+            return [p.g_rows.size if kind == "G" else int(p.terminal) for p in self.parts]
         return [_rows(getattr(standard_form(p), kind)) for p in self.parts]
 
     def split_solution(self, x: FloatArray) -> list[FloatArray | None]:
@@ -201,9 +203,18 @@ class StackedQP:
         return {key: _concat([m[key] for m in maps]) for key in ("y", "z", "z_box")}
 
 
-def stacked_form(problem: SixDofProblem, form: str, *, dense: bool = False) -> StackedQP:
-    """Build the six-DOF QP of kind ``form`` from the pairs' 2-DOF forms."""
-    parts = tuple(pair_form(p, form, dense=dense) for p in problem.problems)
+def stacked_form(
+    problem: SixDofProblem, form: str, *, dense: bool = False, parts: tuple[Any, ...] | None = None
+) -> StackedQP:
+    """Build the six-DOF QP of kind ``form`` from the pairs' 2-DOF forms.
+
+    ``parts``: the pairs' forms when the caller built them (a receding horizon's O(n) window forms
+    of the operator kind, :func:`qpwash.solvers.ipm.session.window_form`); else built here.
+    """
+    if parts is None:
+        parts = tuple(pair_form(p, form, dense=dense) for p in problem.problems)
+    elif len(parts) != len(problem.problems):
+        raise ValueError(f"expected {len(problem.problems)} pair forms, got {len(parts)}")
     arrays: dict[str, Any] = {}
     if form == "condensed":
         for name in ("H", "G", "A_eq"):

@@ -84,7 +84,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import gen_gradient, gen_rows
-from .newton import Barrier, Breakdown, Equality, Newton, step
+from .newton import Barrier, Breakdown, Equality, Newton, prepare_compiled, step
 from .pose_cost import PoseCost
 from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
@@ -172,6 +172,13 @@ class Settings:
         barrier problem's Newton steps backtracked on its merit (:class:`.newton.Barrier`: a local
         minimum downhill of the start), ``"mehrotra"`` by the predictor-corrector of a convex QP
         (*a* KKT point; kept to compare).
+    compiled_step
+        Whether each Mehrotra step (no pose weight, no PCG refinement) is one compiled call
+        (:mod:`.gen_step`, the same operations as from Python, to the last bit) or each of its
+        operations a call from Python. ``None`` (the default): compiled for a window (a start
+        state or a terminal condition: a receding horizon's, where the Python between the kernels
+        was most of a step's time), from Python for a whole ride (where the kernels are: the
+        compiled step would only add a compilation per structure).
     """
 
     eps: float = 1e-9
@@ -182,6 +189,7 @@ class Settings:
     step_fraction: float = 0.995
     time_limit_s: float = math.inf
     nonconvex: str = "barrier"
+    compiled_step: bool | None = None
 
     def __post_init__(self) -> None:
         if self.nonconvex not in ("barrier", "mehrotra"):
@@ -248,7 +256,13 @@ def prepare(stages: Stages, model: StageModel | None = None) -> float:
     t0 = time.perf_counter()
     model = stage_model(stages) if model is None else model
     weighted = stages.pose_W is not None
-    key = (stages.rows, model.pattern, weighted, *(gen_gradient.pattern(op) for op in stages.pairs))
+    key = (
+        stages.rows,
+        model.pattern,
+        weighted,
+        stages.window,
+        *(gen_gradient.pattern(op) for op in stages.pairs),
+    )
     if key in _PREPARED:
         return 0.0
     _touch_rows(stages)
@@ -258,6 +272,8 @@ def prepare(stages: Stages, model: StageModel | None = None) -> float:
     for op in stages.pairs:
         gen_gradient.prepare(op)
     rows_prepare()
+    if stages.window and not weighted:  # a window's steps are compiled (Settings.compiled_step)
+        prepare_compiled(stages, Rows(stages), model, None)
     _PREPARED.add(key)
     return time.perf_counter() - t0
 
@@ -356,6 +372,7 @@ def solve(
         settings.cg_rtol,
         pose,
     )
+    newton.compiled_step = window if settings.compiled_step is None else settings.compiled_step
     if pose is not None and not pose.convex and eq is None and settings.nonconvex == "barrier":
         # A nonconvex QP (the exact legs' curvature): the barrier problem's Newton steps, backtracked
         # on its merit (newton.Barrier), so that the KKT point reached is a local minimum downhill of

@@ -51,12 +51,16 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator, cg
 
+from . import gen_step
+from .gen_riccati import module as riccati_module
+from .gen_riccati import n_gmats
 from .gen_rows import MODE_MAX_STEP, MODE_MU, MODE_UPDATE
 from .pose_cost import PoseCost
 from .riccati import Indefinite, RiccatiFactor, StageModel, Weights
@@ -69,6 +73,7 @@ __all__ = [
     "GROW",
     "SHRINK",
     "Barrier",
+    "Border",
     "Breakdown",
     "Equality",
     "Inertia",
@@ -132,24 +137,33 @@ class Equality:
             if self.y[p]:
                 r[:, 2 * p + 1] -= self.dt * self.y[p]
 
-    def border(self, factor: RiccatiFactor) -> tuple[list[FloatArray], FloatArray]:
-        """``W = S^{-1} A`` (one solve per pair) and the Schur complement ``A^T W`` (pairs, pairs)."""
-        W = [factor.solve(self.a[p]) for p in range(self.P)]
-        schur = np.array(
-            [[self.dt * float(np.sum(W[q][:, 2 * p + 1])) for q in range(self.P)] for p in range(self.P)]
-        )
-        return W, schur
+    def border(self, factor: RiccatiFactor, u: FloatArray) -> Border:
+        """``W = S^{-1} A`` (one solve per pair), the Schur complement ``A^T W`` and ``v_n(u)``."""
+        W = np.stack([factor.solve(self.a[p]) for p in range(self.P)])
+        # A^T W: dt times each W's sum over the samples in each pair's acceleration column.
+        schur = _column_sums(W[:, :, 1::2].transpose(2, 0, 1)) * self.dt
+        return Border(W, schur, self.residual(u))
 
-    def bordered(
-        self, x: FloatArray, border: tuple[list[FloatArray], FloatArray], u: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
+    def bordered(self, x: FloatArray, border: Border) -> tuple[FloatArray, FloatArray]:
         """``(du, dy)`` of the bordered system from ``x = S^{-1} (r - A y)``; ``x`` is overwritten."""
-        W, schur = border
-        rhs = np.array([float(np.sum(x[:, 2 * p + 1])) * self.dt for p in range(self.P)]) + self.residual(u)
-        dy = rhs / schur[0, 0] if self.P == 1 else np.linalg.solve(schur, rhs)
+        rhs = _column_sums(x[:, 1::2].T) * self.dt + border.v_n
+        dy = rhs / border.schur[0, 0] if self.P == 1 else np.linalg.solve(border.schur, rhs)
         for p in range(self.P):
-            x -= dy[p] * W[p]
+            x -= dy[p] * border.W[p]
         return x, np.atleast_1d(dy)
+
+
+class Border(NamedTuple):
+    """A factor's border (:meth:`Equality.border`): ``W = S^{-1} A`` (pairs, n, m), ``A^T W``, ``v_n(u)``."""
+
+    W: FloatArray
+    schur: FloatArray
+    v_n: FloatArray
+
+
+def _column_sums(x: FloatArray) -> FloatArray:
+    """Sums over the last axis, each as ``numpy.sum`` of that 1-D run (pairwise, the same rounding)."""
+    return np.ascontiguousarray(x).sum(axis=-1)
 
 
 class Inertia:
@@ -337,6 +351,11 @@ class Newton:
     barrier: Barrier | None = None
     """A nonconvex QP's globalisation (:class:`Barrier`): Newton steps on the barrier problem at a fixed
     ``mu``, backtracked on its merit function; ``None``: Mehrotra's predictor-corrector."""
+    compiled_step: bool = False
+    """Whether a step without a pose weight, a PCG refinement or the barrier method is the compiled one
+    (:mod:`.gen_step`: the same operations in one call); else each operation is called from Python."""
+    compiled: tuple[Any, tuple[Any, ...]] | None = None
+    """The structure's compiled step and its fixed arguments (:func:`compiled_arguments`), once built."""
 
 
 def step(
@@ -359,6 +378,8 @@ def step(
     mu = compl / n_rows
     barrier = newton.barrier
     rows.set_floor(u)
+    if newton.compiled_step and barrier is None and newton.pose is None and newton.cg_max_iter == 0:
+        return _compiled_step(newton, cg_counts, g, compl, iterate)
     state = (u, z_l, z_h)
     try:
         # Newton matrix S = H + C' Sigma C (+ S_q' (W + delta M) S_q, a pose weight, corrected until
@@ -370,13 +391,13 @@ def step(
         weights = rows.barrier_weights(u, z_l, z_h, newton.two_r, newton.segment)
         terminal = rows.terminal_weights(u, z_l, z_h)
         factor = newton.inertia.factor(newton, u.shape[0], weights, g, terminal)
-        border = eq.border(factor) if eq is not None else None
+        border = eq.border(factor, u) if eq is not None else None
 
         if barrier is None:
             # Predictor (affine) direction: S du = -(H u + c).
             du_aff = _solve(newton, factor, g, cg_counts, state, x=factor.first_solution())
             if eq is not None and border is not None:
-                du_aff, _ = eq.bordered(du_aff, border, u)
+                du_aff, _ = eq.bordered(du_aff, border)
             _finite(du_aff, "predictor")
             a_p, a_d = rows.sweep(MODE_MAX_STEP, du_aff, None, 0.0, 0.0, *state)
             mu_aff, _ = rows.sweep(MODE_MU, du_aff, None, 0.0, min(1.0, a_p, a_d), *state)
@@ -393,7 +414,7 @@ def step(
         dy = None
         du = _solve(newton, factor, g, cg_counts, state)
         if eq is not None and border is not None:
-            du, dy = eq.bordered(du, border, u)
+            du, dy = eq.bordered(du, border)
         _finite(du, "corrector")
         del factor
         a_p, a_d = rows.sweep(MODE_MAX_STEP, du, du_aff, smu, 0.0, *state)
@@ -425,6 +446,101 @@ def step(
         eq.y += alpha * dy
     u[:] = trial
     return alpha, rounded
+
+
+def _compiled_step(
+    newton: Newton,
+    cg_counts: list[int],
+    g: FloatArray,
+    compl: float,
+    iterate: tuple[FloatArray, FloatArray, FloatArray],
+) -> tuple[float, bool]:
+    """The step of :func:`step` in one compiled call (:mod:`.gen_step`): the same operations, no Python."""
+    u, z_l, z_h = iterate
+    if newton.compiled is None:
+        P_eq = 0 if newton.equality is None else newton.equality.P
+        newton.compiled = compiled_arguments(
+            newton.stages, newton.rows, newton.model, newton.two_r, newton.segment, P_eq
+        )
+    driver, static = newton.compiled
+    rows, eq = newton.rows, newton.equality
+    y = eq.y if eq is not None else _NO_Y
+    info = np.zeros(5)
+    try:
+        code = driver.step(
+            u,
+            z_l,
+            z_h,
+            g,
+            y,
+            compl,
+            max(rows.n_rows, 1),
+            newton.second_order,
+            newton.sigma_min,
+            newton.step_fraction,
+            _BACKTRACK,
+            *static,
+            info,
+        )
+    except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:
+        raise Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})") from None
+    cg_counts.extend((0, 0))  # the predictor's and the corrector's solves, unrefined
+    if code == gen_step.OK:
+        return float(info[0]), bool(info[1])
+    if code == gen_step.INDEFINITE:
+        raise Indefinite(int(info[4]))
+    if code == gen_step.NO_STEP:
+        raise Breakdown(f"no step possible (primal {info[2]:.3g}, dual {info[3]:.3g})")
+    if code == gen_step.ROUNDED_AWAY:
+        raise Breakdown(f"a slack is lost to rounding at every step length down to {info[0]:.3g}")
+    raise Breakdown(
+        f"the {'predictor' if code == gen_step.BROKEN_PREDICTOR else 'corrector'} direction is not finite"
+    )
+
+
+_NO_Y = np.zeros(0)
+
+
+def compiled_arguments(
+    stages: Stages, rows: Rows, model: StageModel, two_r: FloatArray, segment: int | None, P_eq: int
+) -> tuple[Any, tuple[Any, ...]]:
+    """The compiled step of a structure (:mod:`.gen_step`) and its arguments that stay the same over a solve.
+
+    ``P_eq``: the pairs with a terminal equality ``v_n = 0`` (0: none).
+    """
+    driver = gen_step.kernels(riccati_module(model.pattern), rows.k)
+    rw = (rows.dt, rows.p0, rows.span, rows.cols, rows.bounds, rows.F, rows.lo, rows.hi, two_r)
+    w_i, w_j = model.w_index
+    rmodel = (model.a, model.b, model.Qy, model.Sy, model.Ry, w_i, w_j)
+    sizes = (
+        0 if segment is None else int(segment),
+        model.n_z,
+        n_gmats(model.pattern),
+        len(stages.weight_columns),
+        rows.n_other,
+        bool(stages.terminal),
+        P_eq,
+        len(stages.pairs),
+    )
+    n = stages.n
+    graded = rows.bounds.shape[0] > 1  # a window's graded limits: each sample's input inside its own
+    inputs = rows.input_columns if graded else []
+    snap_cols = np.array([col for col, _ in inputs], dtype=np.int64)
+    snap_inner = np.empty((len(inputs), n))
+    for i, (_, c) in enumerate(inputs):
+        snap_inner[i] = np.nextafter(rows.bounds[:n, c], 0.0)
+    return driver, (rw, (rows.floor, rows.inner_columns), rmodel, sizes, snap_cols, snap_inner)
+
+
+def prepare_compiled(stages: Stages, rows: Rows, model: StageModel, segment: int | None) -> None:
+    """Compile (or load from numba's disk cache) the compiled step of ``stages``, without running it."""
+    P_eq = len(stages.pairs) if stages.terminal else 0
+    two_r = np.zeros(stages.m)
+    driver, static = compiled_arguments(stages, rows, model, two_r, segment, P_eq)
+    u = np.zeros((stages.n, stages.m))
+    z = rows.zeros()
+    args = (u, z, z, u, np.zeros(P_eq), 1.0, 1, True, 0.0, 0.5, _BACKTRACK, *static, np.zeros(5))
+    driver.step.compile(tuple(numba.typeof(a) for a in args))
 
 
 def _armijo(

@@ -30,6 +30,7 @@ stages.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -139,6 +140,12 @@ class StageModel:
     def n_z(self) -> int:
         """Number of states."""
         return int(self.A.shape[0])
+
+    @functools.cached_property
+    def w_index(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """The rows and columns of the stage state weight's entries (:attr:`.gen_riccati.Pattern.w`)."""
+        ij = np.array(self.pattern.w, dtype=np.intp).reshape(-1, 2)
+        return ij[:, 0].copy(), ij[:, 1].copy()
 
     @property
     def m(self) -> int:
@@ -361,11 +368,14 @@ class RiccatiFactor:
         self._buffered = 0  # the segment whose gains self._gains holds (0: none but segment 0's own)
         self._fusing = True
         P = np.zeros((nz, nz))
-        if terminal is not None:
-            for (i, j), w in zip(model.pattern.w, np.asarray(terminal, dtype=float), strict=True):
-                P[i, j] += w
-                if i != j:
-                    P[j, i] += w
+        if terminal is not None:  # entry by entry, in the pattern's order (np.add.at: repeats add up)
+            w = np.asarray(terminal, dtype=float)
+            rows_w, cols_w = model.w_index
+            if w.shape != rows_w.shape:
+                raise ValueError(f"terminal needs {rows_w.size} weights, got {w.shape}")
+            np.add.at(P, (rows_w, cols_w), w)
+            off = rows_w != cols_w
+            np.add.at(P, (cols_w[off], rows_w[off]), w[off])
         for j in range(n_seg - 1, -1, -1):
             self._ckpt[j] = P
             k0, k1 = self._bounds[j]

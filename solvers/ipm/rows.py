@@ -212,6 +212,16 @@ class Rows:
         for col, inner in self._inner:
             np.clip(u[:, col], -inner, inner, out=u[:, col])
 
+    @property
+    def input_columns(self) -> list[tuple[int, int]]:
+        """Each limited input: its column in ``u`` and its column among the rows."""
+        return list(self._inputs)
+
+    @property
+    def inner_columns(self) -> FloatArray:
+        """Per input column the largest double strictly inside its widest limit (``inf``: none)."""
+        return self._inner_cols
+
     @functools.cached_property
     def _inner(self) -> list[tuple[int, Any]]:
         """Each limited input column and the largest double strictly inside its limit (per sample: graded)."""

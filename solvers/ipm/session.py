@@ -160,17 +160,18 @@ class WindowSession:
         self.phase_one = 0
         self._models: dict[Any, StageModel] = {}
         self._grades: dict[tuple[int, bool], FloatArray] = {}
-        self._arrays: tuple[Any, tuple[FloatArray, ...]] | None = None
+        self._arrays: dict[int, tuple[Any, tuple[FloatArray, ...]]] = {}
         self.setups = 0
         self.updates = 0
 
     def form(self, problem: Any) -> WindowForm:
         """The window's :class:`WindowForm`, on the model's arrays kept by the session."""
         model = problem.model
-        if self._arrays is None or self._arrays[0] is not model:
+        kept = self._arrays.get(id(model))
+        if kept is None or kept[0] is not model:  # one entry per model (a coupled window's pairs)
             arrays = tuple(np.ascontiguousarray(M, dtype=float) for M in (model.A, model.B, model.C, model.D))
-            self._arrays = (model, arrays)
-        return window_form(problem, self._arrays[1])
+            kept = self._arrays[id(model)] = (model, arrays)
+        return window_form(problem, kept[1])
 
     def stages(self, form: Any) -> Stages:
         """The stage structure of a window, its limits graded (:func:`grade`)."""
