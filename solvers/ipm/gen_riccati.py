@@ -102,6 +102,7 @@ def kernels(pattern: Pattern) -> Kernels:
     return Kernels(kept.factor, kept.backward, kept.forward)
 
 
+@functools.lru_cache(maxsize=64)
 def module(pattern: Pattern) -> ModuleType:
     """The generated module of ``pattern``'s kernels (another generated module imports them from it)."""
     return compiled(source(pattern), "riccati")
