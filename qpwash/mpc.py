@@ -331,6 +331,15 @@ def _window_problem(
     return problem.window(np.ascontiguousarray(ride), x0=x0, p0=p0, terminal=terminal)
 
 
+def _prepare(backend: Any, form: Any) -> float:
+    """``backend.prepare`` of a window's form, said to stand for the loop's windows.
+
+    The edge windows prepared before the loop start at rest, which by its values is not a window;
+    the loop's later windows are (the in-house interior point compiles their steps).
+    """
+    return float(backend.prepare(form, windows=True))
+
+
 def _initial_point(qp: Any, plan: FloatArray | None) -> FloatArray | None:
     """The shifted plan in the form's variables (condensed / operator: u; lifted: stages by simulation)."""
     if plan is None:
@@ -617,7 +626,7 @@ def _receding_horizon(
     # terminal condition) is compiled or loaded before any step's clock.
     compile_s = 0.0
     if backend.prepare is not None and coupled is not None:
-        compile_s += coupled.prepare(backend.prepare, window, n, settings.preview)
+        compile_s += coupled.prepare(lambda form: _prepare(backend, form), window, n, settings.preview)
     if backend.prepare is not None:
         for i, plant in enumerate(plants):
             if i in members:
@@ -626,7 +635,7 @@ def _receding_horizon(
                 edge = _window_problem(
                     plant.window_problem, k0, min(window, n - k0), plant.x_e, plant.p, settings.preview
                 )
-                compile_s += backend.prepare(build_form(edge, base, dense=dense))
+                compile_s += _prepare(backend, build_form(edge, base, dense=dense))
     # Warm-up: one window per pair (imports, compiled kernels, caches, sessions), not timed.
     if coupled is not None:  # not timed either: the coupled window's first step, then forgotten
         coupled.step(0, min(window, n), K, n, settings.preview)

@@ -207,9 +207,10 @@ class Backend:
         lazily (compiled kernels); benchmark children call it before they take
         their memory baseline and start the clock.
     prepare
-        Optional ``prepare(form) -> seconds`` that compiles (or loads from a disk cache)
-        whatever a solve of ``form`` would compile (fftcg's kernels generated for the form's
-        structure). Every path that times a solve calls it first, outside the clock
+        Optional ``prepare(form, *, windows=False) -> seconds`` that compiles (or loads from a
+        disk cache) whatever a solve of ``form`` would compile (fftcg's kernels generated for the
+        form's structure; ``windows``: the form stands for a receding horizon's windows). Every
+        path that times a solve calls it first, outside the clock
         (:func:`qpwash.pipeline.solve`, the runner's children, :func:`qpwash.mpc.run_mpc`, the
         baselines' comparisons through the pipeline), and reports its seconds as
         ``compile_time_s``.
@@ -231,7 +232,7 @@ class Backend:
     description: str = ""
     warmup: Callable[[], None] | None = None
     fft_spectra: bool = True
-    prepare: Callable[[Any], float] | None = None
+    prepare: Callable[..., float] | None = None
 
 
 def solve_parts(

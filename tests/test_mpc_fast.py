@@ -207,3 +207,40 @@ def test_a_window_longer_than_each_builtin_is_its_offline_optimum(ride: str, sol
     assert result.offline_status == "optimal"
     assert result.trajectory.cost == pytest.approx(result.J_offline, rel=1e-6)
     assert result.trajectory.cost >= result.J_offline * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("solver", ["fftcg", "fftcg_stored"])
+def test_every_window_structure_is_prepared_before_the_loop(
+    solver: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No window's kernels or compiled step are compiled or loaded inside the loop's clock.
+
+    The windows prepared before the loop start at rest, so by its values the last of them (no
+    terminal condition) is no window; the loop's later windows without a terminal condition are.
+    Prepared as what they were, the first such window loaded its compiled step inside its step
+    (35 ms against a median of 2 ms, the builtins at H = 0.5 .. 100 s). Every ``prepare`` the
+    interior point runs inside a window's solve must find the structure prepared (0 s).
+    """
+    import qpwash.solvers.ipm.loop as loop
+
+    monkeypatch.setattr(loop, "_PREPARED", set())
+    inside: list[float] = []
+    prepare = loop.prepare
+
+    def recorded(stages: Any, model: Any = None, *, window: bool | None = None) -> float:
+        seconds = prepare(stages, model, window=window)
+        if window is None:  # the solve's own call (the loop's), not the backend's before the loop
+            inside.append(seconds)
+        return seconds
+
+    monkeypatch.setattr(loop, "prepare", recorded)
+    result = run_mpc(
+        short("doublet-pitch", 2.0),
+        solver,
+        None,
+        "mid",
+        MPCSettings(horizon_s=0.5, deadline_s=math.inf),
+        offline=False,
+    )
+    assert result.fallbacks == 0
+    assert inside and max(inside) == 0.0

@@ -25,10 +25,10 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from factor_probe import _new, _problem  # noqa: E402
+from factor_probe import _new, _problem
 
 OLD_US_PER_SAMPLE = 5.274
 """The coupled factor before ``solvers/ipm`` (CPU us/sample, N = 1e4, quiet-1e4.md)."""

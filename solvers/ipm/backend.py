@@ -59,8 +59,12 @@ def structures(form: Any) -> list[Stages]:
     return [Stages.of_pair(form)]
 
 
-def prepare(form: Any) -> float:
-    """Compile (or load from the disk cache) every kernel a solve of ``form`` runs; the seconds it took."""
+def prepare(form: Any, *, windows: bool = False) -> float:
+    """Compile (or load from the disk cache) every kernel a solve of ``form`` runs; the seconds it took.
+
+    ``windows``: ``form`` stands for a receding horizon's windows (their steps are compiled, whatever
+    the start of this one: :func:`.loop.prepare`).
+    """
     from .loop import prepare as prepare_stages
 
     t0 = time.perf_counter()
@@ -74,7 +78,7 @@ def prepare(form: Any) -> float:
         )
         if key not in seen:
             seen.add(key)
-            prepare_stages(stages)
+            prepare_stages(stages, window=windows or None)
     return time.perf_counter() - t0
 
 

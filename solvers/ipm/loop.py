@@ -247,20 +247,23 @@ _PREPARED: set[Any] = set()
 """The structures whose kernels this process has called (compiled or loaded) already."""
 
 
-def prepare(stages: Stages, model: StageModel | None = None) -> float:
+def prepare(stages: Stages, model: StageModel | None = None, *, window: bool | None = None) -> float:
     """Compile (or load from numba's disk cache) every kernel a solve of ``stages`` runs; the seconds taken.
 
     A new structure compiles once per machine; a loaded one takes milliseconds, and one already
-    prepared in this process nothing.
+    prepared in this process nothing. ``window``: whether its solves are windows' (their steps
+    compiled, :attr:`Settings.compiled_step`); ``None``: :attr:`.structure.Stages.window`, which
+    reads the values (a receding horizon's first windows start at rest: the caller says so).
     """
     t0 = time.perf_counter()
     model = stage_model(stages) if model is None else model
     weighted = stages.pose_W is not None
+    window = stages.window if window is None else window
     key = (
         stages.rows,
         model.pattern,
         weighted,
-        stages.window,
+        window,
         *(gen_gradient.pattern(op) for op in stages.pairs),
     )
     if key in _PREPARED:
@@ -272,7 +275,7 @@ def prepare(stages: Stages, model: StageModel | None = None) -> float:
     for op in stages.pairs:
         gen_gradient.prepare(op)
     rows_prepare()
-    if stages.window and not weighted:  # a window's steps are compiled (Settings.compiled_step)
+    if window and not weighted:  # a window's steps are compiled (Settings.compiled_step)
         prepare_compiled(stages, Rows(stages), model, None)
     _PREPARED.add(key)
     return time.perf_counter() - t0
