@@ -50,7 +50,7 @@ from typing import NamedTuple
 
 from .codegen import compiled, indent, terms_sum
 
-__all__ = ["SCALAR_STATES", "Kernels", "Pattern", "kernels", "module", "n_gmats", "source"]
+__all__ = ["SCALAR_STATES", "Kernels", "Pattern", "kernels", "n_gmats", "source"]
 
 Index = tuple[tuple[int, int], ...]
 
@@ -85,9 +85,11 @@ class Pattern(NamedTuple):
 class Kernels(NamedTuple):
     """The compiled passes of one pattern (signatures in :func:`source`)."""
 
-    factor: Callable[..., None]
+    factor: Callable[..., int]
     backward: Callable[..., None]
     forward: Callable[..., None]
+    module: ModuleType
+    """The generated module (the compiled step's module imports the passes from it, :mod:`.gen_step`)."""
 
 
 def n_gmats(pattern: Pattern) -> int:
@@ -98,14 +100,8 @@ def n_gmats(pattern: Pattern) -> int:
 @functools.lru_cache(maxsize=64)
 def kernels(pattern: Pattern) -> Kernels:
     """The compiled kernels of ``pattern``: generated, written and imported once per process."""
-    kept = module(pattern)
-    return Kernels(kept.factor, kept.backward, kept.forward)
-
-
-@functools.lru_cache(maxsize=64)
-def module(pattern: Pattern) -> ModuleType:
-    """The generated module of ``pattern``'s kernels (another generated module imports them from it)."""
-    return compiled(source(pattern), "riccati")
+    module = compiled(source(pattern), "riccati")
+    return Kernels(module.factor, module.backward, module.forward, module)
 
 
 def source(pattern: Pattern) -> str:

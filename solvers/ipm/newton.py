@@ -59,7 +59,7 @@ from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator, cg
 
 from . import gen_step
-from .gen_riccati import module as riccati_module
+from .gen_riccati import kernels as riccati_kernels
 from .gen_riccati import n_gmats
 from .gen_rows import MODE_MAX_STEP, MODE_MU, MODE_UPDATE
 from .pose_cost import PoseCost
@@ -508,7 +508,7 @@ def compiled_arguments(
 
     ``P_eq``: the pairs with a terminal equality ``v_n = 0`` (0: none).
     """
-    driver = gen_step.kernels(riccati_module(model.pattern), rows.k)
+    driver = gen_step.kernels(riccati_kernels(model.pattern).module, rows.k)
     rw = (rows.dt, rows.p0, rows.span, rows.cols, rows.bounds, rows.F, rows.lo, rows.hi, two_r)
     w_i, w_j = model.w_index
     rmodel = (model.a, model.b, model.Qy, model.Sy, model.Ry, w_i, w_j)
