@@ -379,7 +379,8 @@ def step(
     barrier = newton.barrier
     rows.set_floor(u)
     if newton.compiled_step and barrier is None and newton.pose is None and newton.cg_max_iter == 0:
-        return _compiled_step(newton, cg_counts, g, compl, iterate)
+        cg_counts.extend((0, 0))  # the predictor's and the corrector's solves, unrefined
+        return _compiled_step(newton, g, compl, iterate)
     state = (u, z_l, z_h)
     try:
         # Newton matrix S = H + C' Sigma C (+ S_q' (W + delta M) S_q, a pose weight, corrected until
@@ -449,11 +450,7 @@ def step(
 
 
 def _compiled_step(
-    newton: Newton,
-    cg_counts: list[int],
-    g: FloatArray,
-    compl: float,
-    iterate: tuple[FloatArray, FloatArray, FloatArray],
+    newton: Newton, g: FloatArray, compl: float, iterate: tuple[FloatArray, FloatArray, FloatArray]
 ) -> tuple[float, bool]:
     """The step of :func:`step` in one compiled call (:mod:`.gen_step`): the same operations, no Python."""
     u, z_l, z_h = iterate
@@ -484,7 +481,6 @@ def _compiled_step(
         )
     except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:
         raise Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})") from None
-    cg_counts.extend((0, 0))  # the predictor's and the corrector's solves, unrefined
     if code == gen_step.OK:
         return float(info[0]), bool(info[1])
     if code == gen_step.INDEFINITE:
