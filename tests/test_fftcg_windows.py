@@ -405,3 +405,31 @@ def test_an_offline_ride_takes_the_compiled_step_when_asked() -> None:
 
     problem = _problem("telban-cardullo", 1.0, seed=4)
     _same(*_both_ways(stages_of(operator_form(problem))))
+
+
+def test_a_compiled_step_loads_from_the_disk_cache_in_a_new_process() -> None:
+    """The compiled step of a window, solved in two fresh processes: the second loads it from disk.
+
+    The step's module links helpers compiled apart (``gen_step._sum`` and the others); a helper
+    that called the recursive ``_pairwise`` with literal arguments compiled and ran in the first
+    process and aborted the second (LLVM "symbol not found" for the literal specialisation).
+    """
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.path.insert(0, '.'); "
+        "from tests.test_fftcg_windows import _random_window, operator_form; "
+        "from qpwash.solvers.ipm.structure import Stages; "
+        "from qpwash.solvers.ipm.loop import Settings, solve; "
+        "r = solve(Stages.of_pair(operator_form(_random_window('reid-nahon', 1.0, True, 5))), "
+        "Settings(eps=1e-6, compiled_step=True)); print(r.status, r.iterations)"
+    )
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    outputs = [
+        subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=600)
+        for _ in range(2)
+    ]
+    for out in outputs:
+        assert out.returncode == 0, out.stderr[-2000:]
+    assert outputs[0].stdout == outputs[1].stdout and outputs[0].stdout.startswith("optimal")

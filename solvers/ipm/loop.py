@@ -84,7 +84,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import gen_gradient, gen_rows
-from .newton import Barrier, Breakdown, Equality, Newton, prepare_compiled, step
+from .newton import Barrier, Breakdown, Equality, Newton, compiled_residuals, prepare_compiled, step
 from .pose_cost import PoseCost
 from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
@@ -402,13 +402,17 @@ def solve(
     for iteration in range(1, settings.max_iter + 1):
         # Residuals: g = H u + c (+ the pose weight's), r_d = g + C'(z_h - z_l) (+ A y); s'z.
         cost, g = _objective(stages, pose, u)
-        r_d = g.copy()
-        rows.adjoint_add(z_h, z_l, r_d)
-        if eq is not None:
-            eq.dual_add(r_d)
-        dual_res = float(np.max(np.abs(r_d)))
-        del r_d
-        compl, s_min = rows.merit(u, z_l, z_h)
+        if newton.compiles:  # the measures below in one compiled call (the same numbers)
+            dual_res, compl, s_min, floor_gap, v_n = compiled_residuals(newton, g, (u, z_l, z_h))
+        else:
+            r_d = g.copy()
+            rows.adjoint_add(z_h, z_l, r_d)
+            if eq is not None:
+                eq.dual_add(r_d)
+            dual_res = float(np.max(np.abs(r_d)))
+            del r_d
+            compl, s_min = rows.merit(u, z_l, z_h)
+            floor_gap, v_n = math.nan, None
         history.append(
             {
                 "iteration": iteration,
@@ -423,12 +427,15 @@ def solve(
             break
         rel_dual, rel_compl = dual_res / tol_dual, compl / settings.eps
         if eq is not None:  # the equality v_n = 0 counts with the dual residual
-            rel_dual = max(rel_dual, float(np.max(np.abs(eq.residual(u)) / (settings.eps * eq.scale))))
+            v_n = eq.residual(u) if v_n is None else v_n
+            rel_dual = max(rel_dual, float(np.max(np.abs(v_n) / (settings.eps * eq.scale))))
         # At the rounding floor (s'z within eps of sum z floor, or a step was cut because
         # recomputed slacks came out <= 0) the complementarity is judged relative to the cost,
         # as the dual residual is to ||c||.
         floor_ok = rel_dual <= 1.0 and compl <= settings.eps * max(1.0, abs(cost))
-        at_floor = rounded or compl <= settings.eps + rows.floor_gap(u, z_l, z_h)
+        if not (rounded or newton.compiles):
+            floor_gap = rows.floor_gap(u, z_l, z_h)
+        at_floor = rounded or compl <= settings.eps + floor_gap
         if max(rel_dual, rel_compl) <= 1.0 or (floor_ok and at_floor):
             status = "optimal"
             if rel_compl > 1.0:

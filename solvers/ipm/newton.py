@@ -357,6 +357,11 @@ class Newton:
     compiled: tuple[Any, tuple[Any, ...]] | None = None
     """The structure's compiled step and its fixed arguments (:func:`compiled_arguments`), once built."""
 
+    @property
+    def compiles(self) -> bool:
+        """Whether the steps (and the stopping tests' measures) are compiled calls (:attr:`compiled_step`)."""
+        return self.compiled_step and self.barrier is None and self.pose is None and self.cg_max_iter == 0
+
 
 def step(
     newton: Newton,
@@ -378,7 +383,7 @@ def step(
     mu = compl / n_rows
     barrier = newton.barrier
     rows.set_floor(u)
-    if newton.compiled_step and barrier is None and newton.pose is None and newton.cg_max_iter == 0:
+    if newton.compiles:
         cg_counts.extend((0, 0))  # the predictor's and the corrector's solves, unrefined
         return _compiled_step(newton, g, compl, iterate)
     state = (u, z_l, z_h)
@@ -454,12 +459,7 @@ def _compiled_step(
 ) -> tuple[float, bool]:
     """The step of :func:`step` in one compiled call (:mod:`.gen_step`): the same operations, no Python."""
     u, z_l, z_h = iterate
-    if newton.compiled is None:
-        P_eq = 0 if newton.equality is None else newton.equality.P
-        newton.compiled = compiled_arguments(
-            newton.stages, newton.rows, newton.model, newton.two_r, newton.segment, P_eq
-        )
-    driver, static = newton.compiled
+    driver, static = _compiled(newton)
     rows, eq = newton.rows, newton.equality
     y = eq.y if eq is not None else _NO_Y
     info = np.zeros(5)
@@ -495,6 +495,34 @@ def _compiled_step(
 
 
 _NO_Y = np.zeros(0)
+
+
+def _compiled(newton: Newton) -> tuple[Any, tuple[Any, ...]]:
+    """``newton``'s compiled step module and fixed arguments, built at the first call of a solve."""
+    if newton.compiled is None:
+        P_eq = 0 if newton.equality is None else newton.equality.P
+        newton.compiled = compiled_arguments(
+            newton.stages, newton.rows, newton.model, newton.two_r, newton.segment, P_eq
+        )
+    return newton.compiled
+
+
+def compiled_residuals(
+    newton: Newton, g: FloatArray, iterate: tuple[FloatArray, FloatArray, FloatArray]
+) -> tuple[float, float, float, float, FloatArray]:
+    """The stopping tests' measures in one compiled call (:mod:`.gen_step`), ``rows.floor`` set at ``u``.
+
+    ``(dual residual, s'z, min s, floor gap, v_n)``: the same numbers as ``rows.adjoint_add``,
+    ``rows.merit``, ``rows.floor_gap`` and ``Equality.residual`` give (``v_n`` empty without a
+    terminal equality).
+    """
+    u, z_l, z_h = iterate
+    driver, static = _compiled(newton)
+    y = newton.equality.y if newton.equality is not None else _NO_Y
+    newton.rows.set_floor(u)
+    out = np.empty(4 + y.size)
+    driver.residuals(u, z_l, z_h, g, y, static[0], newton.rows.floor, len(newton.stages.pairs), out)
+    return float(out[0]), float(out[1]), float(out[2]), float(out[3]), out[4:]
 
 
 def compiled_arguments(
@@ -537,6 +565,8 @@ def prepare_compiled(stages: Stages, rows: Rows, model: StageModel, segment: int
     z = rows.zeros()
     args = (u, z, z, u, np.zeros(P_eq), 1.0, 1, True, 0.0, 0.5, _BACKTRACK, *static, np.zeros(5))
     driver.step.compile(tuple(numba.typeof(a) for a in args))
+    measures = (u, z, z, u, np.zeros(P_eq), static[0], rows.floor, len(stages.pairs), np.zeros(4 + P_eq))
+    driver.residuals.compile(tuple(numba.typeof(a) for a in measures))
 
 
 def _armijo(
