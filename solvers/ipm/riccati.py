@@ -404,7 +404,7 @@ class RiccatiFactor:
         model = self.model
         weights = (model.Qy, model.Sy, model.Ry, w_state, d_in)
         bad = self._kern.factor(model.a, model.b, *weights, k0, k1, P, gains, gmats, keep, fused, r, out, p)
-        if bad is not None and bad >= 0:  # the rows shape checks its pivots; the scalar one returns None
+        if bad >= 0:  # the stage of a pivot not positive definite (-1: none; the scalar shape: always -1)
             raise Indefinite(int(bad))
 
     def _segment_gains(self, j: int) -> tuple[FloatArray, FloatArray]:
