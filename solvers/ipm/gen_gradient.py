@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .codegen import compiled, indent
 
-__all__ = ["gradient", "pattern", "prepare", "source"]
+__all__ = ["cost_term", "gradient", "module", "pattern", "prepare", "source"]
 
 FloatArray = NDArray[np.float64]
 
@@ -50,7 +52,7 @@ def gradient(op: Any, u: FloatArray, out: FloatArray, col: int = 0) -> FloatArra
         bit for bit.
     """
     n = op.n_samples
-    A, B, C, D, _, kernel = _kernel(op.state_space)
+    A, B, C, D, _, kernel, _ = _kernel(op.state_space)
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(n, 2))
     q = np.asarray(op.Q, dtype=float)
@@ -65,11 +67,52 @@ def prepare(op: Any) -> None:
     The arguments are those :func:`gradient` passes (the ride's array as the form holds it: a
     read-only ride is another compiled signature than a writable one).
     """
-    A, B, C, D, _, kernel = _kernel(op.state_space)
+    A, B, C, D, _, kernel, _ = _kernel(op.state_space)
     ua = np.ascontiguousarray(np.asarray(op.u_a, dtype=float).reshape(op.n_samples, 2))[:1]
     s0 = np.zeros(A.shape[0]) if op.x0 is None else np.ascontiguousarray(op.x0, dtype=float)
     q, r = np.asarray(op.Q, dtype=float), np.asarray(op.R, dtype=float)
     kernel(A, B, C, D, q, r, np.zeros((1, 2)), ua, s0, np.empty((1, 2)), 0)
+
+
+def module(op: Any) -> ModuleType:
+    """The generated module of the gradient of ``op``'s model pattern (a compiled loop imports it)."""
+    return _kernel(op.state_space).module
+
+
+def arguments(op: Any) -> tuple[Any, ...]:
+    """``(A, B, C, D, q, r, u_a, s0, c, constant)`` of the pair ``op``: its gradient's data and its cost's.
+
+    Every array is a C-contiguous, writable float array (a copy where the form's is not), so that a
+    compiled caller sees the same types whatever the form holds (numba compiles read-only arrays
+    apart).
+    """
+    n = op.n_samples
+    model = _kernel(op.state_space)
+    s0 = np.zeros(model.A.shape[0]) if op.x0 is None else _writable(op.x0)
+    ua = _writable(np.asarray(op.u_a, dtype=float).reshape(n, 2))
+    c = _writable(np.asarray(op.c, dtype=float).reshape(-1))
+    q, r = _writable(op.Q), _writable(op.R)
+    return (model.A, model.B, model.C, model.D, q, r, ua, s0, c, float(op.constant))
+
+
+def _writable(a: Any) -> FloatArray:
+    x = np.asarray(a, dtype=float)
+    if x.flags.c_contiguous and x.flags.writeable:
+        return x
+    return np.array(x, dtype=float, order="C")
+
+
+@njit(cache=True)
+def cost_term(u, g, c, col):  # pragma: no cover - compiled
+    """``u_p' (g_p + c_p)`` of the pair in the columns ``col, col + 1`` (``c``: its (2 n,) linear term).
+
+    A plain sum in stage order, the same in the Python loop and the compiled one (:mod:`.gen_step`).
+    """
+    total = 0.0
+    for k in range(u.shape[0]):
+        total += u[k, col] * (g[k, col] + c[2 * k])
+        total += u[k, col + 1] * (g[k, col + 1] + c[2 * k + 1])
+    return total
 
 
 Masks = tuple[tuple[tuple[bool, ...], ...], ...]
@@ -90,6 +133,7 @@ class _Model(NamedTuple):
     D: FloatArray
     masks: Masks
     kernel: Callable[..., None]
+    module: ModuleType
 
 
 def _kernel(state_space: tuple[FloatArray, ...]) -> _Model:
@@ -103,9 +147,10 @@ def _kernel(state_space: tuple[FloatArray, ...]) -> _Model:
     hit = _BY_ARRAYS.get(key)
     if hit is not None and all(x is y for x, y in zip(hit[0], state_space, strict=True)):
         return hit[1]
-    A, B, C, D = (np.ascontiguousarray(M, dtype=float) for M in state_space)
+    A, B, C, D = (_writable(M) for M in state_space)
     masks = tuple(tuple(map(tuple, M != 0.0)) for M in (A, B, C, D))
-    model = _Model(A, B, C, D, masks, _cached(*masks))
+    generated = _cached(*masks)
+    model = _Model(A, B, C, D, masks, generated.gradient, generated)
     if len(_BY_ARRAYS) > 256:
         _BY_ARRAYS.clear()
     _BY_ARRAYS[key] = (tuple(state_space), model)
@@ -118,9 +163,9 @@ is ``is``)."""
 
 
 @functools.lru_cache(maxsize=64)
-def _cached(*masks: tuple[tuple[bool, ...], ...]) -> Callable[..., None]:
-    """The compiled gradient for the nonzero masks of ``(A, B, C, D)`` (generated once per process)."""
-    return compiled(source(*(np.array(mask, dtype=bool) for mask in masks)), "gradient").gradient
+def _cached(*masks: tuple[tuple[bool, ...], ...]) -> ModuleType:
+    """The module of the gradient for the nonzero masks of ``(A, B, C, D)`` (generated once per process)."""
+    return compiled(source(*(np.array(mask, dtype=bool) for mask in masks)), "gradient")
 
 
 def _compensated(first: list[str], terms: list[tuple[str, str, str]]) -> list[str]:

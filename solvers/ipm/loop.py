@@ -83,8 +83,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import gen_gradient, gen_rows
-from .newton import Barrier, Breakdown, Equality, Newton, compiled_residuals, prepare_compiled, step
+from . import gen_gradient, gen_rows, gen_step
+from .gen_gradient import cost_term
+from .newton import (
+    Barrier,
+    Breakdown,
+    Equality,
+    Newton,
+    compiled_parts,
+    loop_arguments,
+    prepare_compiled,
+    step,
+    step_failure,
+)
 from .pose_cost import PoseCost
 from .riccati import StageModel, stage_model
 from .riccati import prepare as prepare_riccati
@@ -399,12 +410,15 @@ def solve(
     progress = _Progress(stall)
     rounded = False  # the last step was cut because rounding left a slack <= 0
     t_solve = time.perf_counter()
-    for iteration in range(1, settings.max_iter + 1):
-        # Residuals: g = H u + c (+ the pose weight's), r_d = g + C'(z_h - z_l) (+ A y); s'z.
-        cost, g = _objective(stages, pose, u)
-        if newton.compiles:  # the measures below in one compiled call (the same numbers)
-            dual_res, compl, s_min, floor_gap, v_n = compiled_residuals(newton, g, (u, z_l, z_h))
-        else:
+    if newton.compiles:  # the iterations below in one compiled call (gen_step.solve: the same numbers)
+        limit = t_start + compile_time + settings.time_limit_s
+        status, message, iteration, dual_res, compl = _compiled_loop(
+            newton, settings, (u, z_l, z_h), tol_dual, stall, limit, history, cg_counts
+        )
+    else:
+        for iteration in range(1, settings.max_iter + 1):
+            # Residuals: g = H u + c (+ the pose weight's), r_d = g + C'(z_h - z_l) (+ A y); s'z.
+            cost, g = _objective(stages, pose, u)
             r_d = g.copy()
             rows.adjoint_add(z_h, z_l, r_d)
             if eq is not None:
@@ -412,74 +426,71 @@ def solve(
             dual_res = float(np.max(np.abs(r_d)))
             del r_d
             compl, s_min = rows.merit(u, z_l, z_h)
-            floor_gap, v_n = math.nan, None
-        history.append(
-            {
-                "iteration": iteration,
-                "dual_residual": dual_res,
-                "complementarity": compl,
-                "cost": cost,
-                "min_slack": s_min,
-            }
-        )
-        if not (math.isfinite(dual_res) and math.isfinite(compl) and math.isfinite(cost) and s_min > 0):
-            status, message = "error", f"iterate {iteration} is not strictly feasible or not finite"
-            break
-        rel_dual, rel_compl = dual_res / tol_dual, compl / settings.eps
-        if eq is not None:  # the equality v_n = 0 counts with the dual residual
-            v_n = eq.residual(u) if v_n is None else v_n
-            rel_dual = max(rel_dual, float(np.max(np.abs(v_n) / (settings.eps * eq.scale))))
-        # At the rounding floor (s'z within eps of sum z floor, or a step was cut because
-        # recomputed slacks came out <= 0) the complementarity is judged relative to the cost,
-        # as the dual residual is to ||c||.
-        floor_ok = rel_dual <= 1.0 and compl <= settings.eps * max(1.0, abs(cost))
-        if not (rounded or newton.compiles):
-            floor_gap = rows.floor_gap(u, z_l, z_h)
-        at_floor = rounded or compl <= settings.eps + floor_gap
-        if max(rel_dual, rel_compl) <= 1.0 or (floor_ok and at_floor):
-            status = "optimal"
-            if rel_compl > 1.0:
-                message = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
-            break
-        if newton.barrier is not None:  # the next subproblem once this one is solved
-            newton.barrier.update(u, z_l, z_h, dual_res, tol_dual / settings.eps)
-        if window and iteration - progress.iteration >= _PLAIN_AFTER:
-            newton.second_order = False  # a stalled window: plain centring steps (_PLAIN_AFTER)
-        if progress.stalled(iteration, rel_dual, rel_compl):
-            status = "optimal" if floor_ok else "inaccurate"
-            message = (
-                _FLOOR.format(compl, compl / max(1.0, abs(cost)))
-                if floor_ok
-                else (
-                    f"no progress in {progress.stall} iterations "
-                    f"(dual residual {dual_res:.3g}, s'z {compl:.3g})"
-                )
+            history.append(
+                {
+                    "iteration": iteration,
+                    "dual_residual": dual_res,
+                    "complementarity": compl,
+                    "cost": cost,
+                    "min_slack": s_min,
+                }
             )
-            break
-        if time.perf_counter() - t_start - compile_time > settings.time_limit_s:
-            status = "time_limit"
-            break
-        try:
-            alpha, rounded = step(newton, cg_counts, g, compl, (u, z_l, z_h))
-        except Breakdown as exc:
-            status = "optimal" if floor_ok else "inaccurate"
-            message = f"iteration {iteration}: {exc}; the last iterate is returned"
-            if floor_ok:
-                message += "; " + _FLOOR.format(compl, compl / max(1.0, abs(cost)))
-            break
-        history[-1]["alpha"] = alpha
-        if pose is not None:  # the inertia correction of this step's Newton matrix (0: none needed)
-            history[-1]["delta"] = newton.inertia.delta
-        if newton.barrier is not None:  # the subproblem's mu and its merit where this step started
-            history[-1]["mu"], history[-1]["merit"] = newton.barrier.mu, newton.barrier.last
-        # Keep s z near the central path (Rows.safeguard): a window's, and the barrier method's (the
-        # first exact QP of the N = 1e5 random ride ended "no progress in 20 iterations" without it,
-        # the dual residual stuck at 0.57 with s'z 2e-7; optimal in 78 iterations with it).
-        if window or newton.barrier is not None:
-            rows.safeguard(u, z_l, z_h)
-        del g
+            if not (math.isfinite(dual_res) and math.isfinite(compl) and math.isfinite(cost) and s_min > 0):
+                status, message = "error", f"iterate {iteration} is not strictly feasible or not finite"
+                break
+            rel_dual, rel_compl = dual_res / tol_dual, compl / settings.eps
+            if eq is not None:  # the equality v_n = 0 counts with the dual residual
+                v_n = eq.residual(u)
+                rel_dual = max(rel_dual, float(np.max(np.abs(v_n) / (settings.eps * eq.scale))))
+            # At the rounding floor (s'z within eps of sum z floor, or a step was cut because
+            # recomputed slacks came out <= 0) the complementarity is judged relative to the cost,
+            # as the dual residual is to ||c||.
+            floor_ok = rel_dual <= 1.0 and compl <= settings.eps * max(1.0, abs(cost))
+            at_floor = rounded or compl <= settings.eps + rows.floor_gap(u, z_l, z_h)
+            if max(rel_dual, rel_compl) <= 1.0 or (floor_ok and at_floor):
+                status = "optimal"
+                if rel_compl > 1.0:
+                    message = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+                break
+            if newton.barrier is not None:  # the next subproblem once this one is solved
+                newton.barrier.update(u, z_l, z_h, dual_res, tol_dual / settings.eps)
+            if window and iteration - progress.iteration >= _PLAIN_AFTER:
+                newton.second_order = False  # a stalled window: plain centring steps (_PLAIN_AFTER)
+            if progress.stalled(iteration, rel_dual, rel_compl):
+                status = "optimal" if floor_ok else "inaccurate"
+                message = (
+                    _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+                    if floor_ok
+                    else (
+                        f"no progress in {progress.stall} iterations "
+                        f"(dual residual {dual_res:.3g}, s'z {compl:.3g})"
+                    )
+                )
+                break
+            if time.perf_counter() - t_start - compile_time > settings.time_limit_s:
+                status = "time_limit"
+                break
+            try:
+                alpha, rounded = step(newton, cg_counts, g, compl, (u, z_l, z_h))
+            except Breakdown as exc:
+                status = "optimal" if floor_ok else "inaccurate"
+                message = f"iteration {iteration}: {exc}; the last iterate is returned"
+                if floor_ok:
+                    message += "; " + _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+                break
+            history[-1]["alpha"] = alpha
+            if pose is not None:  # the inertia correction of this step's Newton matrix (0: none needed)
+                history[-1]["delta"] = newton.inertia.delta
+            if newton.barrier is not None:  # the subproblem's mu and its merit where this step started
+                history[-1]["mu"], history[-1]["merit"] = newton.barrier.mu, newton.barrier.last
+            # Keep s z near the central path (Rows.safeguard): a window's, and the barrier method's (the
+            # first exact QP of the N = 1e5 random ride ended "no progress in 20 iterations" without it,
+            # the dual residual stuck at 0.57 with s'z 2e-7; optimal in 78 iterations with it).
+            if window or newton.barrier is not None:
+                rows.safeguard(u, z_l, z_h)
+            del g
     solve_time = time.perf_counter() - t_solve
-    g = np.empty((0, m))  # noqa: F841 - frees the last residual before the multipliers (memory at large N)
+    g = np.empty((0, m))
 
     inertia = None
     if pose is not None:
@@ -515,6 +526,90 @@ def solve(
     )
 
 
+def _compiled_loop(
+    newton: Newton,
+    settings: Settings,
+    iterate: tuple[FloatArray, FloatArray, FloatArray],
+    tol_dual: float,
+    stall: int,
+    limit: float,
+    history: list[dict[str, float]],
+    cg_counts: list[int],
+) -> tuple[str, str, int, float, float]:
+    """The iterations of :func:`solve` in one compiled call (:mod:`.gen_step` ``solve``), in place.
+
+    The same operations and tests as the Python loop, in its order: the same iterates, history and
+    messages. ``limit``: the ``time.perf_counter`` reading past which the solve stops. Appends the
+    history and the PCG counts (0, 0 a step); returns ``(status, message, iteration, dual residual,
+    s'z)`` as the Python loop leaves them.
+    """
+    u, z_l, z_h = iterate
+    rows, eq, stages = newton.rows, newton.equality, newton.stages
+    driver, static = compiled_parts(newton)
+    y = eq.y if eq is not None else _NO_Y
+    floats = (settings.eps, tol_dual, newton.sigma_min, newton.step_fraction, limit)
+    ints = (settings.max_iter, max(rows.n_rows, 1), stall, stages.window, _PLAIN_AFTER, len(stages.pairs))
+    args = loop_arguments(stages, rows, static, _NO_Y if eq is None else eq.scale, floats, ints)
+    hist, info = args[-2], args[-1]
+    failure: Exception | None = None
+    try:
+        code, iteration, floor_ok, steps, step_code = driver.solve(u, z_l, z_h, y, *args)
+    except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:  # raised inside a step
+        code, iteration, floor_ok, steps, step_code = (
+            gen_step.LOOP_BREAKDOWN,
+            int(info[5]),
+            bool(info[6]),
+            0,
+            -1,
+        )
+        steps = int(info[7])
+        failure = Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})")
+    for i in range(iteration):
+        dual, compl, cost, s_min, alpha = (float(v) for v in hist[i])
+        row = {
+            "iteration": i + 1,
+            "dual_residual": dual,
+            "complementarity": compl,
+            "cost": cost,
+            "min_slack": s_min,
+        }
+        if not math.isnan(alpha):
+            row["alpha"] = alpha
+        history.append(row)
+    cg_counts.extend((0, 0) * steps)
+    if iteration == 0:
+        return "max_iter", "", 0, math.inf, math.inf
+    dual, compl, cost = (float(v) for v in hist[iteration - 1, :3])
+    floor = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+    if code == gen_step.LOOP_OPTIMAL:
+        return "optimal", floor if compl / settings.eps > 1.0 else "", iteration, dual, compl
+    if code == gen_step.LOOP_ERROR:
+        return "error", f"iterate {iteration} is not strictly feasible or not finite", iteration, dual, compl
+    if code == gen_step.LOOP_STALLED:
+        if floor_ok:
+            return "optimal", floor, iteration, dual, compl
+        stalled = f"no progress in {stall} iterations (dual residual {dual:.3g}, s'z {compl:.3g})"
+        return "inaccurate", stalled, iteration, dual, compl
+    if code == gen_step.LOOP_TIME_LIMIT:
+        return "time_limit", "", iteration, dual, compl
+    if code == gen_step.LOOP_BREAKDOWN:
+        broke = failure if failure is not None else step_failure(step_code, info)
+        if not isinstance(broke, Breakdown):
+            raise broke  # the Python loop lets a pivot that is not positive definite through too
+        message = f"iteration {iteration}: {broke}; the last iterate is returned"
+        return (
+            ("optimal" if floor_ok else "inaccurate"),
+            message + ("; " + floor if floor_ok else ""),
+            iteration,
+            dual,
+            compl,
+        )
+    return "max_iter", "", iteration, dual, compl
+
+
+_NO_Y = np.zeros(0)
+
+
 def _gradient(stages: Stages, u: FloatArray) -> FloatArray:
     """``H u + c`` (n, m): each pair's gradient in its columns."""
     g = np.empty(u.shape)
@@ -534,12 +629,16 @@ def _cost(stages: Stages, u: FloatArray, g: FloatArray) -> float:
     """``J = sum_p 1/2 u_p^T (g_p + c_p) + constant_p`` from the gradient ``g``."""
     if len(stages.pairs) == 1:
         op = stages.pairs[0]
-        return 0.5 * float(np.vdot(u, g + op.c.reshape(-1, 2))) + op.constant
+        return 0.5 * float(cost_term(u, g, _linear(op), 0)) + op.constant
     total = 0.0
     for p, op in enumerate(stages.pairs):
-        cols = slice(2 * p, 2 * p + 2)
-        total += 0.5 * float(np.vdot(u[:, cols], g[:, cols] + op.c.reshape(-1, 2))) + op.constant
+        total += 0.5 * float(cost_term(u, g, _linear(op), 2 * p)) + op.constant
     return total
+
+
+def _linear(op: Any) -> FloatArray:
+    """The pair's linear term ``c`` as one C-contiguous float array (2 n,)."""
+    return np.ascontiguousarray(op.c, dtype=float).reshape(-1)
 
 
 class _Progress:

@@ -58,7 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse.linalg import LinearOperator, cg
 
-from . import gen_step
+from . import gen_gradient, gen_step
 from .gen_riccati import kernels as riccati_kernels
 from .gen_riccati import n_gmats
 from .gen_rows import MODE_MAX_STEP, MODE_MU, MODE_UPDATE
@@ -78,7 +78,12 @@ __all__ = [
     "Equality",
     "Inertia",
     "Newton",
+    "compiled_arguments",
+    "compiled_parts",
+    "loop_arguments",
+    "prepare_compiled",
     "step",
+    "step_failure",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -459,7 +464,7 @@ def _compiled_step(
 ) -> tuple[float, bool]:
     """The step of :func:`step` in one compiled call (:mod:`.gen_step`): the same operations, no Python."""
     u, z_l, z_h = iterate
-    driver, static = _compiled(newton)
+    driver, static = compiled_parts(newton)
     rows, eq = newton.rows, newton.equality
     y = eq.y if eq is not None else _NO_Y
     info = np.zeros(5)
@@ -483,13 +488,21 @@ def _compiled_step(
         raise Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})") from None
     if code == gen_step.OK:
         return float(info[0]), bool(info[1])
+    raise step_failure(code, info)
+
+
+def step_failure(code: int, info: FloatArray) -> ArithmeticError:
+    """The exception of a compiled step's breakdown ``code`` (:mod:`.gen_step`), its numbers in ``info``.
+
+    :class:`.riccati.Indefinite` for a pivot that is not positive definite, else :class:`Breakdown`.
+    """
     if code == gen_step.INDEFINITE:
-        raise Indefinite(int(info[4]))
+        return Indefinite(int(info[4]))
     if code == gen_step.NO_STEP:
-        raise Breakdown(f"no step possible (primal {info[2]:.3g}, dual {info[3]:.3g})")
+        return Breakdown(f"no step possible (primal {info[2]:.3g}, dual {info[3]:.3g})")
     if code == gen_step.ROUNDED_AWAY:
-        raise Breakdown(f"a slack is lost to rounding at every step length down to {info[0]:.3g}")
-    raise Breakdown(
+        return Breakdown(f"a slack is lost to rounding at every step length down to {info[0]:.3g}")
+    return Breakdown(
         f"the {'predictor' if code == gen_step.BROKEN_PREDICTOR else 'corrector'} direction is not finite"
     )
 
@@ -497,32 +510,14 @@ def _compiled_step(
 _NO_Y = np.zeros(0)
 
 
-def _compiled(newton: Newton) -> tuple[Any, tuple[Any, ...]]:
-    """``newton``'s compiled step module and fixed arguments, built at the first call of a solve."""
+def compiled_parts(newton: Newton) -> tuple[Any, tuple[Any, ...]]:
+    """``newton``'s compiled module and the step's fixed arguments (:func:`compiled_arguments`), kept."""
     if newton.compiled is None:
         P_eq = 0 if newton.equality is None else newton.equality.P
         newton.compiled = compiled_arguments(
             newton.stages, newton.rows, newton.model, newton.two_r, newton.segment, P_eq
         )
     return newton.compiled
-
-
-def compiled_residuals(
-    newton: Newton, g: FloatArray, iterate: tuple[FloatArray, FloatArray, FloatArray]
-) -> tuple[float, float, float, float, FloatArray]:
-    """The stopping tests' measures in one compiled call (:mod:`.gen_step`), ``rows.floor`` set at ``u``.
-
-    ``(dual residual, s'z, min s, floor gap, v_n)``: the same numbers as ``rows.adjoint_add``,
-    ``rows.merit``, ``rows.floor_gap`` and ``Equality.residual`` give (``v_n`` empty without a
-    terminal equality).
-    """
-    u, z_l, z_h = iterate
-    driver, static = _compiled(newton)
-    y = newton.equality.y if newton.equality is not None else _NO_Y
-    newton.rows.set_floor(u)
-    out = np.empty(4 + y.size)
-    driver.residuals(u, z_l, z_h, g, y, static[0], newton.rows.floor, len(newton.stages.pairs), out)
-    return float(out[0]), float(out[1]), float(out[2]), float(out[3]), out[4:]
 
 
 def compiled_arguments(
@@ -532,7 +527,8 @@ def compiled_arguments(
 
     ``P_eq``: the pairs with a terminal equality ``v_n = 0`` (0: none).
     """
-    driver = gen_step.kernels(riccati_kernels(model.pattern).module, rows.k)
+    gradients = tuple(gen_gradient.module(op) for op in stages.pairs)
+    driver = gen_step.kernels(riccati_kernels(model.pattern).module, rows.k, gradients)
     rw = (rows.dt, rows.p0, rows.span, rows.cols, rows.bounds, rows.F, rows.lo, rows.hi, two_r)
     w_i, w_j = model.w_index
     rmodel = (model.a, model.b, model.Qy, model.Sy, model.Ry, w_i, w_j)
@@ -556,8 +552,30 @@ def compiled_arguments(
     return driver, (rw, (rows.floor, rows.inner_columns), rmodel, sizes, snap_cols, snap_inner)
 
 
+def loop_arguments(
+    stages: Stages,
+    rows: Rows,
+    static: tuple[Any, ...],
+    scale: FloatArray,
+    settings_f: tuple[float, ...],
+    settings_i: tuple[int, ...],
+) -> tuple[Any, ...]:
+    """The compiled loop's arguments after the iterate and ``y`` (:func:`.gen_step` ``solve``).
+
+    ``static``: the step's fixed arguments (:func:`compiled_arguments`); ``scale``: the terminal
+    equality's scale per pair (empty: none); ``settings_f``: as ``solve`` takes them;
+    ``settings_i``: ``(max_iter, n_rows, stall, window, plain_after, n_pairs)`` (the step's
+    backtracking count goes in between, as ``solve`` takes them).
+    """
+    pairs = tuple(gen_gradient.arguments(op) for op in stages.pairs)
+    floats = tuple(float(x) for x in settings_f)
+    ints = tuple(int(x) for x in (*settings_i[:3], _BACKTRACK, *settings_i[3:]))
+    guard = (*rows.loop_data(), np.ascontiguousarray(scale, dtype=float))
+    return pairs, static, floats, ints, guard, np.empty((ints[0], 5)), np.zeros(8)
+
+
 def prepare_compiled(stages: Stages, rows: Rows, model: StageModel, segment: int | None) -> None:
-    """Compile (or load from numba's disk cache) the compiled step of ``stages``, without running it."""
+    """Compile (or load from numba's disk cache) the compiled step and loop of ``stages``; run neither."""
     P_eq = len(stages.pairs) if stages.terminal else 0
     two_r = np.zeros(stages.m)
     driver, static = compiled_arguments(stages, rows, model, two_r, segment, P_eq)
@@ -565,8 +583,8 @@ def prepare_compiled(stages: Stages, rows: Rows, model: StageModel, segment: int
     z = rows.zeros()
     args = (u, z, z, u, np.zeros(P_eq), 1.0, 1, True, 0.0, 0.5, _BACKTRACK, *static, np.zeros(5))
     driver.step.compile(tuple(numba.typeof(a) for a in args))
-    measures = (u, z, z, u, np.zeros(P_eq), static[0], rows.floor, len(stages.pairs), np.zeros(4 + P_eq))
-    driver.residuals.compile(tuple(numba.typeof(a) for a in measures))
+    loop = loop_arguments(stages, rows, static, np.ones(P_eq), (1.0,) * 5, (1,) * 6)
+    driver.solve.compile(tuple(numba.typeof(a) for a in (u, z, z, np.zeros(P_eq), *loop)))
 
 
 def _armijo(

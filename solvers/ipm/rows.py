@@ -25,7 +25,7 @@ from .gen_rows import MODE_RHS
 from .riccati import Weights
 from .structure import Stages
 
-__all__ = ["Rows", "prepare"]
+__all__ = ["Rows", "floor_at", "prepare"]
 
 FloatArray = NDArray[np.float64]
 
@@ -178,9 +178,7 @@ class Rows:
         rounding moved ``d`` by ``dt^2 N^1.5 / sqrt 3`` spacings). Below it a slack and its step
         are rounding noise, and the multiplier step ``-(r_c + z ds) / s`` with it.
         """
-        u_max = np.empty(u.shape[1])
-        _column_abs_max(u, 1.0, u_max)
-        np.multiply(self._spacing + self._gain @ np.spacing(u_max), _FLOOR_FACTOR, out=self.floor)
+        floor_at(u, self._spacing, self._gain, self.floor)
 
     def floor_gap(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> float:
         """``sum_c floor_c sum_k (z_l + z_h)_kc``: the share of ``s'z`` the rounding floor explains."""
@@ -333,6 +331,15 @@ class Rows:
         z_h[:] = 0.0
         self.k.centre(u, self.dt, self.p0, *self.table, z_l, z_h, self.bounds, self.F, self.lo, self.hi)
 
+    def loop_data(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+        """A compiled loop's data for :meth:`set_floor` and :meth:`safeguard`.
+
+        ``(spacing, gain, lo, hi, active)``: the floor's spacings and gains, every entry's bounds,
+        which entries are rows.
+        """
+        lo, hi = self._bounds()
+        return self._spacing, self._gain, lo, hi, self.active
+
     def safeguard(self, u: FloatArray, z_l: FloatArray, z_h: FloatArray) -> None:
         """Keep every product ``s z`` at least ``mu / kappa`` (:data:`_KAPPA`), in place, after each step.
 
@@ -359,6 +366,7 @@ def prepare() -> None:
     exact_prepare()
     x = np.zeros((1, 2))
     _column_abs_max(x, 1.0, np.empty(2))
+    floor_at(x, np.zeros(2), np.zeros((2, 2)), np.empty(2))
     _safeguard(np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2), dtype=np.bool_), x, x.copy(), 1, _KAPPA)
     _column_sums(x, x, np.empty(2))
 
@@ -380,6 +388,24 @@ def _safeguard(s_l, s_h, act, z_l, z_h, n_rows, kappa):  # pragma: no cover - co
             if act[k, c]:
                 z_l[k, c] = max(z_l[k, c], lo / s_l[k, c])
                 z_h[k, c] = max(z_h[k, c], lo / s_h[k, c])
+
+
+@njit(cache=True)
+def floor_at(u, spacing, gain, out):  # pragma: no cover - compiled
+    """``out[c] = 16 (spacing[c] + sum_j gain[c, j] spacing(max(1, max_k |u[k, j]|)))`` (``set_floor``).
+
+    The sum over ``j`` in column order, the same in the Python loop and the compiled one.
+    """
+    m = u.shape[1]
+    u_max = np.empty(m)
+    _column_abs_max(u, 1.0, u_max)
+    for j in range(m):
+        u_max[j] = np.spacing(u_max[j])
+    for c in range(out.shape[0]):
+        total = 0.0
+        for j in range(m):
+            total += gain[c, j] * u_max[j]
+        out[c] = (spacing[c] + total) * _FLOOR_FACTOR
 
 
 @njit(cache=True)
