@@ -86,6 +86,7 @@ sequential QP (its ``relinearise``).
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 import warnings
@@ -654,75 +655,85 @@ def _receding_horizon(
     warm_started = certified = misses = 0
     worst_window = worst_emitted = 0.0
     k0 = 0
-    while k0 < n:
-        t0 = time.perf_counter()
-        size = min(window, n - k0)
-        m = min(K, n - k0)
-        step_solve, step_iter, step_status = 0.0, 0, str(Status.OPTIMAL)
-        plans: list[FloatArray | None] = [None] * len(plants)
-        why: list[str] = [""] * len(plants)
-        audit: list[tuple[WashoutProblem, Any, Any, FloatArray, Status]] = []
-        for i, plant in enumerate(plants):
-            if i in members:
-                continue
-            wp = _window_problem(plant.window_problem, k0, size, plant.x_e, plant.p, settings.preview)
-            qp, result, used = solve_window(i, wp, plant.shifted(K, size))
-            warm_started += int(used)
-            plant.solve_times.append(float(result.solve_time_s))
-            step_solve += float(result.solve_time_s)
-            step_iter = step_iter + int(result.iterations) if result.iterations is not None else step_iter
-            status = result.status
-            u_plan = qp.to_inputs(result.x) if result.x is not None else None
-            reason = ""
-            if u_plan is None:
-                reason = f"no plan ({status})"
-            else:
-                audit.append((wp, qp, result, u_plan, status))
-                if status is not Status.OPTIMAL:
-                    reason = str(status)
-                elif plant.excess(u_plan, k0) > 0:  # the whole plan: a later step may fall back on it
-                    status, reason = Status.INACCURATE, "the plan exceeds a limit"
-            if reason:
-                step_status = str(status) if step_status == str(Status.OPTIMAL) else step_status
-            plans[i] = None if reason else u_plan
-            why[i] = reason
-        if coupled is not None:
-            answer = coupled.step(k0, size, K, n, settings.preview)
-            step_solve += answer.solve_time_s
-            step_iter += answer.iterations
-            warm_started += answer.warm_started
-            for i, plan in zip(coupled.index, answer.plans, strict=True):
-                plans[i], why[i] = plan, answer.reason
-            if answer.reason:
-                step_status = answer.status if step_status == str(Status.OPTIMAL) else step_status
-        late = time.perf_counter() - t0 > deadline
-        misses += int(late)
-        for i, plant in enumerate(plants):
-            shifted = plant.shifted(K, size)
-            fallback = shifted if shifted is not None else np.zeros((size, 2))  # at rest: stays at rest
-            plan = plans[i]
-            if late or plan is None:
-                if not late and counted_by.get(i, i) == i:  # a coupled window falls back once
-                    fallbacks[i] += 1
-                    reasons[why[i]] = reasons.get(why[i], 0) + 1
-                plan = fallback
-            apply = _first(plan, m)
-            worst_emitted = max(worst_emitted, plant.excess(apply, k0))
-            plant.emit(apply, k0, plan)
-        step_times.append(time.perf_counter() - t0)
-        # The certificates audit the plans; what is emitted does not depend on them: after the clock.
-        for wp, qp, result, u_plan, status in audit:
-            cert = certify(wp, u_plan, qp.limit_multipliers(result.y, result.z, result.z_box))
-            certified += int(status is Status.OPTIMAL and cert.passes(profile.eps_abs))
-            worst_window = max(worst_window, cert.excess_rel)
-        if coupled is not None:
-            passed, worst = coupled.certified(answer)
-            certified += passed
-            worst_window = max(worst_window, worst)
-        solve_times.append(step_solve)
-        iterations.append(step_iter)
-        statuses.append("deadline" if late else step_status)
-        k0 += K
+    # The cyclic collector would pause a step for 50-100 ms now and then (a full collection over
+    # every object the imports and compiled kernels left: 82 ms, once in the 2001 steps of the 20 s
+    # random ride at H = 2 s, against a p99 of 3 ms). What exists before the loop is frozen out of
+    # its reach (gc.freeze), as a real-time loop would.
+    gc.collect()
+    gc.freeze()
+    try:
+        while k0 < n:
+            t0 = time.perf_counter()
+            size = min(window, n - k0)
+            m = min(K, n - k0)
+            step_solve, step_iter, step_status = 0.0, 0, str(Status.OPTIMAL)
+            plans: list[FloatArray | None] = [None] * len(plants)
+            why: list[str] = [""] * len(plants)
+            audit: list[tuple[WashoutProblem, Any, Any, FloatArray, Status]] = []
+            for i, plant in enumerate(plants):
+                if i in members:
+                    continue
+                wp = _window_problem(plant.window_problem, k0, size, plant.x_e, plant.p, settings.preview)
+                qp, result, used = solve_window(i, wp, plant.shifted(K, size))
+                warm_started += int(used)
+                plant.solve_times.append(float(result.solve_time_s))
+                step_solve += float(result.solve_time_s)
+                step_iter = step_iter + int(result.iterations) if result.iterations is not None else step_iter
+                status = result.status
+                u_plan = qp.to_inputs(result.x) if result.x is not None else None
+                reason = ""
+                if u_plan is None:
+                    reason = f"no plan ({status})"
+                else:
+                    audit.append((wp, qp, result, u_plan, status))
+                    if status is not Status.OPTIMAL:
+                        reason = str(status)
+                    elif plant.excess(u_plan, k0) > 0:  # the whole plan: a later step may fall back on it
+                        status, reason = Status.INACCURATE, "the plan exceeds a limit"
+                if reason:
+                    step_status = str(status) if step_status == str(Status.OPTIMAL) else step_status
+                plans[i] = None if reason else u_plan
+                why[i] = reason
+            if coupled is not None:
+                answer = coupled.step(k0, size, K, n, settings.preview)
+                step_solve += answer.solve_time_s
+                step_iter += answer.iterations
+                warm_started += answer.warm_started
+                for i, plan in zip(coupled.index, answer.plans, strict=True):
+                    plans[i], why[i] = plan, answer.reason
+                if answer.reason:
+                    step_status = answer.status if step_status == str(Status.OPTIMAL) else step_status
+            late = time.perf_counter() - t0 > deadline
+            misses += int(late)
+            for i, plant in enumerate(plants):
+                shifted = plant.shifted(K, size)
+                fallback = shifted if shifted is not None else np.zeros((size, 2))  # at rest: stays at rest
+                plan = plans[i]
+                if late or plan is None:
+                    if not late and counted_by.get(i, i) == i:  # a coupled window falls back once
+                        fallbacks[i] += 1
+                        reasons[why[i]] = reasons.get(why[i], 0) + 1
+                    plan = fallback
+                apply = _first(plan, m)
+                worst_emitted = max(worst_emitted, plant.excess(apply, k0))
+                plant.emit(apply, k0, plan)
+            step_times.append(time.perf_counter() - t0)
+            # The certificates audit the plans; what is emitted does not depend on them: after the clock.
+            for wp, qp, result, u_plan, status in audit:
+                cert = certify(wp, u_plan, qp.limit_multipliers(result.y, result.z, result.z_box))
+                certified += int(status is Status.OPTIMAL and cert.passes(profile.eps_abs))
+                worst_window = max(worst_window, cert.excess_rel)
+            if coupled is not None:
+                passed, worst = coupled.certified(answer)
+                certified += passed
+                worst_window = max(worst_window, worst)
+            solve_times.append(step_solve)
+            iterations.append(step_iter)
+            statuses.append("deadline" if late else step_status)
+            k0 += K
+    finally:
+        gc.unfreeze()
+
     out = MPCResult(
         trajectory=None,
         settings=settings,

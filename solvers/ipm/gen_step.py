@@ -32,7 +32,10 @@ from pathlib import Path
 from types import ModuleType
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from qpwash import exact
 
@@ -100,13 +103,12 @@ def kernels(riccati: ModuleType, rows: ModuleType, gradients: tuple[ModuleType, 
         f" {_digest(gen_gradient.__file__)}",
         "",
         "import math",
-        "import time",
         "",
         "import numpy as np",
-        "from numba import njit, objmode",
+        "from numba import njit",
         "",
         "from qpwash.exact import shaped_step",
-        "from qpwash.solvers.ipm.gen_step import _bordered, _column_sum, _copy, _finite, _sum",
+        "from qpwash.solvers.ipm.gen_step import _bordered, _column_sum, _copy, _finite, _now, _sum",
         f"from {riccati.__name__} import backward as r_backward, factor as r_factor, forward as r_forward",
         f"from {rows.__name__} import (adjoint_add, adjoint_other, end_state, kinematics_at, merit,"
         " sigma, sweep, values)",
@@ -229,6 +231,40 @@ def _copy(src, dst):
     a, b = src.reshape(-1), dst.reshape(-1)
     for i in range(a.shape[0]):
         b[i] = a[i]
+
+
+@intrinsic
+def _clock(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """``clock_gettime(CLOCK_MONOTONIC)`` in seconds: ``time.perf_counter``'s clock on Linux.
+
+    Called from compiled code without leaving it: numba's ``objmode`` unpickled its ~190 kB
+    lifted block at every entry (``numba_unpickle``, found with a breakpoint on ``mmap``), some
+    0.1 ms a window iteration with a finite time limit. The symbol is resolved by name, so the
+    cached machine code stays valid in the next process.
+    """
+
+    def codegen(context, builder, signature, args):
+        i64, f64 = ir.IntType(64), ir.DoubleType()
+        spec = ir.LiteralStructType([i64, i64])
+        fnty = ir.FunctionType(ir.IntType(32), [ir.IntType(32), spec.as_pointer()])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "clock_gettime")
+        ts = cgutils.alloca_once(builder, spec)
+        builder.call(fn, [ir.Constant(ir.IntType(32), _CLOCK_MONOTONIC), ts])
+        sec = builder.sitofp(builder.load(cgutils.gep_inbounds(builder, ts, 0, 0)), f64)
+        nsec = builder.sitofp(builder.load(cgutils.gep_inbounds(builder, ts, 0, 1)), f64)
+        return builder.fadd(sec, builder.fmul(nsec, ir.Constant(f64, 1e-9)))
+
+    return types.float64(), codegen
+
+
+_CLOCK_MONOTONIC = 1
+"""Linux's ``CLOCK_MONOTONIC`` (what ``time.perf_counter`` reads there)."""
+
+
+@njit(cache=True)
+def _now():
+    """The monotonic clock in seconds, from compiled code (:func:`_clock`)."""
+    return _clock()  # type: ignore[call-arg]  # the typing context is numba's
 
 
 def _digest(path: str | None) -> str:
@@ -547,9 +583,7 @@ def solve(u, z_l, z_h, y, pairs, static, settings_f, settings_i, guard, hist, in
             status = LOOP_STALLED
             break
         if t_limit < math.inf:
-            with objmode(now="float64"):
-                now = time.perf_counter()
-            if now > t_limit:
+            if _now() > t_limit:
                 status = LOOP_TIME_LIMIT
                 break
         steps += 1

@@ -76,6 +76,7 @@ and, after each step, every ``s z >= mu / 100`` (:meth:`.rows.Rows.safeguard`).
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -410,8 +411,10 @@ def solve(
     progress = _Progress(stall)
     rounded = False  # the last step was cut because rounding left a slack <= 0
     t_solve = time.perf_counter()
-    if newton.compiles:  # the iterations below in one compiled call (gen_step.solve: the same numbers)
-        limit = t_start + compile_time + settings.time_limit_s
+    limit = t_start + compile_time + settings.time_limit_s
+    # The iterations below in one compiled call (gen_step.solve: the same numbers); it reads the
+    # time limit on Linux's monotonic clock, perf_counter's there.
+    if newton.compiles and (sys.platform == "linux" or not math.isfinite(limit)):
         status, message, iteration, dual_res, compl = _compiled_loop(
             newton, settings, (u, z_l, z_h), tol_dual, stall, limit, history, cg_counts
         )
