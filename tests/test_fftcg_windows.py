@@ -351,12 +351,12 @@ COUPLED = sorted(
 )
 
 
-def _both_ways(stages: Any) -> tuple[Any, Any]:
-    """The interior point on ``stages`` with each step compiled (:mod:`.gen_step`) and from Python."""
+def _both_ways(stages: Any, **settings: Any) -> tuple[Any, Any]:
+    """The interior point on ``stages`` compiled (the loop and its steps, :mod:`.gen_step`) and from Python."""
     from qpwash.solvers.ipm.loop import Settings, solve
 
-    return solve(stages, Settings(eps=1e-6, compiled_step=True)), solve(
-        stages, Settings(eps=1e-6, compiled_step=False)
+    return solve(stages, Settings(eps=1e-6, compiled_step=True, **settings)), solve(
+        stages, Settings(eps=1e-6, compiled_step=False, **settings)
     )
 
 
@@ -433,3 +433,30 @@ def test_a_compiled_step_loads_from_the_disk_cache_in_a_new_process() -> None:
     for out in outputs:
         assert out.returncode == 0, out.stderr[-2000:]
     assert outputs[0].stdout == outputs[1].stdout and outputs[0].stdout.startswith("optimal")
+
+
+def test_a_compiled_window_solve_stops_at_its_time_limit_as_the_python_loop_does() -> None:
+    """A time limit already passed: both loops stop at their first test, ``time_limit``, the start unchanged.
+
+    The compiled loop reads the clock without leaving compiled code (``gen_step._now``); the limit
+    is judged on the clock ``time.perf_counter`` reads, so the two loops agree.
+    """
+    from qpwash.solvers.ipm.structure import Stages
+
+    stages = Stages.of_pair(operator_form(_random_window("reid-nahon", 1.0, True, 5)))
+    compiled, python = _both_ways(stages, time_limit_s=1e-9)
+    _same(compiled, python)
+    assert compiled.status == "time_limit" and compiled.iterations == 0
+
+
+def test_the_compiled_clock_is_the_clock_perf_counter_reads() -> None:
+    """``gen_step._now`` between two ``time.perf_counter`` readings (the compiled loop's time limit)."""
+    import time
+
+    from qpwash.solvers.ipm.gen_step import _now
+
+    _now()
+    before = time.perf_counter()
+    now = _now()
+    after = time.perf_counter()
+    assert before <= now <= after

@@ -558,14 +558,8 @@ def _compiled_loop(
     try:
         code, iteration, floor_ok, steps, step_code = driver.solve(u, z_l, z_h, y, *args)
     except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:  # raised inside a step
-        code, iteration, floor_ok, steps, step_code = (
-            gen_step.LOOP_BREAKDOWN,
-            int(info[5]),
-            bool(info[6]),
-            0,
-            -1,
-        )
-        steps = int(info[7])
+        code, step_code = gen_step.LOOP_BREAKDOWN, -1
+        iteration, floor_ok, steps = int(info[5]), bool(info[6]), int(info[7])  # where the step began
         failure = Breakdown(f"Newton step failed ({type(exc).__name__}: {exc})")
     for i in range(iteration):
         dual, compl, cost, s_min, alpha = (float(v) for v in hist[i])
