@@ -234,7 +234,7 @@ def _copy(src, dst):
 
 
 @intrinsic
-def _clock(typingctx):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+def _clock(typingctx):  # pragma: no cover - compiled
     """``clock_gettime(CLOCK_MONOTONIC)`` in seconds: ``time.perf_counter``'s clock on Linux.
 
     Called from compiled code without leaving it: numba's ``objmode`` unpickled its ~190 kB
