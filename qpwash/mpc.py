@@ -637,31 +637,36 @@ def _receding_horizon(
                     plant.window_problem, k0, min(window, n - k0), plant.x_e, plant.p, settings.preview
                 )
                 compile_s += _prepare(backend, build_form(edge, base, dense=dense))
-    # Warm-up: one window per pair (imports, compiled kernels, caches, sessions), not timed.
-    if coupled is not None:  # not timed either: the coupled window's first step, then forgotten
-        coupled.step(0, min(window, n), K, n, settings.preview)
-        coupled.reset()
-    for i, plant in enumerate(plants):
-        if i in members:
-            continue
-        warm = _window_problem(plant.window_problem, 0, min(window, n), plant.x_e, plant.p, settings.preview)
-        qp_w, res_w, _ = solve_window(i, warm, None)
-        if res_w.x is not None:
-            certify(warm, qp_w.to_inputs(res_w.x), qp_w.limit_multipliers(res_w.y, res_w.z, res_w.z_box))
-
-    solve_times, step_times, iterations, statuses = [], [], [], []
-    fallbacks = [0] * len(plants)
-    reasons: dict[str, int] = {}
-    warm_started = certified = misses = 0
-    worst_window = worst_emitted = 0.0
-    k0 = 0
     # The cyclic collector would pause a step for 50-100 ms now and then (a full collection over
     # every object the imports and compiled kernels left: 82 ms, once in the 2001 steps of the 20 s
-    # random ride at H = 2 s, against a p99 of 3 ms). What exists before the loop is frozen out of
-    # its reach (gc.freeze), as a real-time loop would.
+    # random ride at H = 2 s, against a p99 of 3 ms). What exists before the warm-up is frozen out
+    # of its reach (gc.freeze), as a real-time loop would; the warm-up then runs on what the full
+    # collection left in the caches, not the first step.
     gc.collect()
     gc.freeze()
     try:
+        # Warm-up: one window per pair (imports, compiled kernels, caches, sessions), not timed.
+        if coupled is not None:  # not timed either: the coupled window's first step, then forgotten
+            coupled.step(0, min(window, n), K, n, settings.preview)
+            coupled.reset()
+        for i, plant in enumerate(plants):
+            if i in members:
+                continue
+            warm = _window_problem(
+                plant.window_problem, 0, min(window, n), plant.x_e, plant.p, settings.preview
+            )
+            qp_w, res_w, _ = solve_window(i, warm, None)
+            if res_w.x is not None:
+                u_w = qp_w.to_inputs(res_w.x)
+                certify(warm, u_w, qp_w.limit_multipliers(res_w.y, res_w.z, res_w.z_box))
+                plant.excess(u_w, 0)  # the exact check's kernels too (loaded in the first step before)
+
+        solve_times, step_times, iterations, statuses = [], [], [], []
+        fallbacks = [0] * len(plants)
+        reasons: dict[str, int] = {}
+        warm_started = certified = misses = 0
+        worst_window = worst_emitted = 0.0
+        k0 = 0
         while k0 < n:
             t0 = time.perf_counter()
             size = min(window, n - k0)
