@@ -309,3 +309,32 @@ def test_seeded_hexapod_rides_every_fftcg_window_is_piqps(seed: int, monkeypatch
             compared += 1
             assert costs["fftcg"] == pytest.approx(costs["piqp"], rel=1e-6, abs=1e-9)
     assert windows and compared >= len(windows[::4]) // 2, (compared, len(windows[::4]))
+
+
+def test_every_window_structure_of_a_hexapod_ride_is_prepared_before_the_loop(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """No kernel or compiled loop of a coupled ride's windows is loaded inside the loop's clock.
+
+    The ride's last window (one sample: no coupled row reads a variable) solves its pairs apart;
+    the three pairs share shapes and rows but not models, and the preparation before the loop took
+    them for one structure: the last step loaded the other two (87-130 ms on the c1722 ride at
+    H = 1 s, against a median of 13 ms). Every ``prepare`` inside a window's solve must find its
+    structure prepared (0 s).
+    """
+    import qpwash.solvers.ipm.loop as loop
+
+    monkeypatch.setattr(loop, "_PREPARED", set())
+    inside: list[float] = []
+    prepare = loop.prepare
+
+    def recorded(stages: Any, model: Any = None, *, window: bool | None = None) -> float:
+        seconds = prepare(stages, model, window=window)
+        if window is None:  # the solve's own call, not the backend's before the loop
+            inside.append(seconds)
+        return seconds
+
+    monkeypatch.setattr(loop, "prepare", recorded)
+    result = run_mpc6(problem(), "fftcg", "operator", "mid", SETTINGS, offline=False)
+    assert result.fallbacks == 0
+    assert inside and max(inside) == 0.0, max(inside)

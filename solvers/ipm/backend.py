@@ -65,6 +65,7 @@ def prepare(form: Any, *, windows: bool = False) -> float:
     ``windows``: ``form`` stands for a receding horizon's windows (their steps are compiled, whatever
     the start of this one: :func:`.loop.prepare`).
     """
+    from . import gen_gradient
     from .loop import prepare as prepare_stages
 
     t0 = time.perf_counter()
@@ -72,9 +73,12 @@ def prepare(form: Any, *, windows: bool = False) -> float:
     for stages in structures(form):
         key = (
             stages.rows,
-            tuple(op.state_space[0].shape for op in stages.pairs),
             stages.channels,
             stages.kept,
+            # Each pair's model pattern, not only its shapes: the three pairs of a six-DOF form
+            # share shapes and rows but not models (the ride's last window, its pairs solved apart,
+            # loaded two of them inside its step: 87-130 ms).
+            *(gen_gradient.pattern(op) for op in stages.pairs),
         )
         if key not in seen:
             seen.add(key)
