@@ -460,3 +460,31 @@ def test_the_compiled_clock_is_the_clock_perf_counter_reads() -> None:
     now = _now()
     after = time.perf_counter()
     assert before <= now <= after
+
+
+def test_elsewhere_than_linux_a_finite_time_limit_keeps_the_python_loop(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The compiled loop reads Linux's monotonic clock; elsewhere a time limit is judged from Python.
+
+    Where the monotonic clock is not ``perf_counter``'s, a window with a finite time limit must not
+    enter the compiled loop, and one without a limit must (it reads no clock).
+    """
+    import qpwash.solvers.ipm.loop as loop
+    from qpwash.solvers.ipm.structure import Stages
+
+    stages = Stages.of_pair(operator_form(_random_window("telban-cardullo", 0.0, True, 2)))
+    monkeypatch.setattr(loop, "_MONOTONIC_IS_PERF_COUNTER", False)  # as on another system
+    entered: list[bool] = []
+    compiled_loop = loop._compiled_loop
+
+    def recorded(*args: Any, **kwargs: Any) -> Any:
+        entered.append(True)
+        return compiled_loop(*args, **kwargs)
+
+    monkeypatch.setattr(loop, "_compiled_loop", recorded)
+    limited = loop.solve(stages, loop.Settings(eps=1e-6, time_limit_s=100.0))
+    assert not entered and limited.status == "optimal"
+    unlimited = loop.solve(stages, loop.Settings(eps=1e-6))
+    assert entered
+    _same(limited, unlimited)

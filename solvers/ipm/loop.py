@@ -255,6 +255,9 @@ class Result:
     (:class:`.newton.Inertia`) and ``convex`` (1 when the weight is positive semidefinite); else ``None``."""
 
 
+_MONOTONIC_IS_PERF_COUNTER = sys.platform == "linux"
+"""Whether ``CLOCK_MONOTONIC`` is ``time.perf_counter``'s clock (what the compiled loop's limit reads)."""
+
 _PREPARED: set[Any] = set()
 """The structures whose kernels this process has called (compiled or loaded) already."""
 
@@ -414,7 +417,7 @@ def solve(
     limit = t_start + compile_time + settings.time_limit_s
     # The iterations below in one compiled call (gen_step.solve: the same numbers); it reads the
     # time limit on Linux's monotonic clock, perf_counter's there.
-    if newton.compiles and (sys.platform == "linux" or not math.isfinite(limit)):
+    if newton.compiles and (_MONOTONIC_IS_PERF_COUNTER or not math.isfinite(limit)):
         status, message, iteration, dual_res, compl = _compiled_loop(
             newton, settings, (u, z_l, z_h), tol_dual, stall, limit, history, cg_counts
         )
