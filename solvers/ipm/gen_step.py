@@ -137,15 +137,27 @@ def _objective_source(which: list[int]) -> str:
 
     The cost is :func:`.loop._cost`'s: ``1/2 u_p' (g_p + c_p) + constant_p`` summed over the pairs.
     """
-    lines = ["", "", "@njit(cache=True)", "def _objective(u, g, pairs):"]
+    # The columns as int64s, not literals: a literal column compiled the gradient and the cost once
+    # more than the Python loop's calls (numba types a constant argument Literal[int]).
+    lines = [
+        "",
+        "",
+        "@njit(cache=True)",
+        "def _objective(u, g, pairs):",
+        "    base = u.shape[1] - u.shape[1]",
+    ]
     for p, i in enumerate(which):
         lines.append(f"    A{p}, B{p}, C{p}, D{p}, q{p}, r{p}, ua{p}, s{p}, c{p}, k{p} = pairs[{p}]")
-        lines.append(f"    gradient_{i}(A{p}, B{p}, C{p}, D{p}, q{p}, r{p}, u, ua{p}, s{p}, g, {2 * p})")
+        lines.append(
+            f"    gradient_{i}(A{p}, B{p}, C{p}, D{p}, q{p}, r{p}, u, ua{p}, s{p}, g, base + {2 * p})"
+        )
     if len(which) == 1:
-        lines.append("    return 0.5 * cost_term(u, g, c0, 0) + k0")
+        lines.append("    return 0.5 * cost_term(u, g, c0, base) + k0")
     else:
         lines.append("    total = 0.0")
-        lines += [f"    total += 0.5 * cost_term(u, g, c{p}, {2 * p}) + k{p}" for p in range(len(which))]
+        lines += [
+            f"    total += 0.5 * cost_term(u, g, c{p}, base + {2 * p}) + k{p}" for p in range(len(which))
+        ]
         lines.append("    return total")
     return "\n".join(lines) + "\n"
 
