@@ -463,15 +463,7 @@ def solve(
             if window and iteration - progress.iteration >= _PLAIN_AFTER:
                 newton.second_order = False  # a stalled window: plain centring steps (_PLAIN_AFTER)
             if progress.stalled(iteration, rel_dual, rel_compl):
-                status = "optimal" if floor_ok else "inaccurate"
-                message = (
-                    _FLOOR.format(compl, compl / max(1.0, abs(cost)))
-                    if floor_ok
-                    else (
-                        f"no progress in {progress.stall} iterations "
-                        f"(dual residual {dual_res:.3g}, s'z {compl:.3g})"
-                    )
-                )
+                status, message = _stalled(floor_ok, progress.stall, dual_res, compl, cost)
                 break
             if time.perf_counter() - t_start - compile_time > settings.time_limit_s:
                 status = "time_limit"
@@ -479,10 +471,7 @@ def solve(
             try:
                 alpha, rounded = step(newton, cg_counts, g, compl, (u, z_l, z_h))
             except Breakdown as exc:
-                status = "optimal" if floor_ok else "inaccurate"
-                message = f"iteration {iteration}: {exc}; the last iterate is returned"
-                if floor_ok:
-                    message += "; " + _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+                status, message = _broke(iteration, exc, floor_ok, compl, cost)
                 break
             history[-1]["alpha"] = alpha
             if pose is not None:  # the inertia correction of this step's Newton matrix (0: none needed)
@@ -580,31 +569,36 @@ def _compiled_loop(
     if iteration == 0:
         return "max_iter", "", 0, math.inf, math.inf
     dual, compl, cost = (float(v) for v in hist[iteration - 1, :3])
-    floor = _FLOOR.format(compl, compl / max(1.0, abs(cost)))
     if code == gen_step.LOOP_OPTIMAL:
-        return "optimal", floor if compl / settings.eps > 1.0 else "", iteration, dual, compl
+        floor = _FLOOR.format(compl, compl / max(1.0, abs(cost))) if compl / settings.eps > 1.0 else ""
+        return "optimal", floor, iteration, dual, compl
     if code == gen_step.LOOP_ERROR:
         return "error", f"iterate {iteration} is not strictly feasible or not finite", iteration, dual, compl
     if code == gen_step.LOOP_STALLED:
-        if floor_ok:
-            return "optimal", floor, iteration, dual, compl
-        stalled = f"no progress in {stall} iterations (dual residual {dual:.3g}, s'z {compl:.3g})"
-        return "inaccurate", stalled, iteration, dual, compl
+        return (*_stalled(floor_ok, stall, dual, compl, cost), iteration, dual, compl)
     if code == gen_step.LOOP_TIME_LIMIT:
         return "time_limit", "", iteration, dual, compl
     if code == gen_step.LOOP_BREAKDOWN:
         broke = failure if failure is not None else step_failure(step_code, info)
         if not isinstance(broke, Breakdown):
             raise broke  # the Python loop lets a pivot that is not positive definite through too
-        message = f"iteration {iteration}: {broke}; the last iterate is returned"
-        return (
-            ("optimal" if floor_ok else "inaccurate"),
-            message + ("; " + floor if floor_ok else ""),
-            iteration,
-            dual,
-            compl,
-        )
+        return (*_broke(iteration, broke, floor_ok, compl, cost), iteration, dual, compl)
     return "max_iter", "", iteration, dual, compl
+
+
+def _stalled(floor_ok: bool, stall: int, dual: float, compl: float, cost: float) -> tuple[str, str]:
+    """The status and message of a solve stopped by the stall rule (both loops)."""
+    if floor_ok:
+        return "optimal", _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+    return "inaccurate", f"no progress in {stall} iterations (dual residual {dual:.3g}, s'z {compl:.3g})"
+
+
+def _broke(iteration: int, exc: Exception, floor_ok: bool, compl: float, cost: float) -> tuple[str, str]:
+    """The status and message of a solve stopped by a step's breakdown ``exc`` (both loops)."""
+    message = f"iteration {iteration}: {exc}; the last iterate is returned"
+    if floor_ok:
+        return "optimal", message + "; " + _FLOOR.format(compl, compl / max(1.0, abs(cost)))
+    return "inaccurate", message
 
 
 _NO_Y = np.zeros(0)
